@@ -1,0 +1,1 @@
+"""GDN dataset: procedural objects, antipodal candidates, PyBullet success labels, partial views."""

@@ -1,0 +1,428 @@
+"""Partial views: random cameras around an object, depth by ray casting, back-projected points.
+
+Conventions:
+- The camera frame is OpenCV's optical frame (as `gdn_core.frames`): x right, y down, z forward
+  along the optical axis. `T_world_camera` maps camera-frame points into the world (object) frame.
+- The object sits upright in the world frame (z up), origin at its bounding-box centre.
+- Pixel (u, v) is column u, row v; its centre has image coordinates (u, v), so a centred principal
+  point is ((W − 1)/2, (H − 1)/2) and the image spans [−0.5, W − 0.5] × [−0.5, H − 0.5].
+  A camera point (x, y, z) projects to u = fx x/z + cx, v = fy y/z + cy.
+- Depth is z, the distance along the optical axis (not along the ray); 0 means "no return".
+- Cameras have no roll: the image x axis is horizontal in the world and image "up" (−y) points
+  towards world +z, as a camera on a tripod.
+
+Depth comes from first-hit ray casting with Embree (`trimesh.ray.ray_pyembree`), one ray per
+pixel centre, so self-occlusion is exact up to the pixel grid. Embree reports which triangle each
+ray hits; the depth is then recomputed in float64 from that triangle's plane, so back-projected
+points lie on the mesh to float64 precision rather than Embree's float32.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import trimesh
+
+from gdn_core.frames import invert_rigid, transform_points
+
+# Below this |cos| between a ray and the face it hits, the ray runs along the face: the plane
+# intersection is ill-conditioned and a real sensor returns nothing there either.
+_MIN_ABS_COS = 1e-6
+
+
+@dataclass(frozen=True)
+class Intrinsics:
+    """Pinhole intrinsics (pixels) of a width × height image; see the module for the conventions."""
+
+    fx: float
+    fy: float
+    cx: float
+    cy: float
+    width: int
+    height: int
+
+    @classmethod
+    def from_fov(cls, fov_y_deg: float, width: int, height: int) -> Intrinsics:
+        """Square pixels, centred principal point, vertical field of view fov_y_deg."""
+        if not 0.0 < fov_y_deg < 180.0:
+            raise ValueError(f"fov_y_deg must be in (0, 180), got {fov_y_deg}")
+        if width < 1 or height < 1:
+            raise ValueError(f"image size must be positive, got {width}×{height}")
+        f = 0.5 * height / np.tan(0.5 * np.deg2rad(fov_y_deg))
+        return cls(
+            float(f), float(f), 0.5 * (width - 1), 0.5 * (height - 1), int(width), int(height)
+        )
+
+    @property
+    def fov_y_deg(self) -> float:
+        return float(np.rad2deg(2.0 * np.arctan(0.5 * self.height / self.fy)))
+
+    def resized(self, width: int, height: int) -> Intrinsics:
+        """The same camera (same fields of view) imaged at another resolution."""
+        if width < 1 or height < 1:
+            raise ValueError(f"image size must be positive, got {width}×{height}")
+        sx, sy = width / self.width, height / self.height
+        # scale about the image corner (−0.5, −0.5): pixel centres move, the image edges do not
+        return Intrinsics(
+            self.fx * sx,
+            self.fy * sy,
+            (self.cx + 0.5) * sx - 0.5,
+            (self.cy + 0.5) * sy - 0.5,
+            int(width),
+            int(height),
+        )
+
+    def as_array(self) -> np.ndarray:
+        """(6,) [fx, fy, cx, cy, width, height], the stored form; inverse of `from_array`."""
+        return np.array([self.fx, self.fy, self.cx, self.cy, self.width, self.height])
+
+    @classmethod
+    def from_array(cls, a: np.ndarray) -> Intrinsics:
+        a = np.asarray(a, dtype=np.float64)
+        if a.shape != (6,):
+            raise ValueError(f"intrinsics array must have shape (6,), got {a.shape}")
+        return cls(float(a[0]), float(a[1]), float(a[2]), float(a[3]), int(a[4]), int(a[5]))
+
+
+@dataclass(frozen=True)
+class DepthRender:
+    """Per-pixel result of casting one ray through every pixel centre; all arrays (H, W)."""
+
+    depth: np.ndarray  # float32 z along the optical axis, 0 where the ray misses
+    face_index: np.ndarray  # int64 index of the first face hit, −1 where the ray misses
+    # float32 −(ray · unit face normal): > 0 front-facing, < 0 the back of an open mesh, 0 no hit
+    cos_incidence: np.ndarray
+
+
+@dataclass(frozen=True)
+class View:
+    """One partial view: the points a depth camera returns, in its own frame."""
+
+    points_camera: np.ndarray  # (n, 3) float32, row-major pixel order
+    T_world_camera: np.ndarray  # (4, 4)
+    intrinsics: Intrinsics
+    # (n,) face of the noise-free first hit at each point's pixel (for checks against the mesh);
+    # −1 where lateral noise moved a reading onto a background pixel
+    face_index: np.ndarray
+
+    @property
+    def points_world(self) -> np.ndarray:
+        """(n, 3) float64 points in the world (object) frame."""
+        return transform_points(self.T_world_camera, self.points_camera.astype(np.float64))
+
+
+@dataclass(frozen=True)
+class DepthNoise:
+    """Kinect-like depth noise (Nguyen, Izadi, Lovell 2012, "Modeling Kinect sensor noise").
+
+    Axial σ_z(z, θ) = a + b (z − c)² + angular_coef / √z · θ² / (π/2 − θ)²  [m], θ the incidence
+    angle between the ray and the surface normal, clipped at grazing_full_deg (the fit is only
+    measured up to ~70°; beyond, the pixels are mostly dropped anyway). Lateral noise moves each
+    pixel's reading by a Gaussian offset of lateral_sigma_px pixels (rounded: nearest-neighbour),
+    which frays silhouettes; the paper measures ~0.8 px, off by default. Pixels whose incidence
+    exceeds grazing_start_deg are dropped with a probability rising linearly to 1 at
+    grazing_full_deg; any pixel is dropped with probability dropout.
+    """
+
+    axial_a: float = 0.0012
+    axial_b: float = 0.0019
+    axial_c: float = 0.4
+    angular_coef: float = 0.0001
+    lateral_sigma_px: float = 0.0
+    grazing_start_deg: float = 75.0
+    grazing_full_deg: float = 80.0
+    dropout: float = 0.01
+
+    def __post_init__(self) -> None:
+        if not 0.0 <= self.grazing_start_deg < self.grazing_full_deg <= 90.0:
+            raise ValueError(
+                "need 0 ≤ grazing_start_deg < grazing_full_deg ≤ 90, got "
+                f"{self.grazing_start_deg}, {self.grazing_full_deg}"
+            )
+        if not 0.0 <= self.dropout <= 1.0:
+            raise ValueError(f"dropout must be in [0, 1], got {self.dropout}")
+        if self.lateral_sigma_px < 0.0:
+            raise ValueError(f"lateral_sigma_px must be ≥ 0, got {self.lateral_sigma_px}")
+
+    def axial_sigma(self, depth: np.ndarray, incidence_rad: np.ndarray) -> np.ndarray:
+        """σ_z (m) at depth z (m) and incidence θ (rad); broadcasts."""
+        z = np.maximum(np.asarray(depth, dtype=np.float64), 1e-6)
+        theta = np.minimum(
+            np.asarray(incidence_rad, dtype=np.float64), np.deg2rad(self.grazing_full_deg)
+        )
+        # at θ = 90° (allowed for grazing_full_deg) the angular term is infinite: those pixels drop
+        with np.errstate(divide="ignore"):
+            angular = theta**2 / (0.5 * np.pi - theta) ** 2
+        return (
+            self.axial_a
+            + self.axial_b * (z - self.axial_c) ** 2
+            + self.angular_coef / np.sqrt(z) * angular
+        )
+
+    def drop_probability(self, incidence_rad: np.ndarray) -> np.ndarray:
+        """Probability that a pixel returns nothing, given its incidence θ (rad)."""
+        start, full = np.deg2rad(self.grazing_start_deg), np.deg2rad(self.grazing_full_deg)
+        grazing = np.clip((np.asarray(incidence_rad) - start) / (full - start), 0.0, 1.0)
+        return 1.0 - (1.0 - grazing) * (1.0 - self.dropout)
+
+
+def look_at(eye: np.ndarray, target: np.ndarray, up: np.ndarray = (0.0, 0.0, 1.0)) -> np.ndarray:
+    """T_world_camera (4, 4) of a roll-free camera at eye whose optical axis passes through target.
+
+    Raises ValueError when the optical axis is (nearly) parallel to up: the roll is undefined.
+    """
+    eye, target, up = (np.asarray(a, dtype=np.float64) for a in (eye, target, up))
+    z = target - eye
+    if np.linalg.norm(z) < 1e-9:
+        raise ValueError("eye and target coincide")
+    z /= np.linalg.norm(z)
+    x = np.cross(z, up)
+    if np.linalg.norm(x) < 1e-6 * np.linalg.norm(up):
+        raise ValueError("the optical axis is parallel to up; the camera roll is undefined")
+    x /= np.linalg.norm(x)
+    y = np.cross(z, x)  # = image down; points away from up
+    T = np.eye(4)
+    T[:3, 0], T[:3, 1], T[:3, 2], T[:3, 3] = x, y, z, eye
+    return T
+
+
+def sample_camera_poses(
+    n: int,
+    rng: np.random.Generator,
+    distance: tuple[float, float] = (0.5, 1.0),
+    elevation_deg: tuple[float, float] = (20.0, 70.0),
+    fov_deg: tuple[float, float] = (45.0, 60.0),
+    look_at_jitter: float = 0.02,
+    width: int = 400,
+    height: int = 400,
+) -> list[tuple[np.ndarray, Intrinsics]]:
+    """n random (T_world_camera (4, 4), Intrinsics) looking at the object.
+
+    The eye lies on a sphere about the world origin: distance, elevation (above the xy plane) and
+    vertical FoV uniform in their ranges, azimuth uniform in [0, 2π). It looks at the origin moved
+    by a uniform offset in [−look_at_jitter, look_at_jitter]³ (m), so the object is not always at
+    the image centre, with no roll (see `look_at`).
+    """
+    if n < 0:
+        raise ValueError(f"n must be ≥ 0, got {n}")
+    for name, (lo, hi) in (
+        ("distance", distance),
+        ("elevation_deg", elevation_deg),
+        ("fov_deg", fov_deg),
+    ):
+        if not lo <= hi:
+            raise ValueError(f"{name} range must be (low, high) with low ≤ high, got {(lo, hi)}")
+    if not (distance[0] > 0.0 and elevation_deg[0] > -90.0 and elevation_deg[1] < 90.0):
+        raise ValueError("need distance > 0 and elevation within (−90°, 90°)")
+    out = []
+    for _ in range(n):
+        r = rng.uniform(*distance)
+        el = np.deg2rad(rng.uniform(*elevation_deg))
+        az = rng.uniform(0.0, 2.0 * np.pi)
+        fov = rng.uniform(*fov_deg)
+        target = rng.uniform(-look_at_jitter, look_at_jitter, size=3)
+        eye = r * np.array([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)])
+        out.append((look_at(eye, target), Intrinsics.from_fov(fov, width, height)))
+    return out
+
+
+def pixel_rays(intrinsics: Intrinsics) -> np.ndarray:
+    """(H, W, 3) camera-frame ray directions ((u − cx)/fx, (v − cy)/fy, 1) through pixel centres.
+
+    Scaled so that z = 1: a point at depth z along the ray of pixel (u, v) is z · ray[v, u].
+    """
+    u = (np.arange(intrinsics.width) - intrinsics.cx) / intrinsics.fx
+    v = (np.arange(intrinsics.height) - intrinsics.cy) / intrinsics.fy
+    rays = np.ones((intrinsics.height, intrinsics.width, 3))
+    rays[..., 0] = u[None, :]
+    rays[..., 1] = v[:, None]
+    return rays
+
+
+def _embree(mesh: trimesh.Trimesh):
+    # without embreex trimesh silently falls back to its pure-Python intersector (which also needs
+    # rtree, and takes minutes per view): refuse instead
+    try:
+        from trimesh.ray import ray_pyembree
+    except ImportError as e:
+        raise RuntimeError("ray casting needs embreex (the `sim` extra)") from e
+    ray = mesh.ray
+    if not isinstance(ray, ray_pyembree.RayMeshIntersector):
+        raise RuntimeError(f"mesh.ray is {type(ray).__name__}, not Embree's intersector")
+    return ray
+
+
+def _first_hits(
+    mesh: trimesh.Trimesh, origin: np.ndarray, directions: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """First face hit by each ray origin + t · direction and its t (float64); −1 / 0 on a miss.
+
+    directions need not be unit: t is in units of each direction's length.
+    """
+    face = _embree(mesh).intersects_first(np.broadcast_to(origin, directions.shape), directions)
+    t = np.zeros(len(directions))
+    hit = np.flatnonzero(face >= 0)
+    normals = mesh.face_normals[face[hit]]
+    # exact plane intersection: n · (origin + t d − p0) = 0
+    p0 = mesh.vertices[mesh.faces[face[hit], 0]]
+    # a degenerate face has a zero normal: 0 / 0, left NaN for the callers to reject
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t[hit] = np.einsum("ij,ij->i", normals, p0 - origin) / np.einsum(
+            "ij,ij->i", normals, directions[hit]
+        )
+    return face, t
+
+
+def cast_camera_rays(
+    mesh: trimesh.Trimesh, T_world_camera: np.ndarray, intrinsics: Intrinsics
+) -> DepthRender:
+    """Depth, hit face and incidence cosine of every pixel (first hit; see the module)."""
+    T_world_camera = np.asarray(T_world_camera, dtype=np.float64)
+    if T_world_camera.shape != (4, 4):
+        raise ValueError(f"T_world_camera must have shape (4, 4), got {T_world_camera.shape}")
+    shape = (intrinsics.height, intrinsics.width)
+    rays_camera = pixel_rays(intrinsics).reshape(-1, 3)
+    rays_world = rays_camera @ T_world_camera[:3, :3].T
+    # t is in units of the z = 1 camera ray, so t is the depth itself
+    face, t = _first_hits(mesh, T_world_camera[:3, 3], rays_world)
+    cos = np.zeros(len(face))
+    hit = face >= 0
+    unit = rays_world[hit] / np.linalg.norm(rays_world[hit], axis=1, keepdims=True)
+    cos[hit] = -np.einsum("ij,ij->i", mesh.face_normals[face[hit]], unit)
+    bad = hit & ((np.abs(cos) < _MIN_ABS_COS) | ~(t > 0.0))
+    if mesh.is_watertight:
+        # seen from outside, a closed surface is entered through a face turned to the camera: a
+        # back face first is Embree's float32 slipping past a silhouette edge (the ray clips the
+        # rim at ~80°+), so count the ray as passing outside the rim. Open meshes keep back faces.
+        bad |= hit & (cos < 0.0)
+    face[bad], t[bad], cos[bad] = -1, 0.0, 0.0
+    return DepthRender(
+        depth=t.reshape(shape).astype(np.float32),
+        face_index=face.reshape(shape).astype(np.int64),
+        cos_incidence=cos.reshape(shape).astype(np.float32),
+    )
+
+
+def render_depth(
+    mesh: trimesh.Trimesh, T_world_camera: np.ndarray, intrinsics: Intrinsics
+) -> np.ndarray:
+    """(H, W) float32 depth along the optical axis, 0 where no surface is hit."""
+    return cast_camera_rays(mesh, T_world_camera, intrinsics).depth
+
+
+def depth_to_points(depth: np.ndarray, intrinsics: Intrinsics) -> np.ndarray:
+    """(n, 3) float32 camera-frame points of the pixels with depth > 0, in row-major pixel order."""
+    depth = np.asarray(depth)
+    if depth.shape != (intrinsics.height, intrinsics.width):
+        raise ValueError(
+            f"depth must have shape {(intrinsics.height, intrinsics.width)}, got {depth.shape}"
+        )
+    valid = depth > 0
+    return (pixel_rays(intrinsics)[valid] * depth[valid, None]).astype(np.float32)
+
+
+def points_to_pixels(points_camera: np.ndarray, intrinsics: Intrinsics) -> np.ndarray:
+    """(..., 2) image coordinates (u, v) of camera-frame points (..., 3) with z > 0."""
+    p = np.asarray(points_camera, dtype=np.float64)
+    if p.shape[-1:] != (3,):
+        raise ValueError(f"points_camera must have shape (..., 3), got {p.shape}")
+    z = p[..., 2]
+    return np.stack(
+        [
+            intrinsics.fx * p[..., 0] / z + intrinsics.cx,
+            intrinsics.fy * p[..., 1] / z + intrinsics.cy,
+        ],
+        axis=-1,
+    )
+
+
+def apply_depth_noise(
+    depth: np.ndarray, cos_incidence: np.ndarray, rng: np.random.Generator, noise: DepthNoise
+) -> np.ndarray:
+    """A noisy copy of a depth image (H, W); dropped pixels become 0.
+
+    Args:
+        depth: (H, W) noise-free depth, 0 where nothing was hit.
+        cos_incidence: (H, W) cosine between each pixel's ray and the surface normal; its sign is
+            ignored (an open mesh seen from behind reflects like its front).
+    """
+    depth = np.asarray(depth, dtype=np.float64)
+    cos_incidence = np.abs(np.asarray(cos_incidence, dtype=np.float64))
+    if depth.ndim != 2 or cos_incidence.shape != depth.shape:
+        raise ValueError(
+            "depth and cos_incidence must be (H, W) of one shape, got "
+            f"{depth.shape}, {cos_incidence.shape}"
+        )
+    if noise.lateral_sigma_px > 0.0:
+        h, w = depth.shape
+        rows = np.arange(h)[:, None] + np.rint(rng.normal(0.0, noise.lateral_sigma_px, depth.shape))
+        cols = np.arange(w)[None, :] + np.rint(rng.normal(0.0, noise.lateral_sigma_px, depth.shape))
+        rows = np.clip(rows, 0, h - 1).astype(np.int64)
+        cols = np.clip(cols, 0, w - 1).astype(np.int64)
+        depth, cos_incidence = depth[rows, cols], cos_incidence[rows, cols]
+    valid = depth > 0
+    theta = np.arccos(np.clip(cos_incidence[valid], 0.0, 1.0))
+    z = depth[valid]
+    noisy = z + rng.normal(size=z.shape) * noise.axial_sigma(z, theta)
+    keep = (rng.random(z.shape) >= noise.drop_probability(theta)) & (noisy > 0.0)
+    out = np.zeros(depth.shape, dtype=np.float32)
+    out[valid] = np.where(keep, noisy, 0.0)
+    return out
+
+
+def render_view(
+    mesh: trimesh.Trimesh,
+    T_world_camera: np.ndarray,
+    intrinsics: Intrinsics,
+    noise: DepthNoise | None = None,
+    rng: np.random.Generator | None = None,
+) -> View:
+    """Render a depth image, optionally add sensor noise, back-project the returns."""
+    render = cast_camera_rays(mesh, T_world_camera, intrinsics)
+    depth = render.depth
+    if noise is not None:
+        if rng is None:
+            raise ValueError("a noisy view needs an rng")
+        depth = apply_depth_noise(depth, render.cos_incidence, rng, noise)
+    return View(
+        points_camera=depth_to_points(depth, intrinsics),
+        T_world_camera=np.asarray(T_world_camera, dtype=np.float64).copy(),
+        intrinsics=intrinsics,
+        face_index=render.face_index[depth > 0],
+    )
+
+
+def visible_surface_fraction(
+    mesh: trimesh.Trimesh, view: View, n_samples: int = 20000, seed: int = 0
+) -> float:
+    """Fraction of the mesh's area the view's camera sees (Monte Carlo over the surface).
+
+    A uniform surface sample counts as seen when it is inside the image, on a face turned to the
+    camera and the first thing the ray from the camera to it hits. It measures the camera's
+    geometric coverage: the pixel grid and any noise dropouts do not enter. Standard error
+    ≤ 0.5 / √n_samples (0.0035 at the default).
+    """
+    points, faces = trimesh.sample.sample_surface(mesh, n_samples, seed=seed)
+    T = view.T_world_camera
+    eye = T[:3, 3]
+    p_cam = transform_points(invert_rigid(T), points)
+    K = view.intrinsics
+    in_front = p_cam[:, 2] > 0
+    uv = points_to_pixels(np.where(in_front[:, None], p_cam, 1.0), K)
+    in_image = (
+        in_front
+        & (uv[:, 0] >= -0.5)
+        & (uv[:, 0] <= K.width - 0.5)
+        & (uv[:, 1] >= -0.5)
+        & (uv[:, 1] <= K.height - 0.5)
+    )
+    facing = np.einsum("ij,ij->i", mesh.face_normals[faces], points - eye) < 0
+    candidates = np.flatnonzero(in_image & facing)
+    if len(candidates) == 0:
+        return 0.0
+    # t = 1 at the sample itself: an occluder is hit at t < 1
+    face, t = _first_hits(mesh, eye, points[candidates] - eye)
+    # a miss means the ray slipped through a shared edge next to the sample: nothing occludes it
+    seen = (face < 0) | (t > 1.0 - 1e-6)
+    return float(np.count_nonzero(seen) / n_samples)

@@ -1,0 +1,197 @@
+"""Point-cloud preprocessing: FPS, voxel grid, outlier filter, the pipeline; against naive code."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from gdn_core import pointcloud as pc
+
+
+def _naive_fps(points: np.ndarray, k: int, start_index: int = 0) -> list[int]:
+    """Textbook FPS: distance to the nearest pick, by explicit differences, first maximum wins."""
+    pts = [tuple(map(float, p)) for p in points]
+    picks = [start_index]
+    while len(picks) < min(k, len(pts)):
+        best, best_d = -1, -1.0
+        for i, p in enumerate(pts):
+            if i in picks:
+                continue
+            d = min(sum((a - b) ** 2 for a, b in zip(p, pts[j], strict=True)) for j in picks)
+            if d > best_d:
+                best, best_d = i, d
+        picks.append(best)
+    return picks
+
+
+def _nearest_distance(points: np.ndarray, sample: np.ndarray) -> np.ndarray:
+    """(n,) distance from each point to its nearest sample point (brute force)."""
+    out = [
+        np.sqrt(np.sum((chunk[:, None, :] - sample[None, :, :]) ** 2, axis=-1).min(axis=1))
+        for chunk in np.array_split(points, max(1, len(points) // 1000))
+    ]
+    return np.concatenate(out)
+
+
+def _curved_cloud(n: int, rng: np.random.Generator) -> np.ndarray:
+    """A curved sheet, 20 cm across, with a steep density gradient (a surface seen at grazing)."""
+    u = rng.power(0.3, n) * 0.2
+    v = rng.uniform(0.0, 0.15, n)
+    return np.stack([u, v, 0.3 * (u - 0.1) ** 2 + 0.5], axis=1)
+
+
+@pytest.mark.parametrize("seed, start", [(0, 0), (1, 17), (2, 199)])
+def test_fps_matches_the_naive_loop(seed, start):
+    points = np.random.default_rng(seed).normal(size=(200, 3))
+    idx = pc.farthest_point_sampling(points, 40, start_index=start)
+    assert idx.tolist() == _naive_fps(points, 40, start)
+
+
+def test_fps_picks_are_separated_by_at_least_the_covering_radius():
+    # the defining FPS property: every pick was the farthest point left, so no two picks are
+    # closer than the largest distance any point keeps to the sample (hence a 2-approximate
+    # k-centre cover); a random subset of the same size covers worse
+    rng = np.random.default_rng(3)
+    points = _curved_cloud(3000, rng)
+    idx = pc.farthest_point_sampling(points, 64)
+    assert len(set(idx.tolist())) == 64
+    cover = _nearest_distance(points, points[idx]).max()
+    gaps = np.sqrt(np.sum((points[idx, None] - points[None, idx]) ** 2, axis=-1))
+    np.fill_diagonal(gaps, np.inf)
+    assert gaps.min() >= cover - 1e-12
+    random_covers = [
+        _nearest_distance(points, points[rng.choice(3000, 64, replace=False)]).max()
+        for _ in range(20)
+    ]
+    assert cover < min(random_covers)
+
+
+def test_fps_is_deterministic_and_independent_of_translation():
+    points = np.random.default_rng(4).normal(size=(500, 3))
+    a = pc.farthest_point_sampling(points, 100)
+    np.testing.assert_array_equal(a, pc.farthest_point_sampling(points.copy(), 100))
+    np.testing.assert_array_equal(
+        a, pc.farthest_point_sampling(points + np.array([3.0, -2.0, 1.0]), 100)
+    )
+
+
+def test_fps_of_fewer_points_than_k_repeats_the_fps_order():
+    points = np.random.default_rng(5).normal(size=(10, 3))
+    idx = pc.farthest_point_sampling(points, 25)
+    order = pc.farthest_point_sampling(points, 10)
+    assert sorted(order.tolist()) == list(range(10))
+    np.testing.assert_array_equal(idx, order[np.arange(25) % 10])
+
+
+def test_fps_takes_duplicates_only_after_every_distinct_point():
+    base = np.random.default_rng(6).normal(size=(8, 3))
+    points = np.concatenate([base, base[:3]])  # indices 8..10 duplicate 0..2
+    idx = pc.farthest_point_sampling(points, 11)
+    distinct = {tuple(p) for p in points[idx[:8]]}
+    assert len(distinct) == 8
+    assert len(set(idx.tolist())) == 11
+
+
+@pytest.mark.parametrize(
+    "points, k, start",
+    [
+        (np.zeros((5, 2)), 3, 0),
+        (np.zeros((0, 3)), 3, 0),
+        (np.zeros((5, 3)), 0, 0),
+        (np.zeros((5, 3)), 3, 5),
+    ],
+)
+def test_fps_rejects_bad_input(points, k, start):
+    with pytest.raises(ValueError):
+        pc.farthest_point_sampling(points, k, start_index=start)
+
+
+def test_fps_rejects_non_finite_points():
+    points = np.zeros((5, 3))
+    points[2, 1] = np.nan
+    with pytest.raises(ValueError, match="finite"):
+        pc.farthest_point_sampling(points, 3)
+
+
+def _naive_voxel(points: np.ndarray, size: float) -> list[int]:
+    groups: dict[tuple, list[int]] = {}
+    cells = np.floor((points - points.min(axis=0)) / size).astype(int)
+    for i, c in enumerate(map(tuple, cells)):
+        groups.setdefault(c, []).append(i)
+    picks = []
+    for members in groups.values():
+        mean = points[members].mean(axis=0)
+        d = [float(np.sum((points[i] - mean) ** 2)) for i in members]
+        picks.append(members[int(np.argmin(d))])
+    return sorted(picks)
+
+
+def test_voxel_downsample_matches_the_naive_grouping():
+    points = _curved_cloud(4000, np.random.default_rng(7))
+    for size in (0.004, 0.01, 0.05):
+        idx = pc.voxel_downsample(points, size)
+        assert idx.tolist() == _naive_voxel(points, size)
+
+
+def test_mean_neighbor_distance_matches_brute_force_with_the_cap():
+    rng = np.random.default_rng(8)
+    points = np.concatenate([_curved_cloud(2000, rng), rng.uniform(-0.2, 0.4, (40, 3)) + 0.5])
+    k = 16
+    d = np.sqrt(np.sum((points[:, None] - points[None]) ** 2, axis=-1))
+    knn = np.sort(d, axis=1)[:, 1 : k + 1]
+    probes = np.linspace(0, len(points) - 1, 64).astype(int)
+    # the default radius, and a radius below most k-th neighbour distances (the cap at work)
+    for radius in (None, 0.003):
+        got = pc.mean_neighbor_distance(points, k, radius=radius)
+        r = radius if radius is not None else 3.0 * np.median(knn[probes, -1])
+        np.testing.assert_allclose(got, np.minimum(knn, r).mean(axis=1), rtol=0, atol=1e-12)
+
+
+def test_outlier_filter_removes_far_points_and_keeps_the_surface():
+    rng = np.random.default_rng(9)
+    surface = _curved_cloud(3000, rng)
+    # flying points 2–10 cm off the sheet
+    outliers = surface[rng.choice(3000, 30)] + rng.choice([-1.0, 1.0], (30, 1)) * rng.uniform(
+        0.02, 0.1, (30, 1)
+    ) * np.array([0.0, 0.0, 1.0])
+    points = np.concatenate([surface, outliers])
+    keep = pc.remove_statistical_outliers(points, k=16, std_ratio=2.0)
+    assert not keep[3000:].any()
+    assert keep[:3000].mean() > 0.97
+
+
+def test_preprocess_is_deterministic_and_returns_input_points():
+    points = _curved_cloud(30000, np.random.default_rng(10))
+    out = pc.preprocess_points(points, 1024)
+    assert out.shape == (1024, 3)
+    np.testing.assert_array_equal(out, pc.preprocess_points(points.copy(), 1024))
+    rows = {tuple(p) for p in points}
+    assert all(tuple(p) in rows for p in out)
+    assert len({tuple(p) for p in out}) == 1024
+
+
+def test_preprocess_covers_nearly_as_well_as_fps_of_the_full_cloud():
+    # the voxel stage keeps the sparse end of the density gradient, where FPS needs points; a
+    # random 4096-point subset instead would lose much of it
+    rng = np.random.default_rng(11)
+    points = _curved_cloud(20000, rng)
+    full = _nearest_distance(points, points[pc.farthest_point_sampling(points, 512)]).max()
+    ours = _nearest_distance(points, pc.preprocess_points(points, 512, max_candidates=2048)).max()
+    assert ours < 1.5 * full
+
+
+def test_preprocess_pads_small_clouds_and_rejects_empty_ones():
+    points = np.random.default_rng(12).normal(size=(50, 3))
+    out = pc.preprocess_points(points, 128)
+    assert out.shape == (128, 3)
+    assert len({tuple(p) for p in out}) == 50
+    with pytest.raises(ValueError):
+        pc.preprocess_points(np.zeros((0, 3)), 128)
+
+
+def test_preprocess_of_a_few_distinct_points_repeated_many_times():
+    base = np.random.default_rng(13).normal(size=(3, 3))
+    points = np.repeat(base, 7000, axis=0)
+    out = pc.preprocess_points(points, 1024)
+    assert out.shape == (1024, 3)
+    assert {tuple(p) for p in out} == {tuple(p) for p in base}

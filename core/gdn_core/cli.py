@@ -8,6 +8,8 @@ import json
 import typer
 
 app = typer.Typer(help="Grasp Diffusion Network: data, training, export, serving and picking.")
+gripper_app = typer.Typer(help="The Franka Panda gripper model: collision spheres, control points.")
+app.add_typer(gripper_app, name="gripper")
 
 
 @app.command()
@@ -16,6 +18,18 @@ def info() -> None:
     from gdn_core import gripper
 
     typer.echo(json.dumps({"gripper_version": gripper.GRIPPER_VERSION}, indent=2))
+
+
+@gripper_app.command("fit")
+def gripper_fit() -> None:
+    """Refit the collision spheres to the URDF's collision meshes and rewrite the gripper JSON."""
+    from gdn_core.gripper_fit import ASSET_PATH, write_gripper_json
+
+    payload = write_gripper_json()
+    from gdn_core import gripper  # imported after the write, so it reads the new file
+
+    typer.echo(f"wrote {ASSET_PATH} ({gripper.GRIPPER_VERSION})")
+    typer.echo(json.dumps(payload["fit"]["stats"], indent=2))
 
 
 if __name__ == "__main__":

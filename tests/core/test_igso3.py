@@ -2,8 +2,9 @@ import time
 
 import numpy as np
 import pytest
-from gdn_core import igso3, so3
 from scipy import integrate, stats
+
+from gdn_core import igso3, so3
 
 KS_EPS = [0.02, 0.2, 1.0, 1.5]
 N_KS = 20000

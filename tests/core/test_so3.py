@@ -1,8 +1,9 @@
 import numpy as np
 import pytest
-from gdn_core import so3
 from scipy.spatial.transform import Rotation
 from scipy.stats import kstest
+
+from gdn_core import so3
 
 # Angles at (and within 1e-6 and 1e-9 of) the two places where naive Log formulas break.
 EDGE_ANGLES = [0.0, 1e-9, 1e-6, np.pi - 1e-6, np.pi - 1e-9, np.pi]

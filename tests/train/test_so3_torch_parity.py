@@ -1,12 +1,13 @@
 import numpy as np
 import pytest
 import torch
+from scipy import stats
+from scipy.spatial.transform import Rotation
+
 from gdn_core import igso3 as np_igso3
 from gdn_core import so3 as np_so3
 from gdn_train import igso3 as t_igso3
 from gdn_train import so3 as t_so3
-from scipy import stats
-from scipy.spatial.transform import Rotation
 
 TOL = 1e-6  # the parity bound (float64); most functions agree to ~1e-15
 EDGE_ANGLES = [0.0, 1e-9, 1e-6, 1e-4, np.pi - 1e-6, np.pi - 1e-9, np.pi]

@@ -43,7 +43,9 @@ def test_candidates_are_antipodal_within_the_opening_and_clear_of_the_box(box):
             centre = frames.transform_points(t, np.array([[0.0, 0.0, z]]))[0]
             y_axis = t[:3, 1]
             locs, _, _ = box.ray.intersects_location(
-                [centre - 0.2 * y_axis, centre + 0.2 * y_axis], [y_axis, -y_axis]
+                [centre - 0.2 * y_axis, centre + 0.2 * y_axis],
+                [y_axis, -y_axis],
+                multiple_hits=False,
             )
             widths.append(np.linalg.norm(locs[0] - locs[1]) if len(locs) == 2 else np.inf)
         assert min(widths) < params.max_width + 1e-9

@@ -1,0 +1,84 @@
+"""Rigid transforms and the frame conventions shared by training and the service.
+
+Frames (a transform `T_a_b` maps points expressed in frame b into frame a):
+- `base`   the robot base (world) frame; the service answers in it.
+- `camera` the depth camera's optical frame (OpenCV: x right, y down, z forward).
+- `model`  the frame the network sees: the camera's orientation, origin at the mean of the
+           preprocessed (downsampled) cloud. Training and the service both build it with
+           `model_frame_from_points`, so a model never sees a frame the service does not build.
+- `hand`   the `panda_hand` link of pybullet_data's franka_panda/panda.urdf (+z approach,
+           fingers along ±y, grasp centre at z = 0.105 m).
+- `obj`    an object's mesh frame (dataset only).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def _check_transform(T: np.ndarray, name: str) -> None:
+    if T.ndim < 2 or T.shape[-2:] != (4, 4):
+        raise ValueError(f"{name} must have shape (..., 4, 4), got {T.shape}")
+
+
+def invert_rigid(T: np.ndarray) -> np.ndarray:
+    """Inverse of rigid transforms, using Rᵀ instead of a general matrix inverse.
+
+    Args:
+        T: (..., 4, 4).
+    Returns:
+        (..., 4, 4).
+    """
+    T = np.asarray(T)
+    _check_transform(T, "T")
+    R = T[..., :3, :3]
+    t = T[..., :3, 3]
+    out = np.zeros_like(T)
+    Rt = np.swapaxes(R, -1, -2)
+    out[..., :3, :3] = Rt
+    out[..., :3, 3] = -np.einsum("...ij,...j->...i", Rt, t)
+    out[..., 3, 3] = 1.0
+    return out
+
+
+def transform_points(T_a_b: np.ndarray, points_b: np.ndarray) -> np.ndarray:
+    """Points from frame b to frame a.
+
+    Args:
+        T_a_b: (4, 4).
+        points_b: (n, 3).
+    Returns:
+        (n, 3) points in frame a.
+    """
+    T_a_b = np.asarray(T_a_b)
+    points_b = np.asarray(points_b)
+    if T_a_b.shape != (4, 4):
+        raise ValueError(f"T_a_b must have shape (4, 4), got {T_a_b.shape}")
+    if points_b.ndim != 2 or points_b.shape[1] != 3:
+        raise ValueError(f"points_b must have shape (n, 3), got {points_b.shape}")
+    return points_b @ T_a_b[:3, :3].T + T_a_b[:3, 3]
+
+
+def model_frame_from_points(points_camera: np.ndarray) -> np.ndarray:
+    """T_camera_model: the camera's orientation, origin at the mean of the given points.
+
+    Args:
+        points_camera: (n, 3) the preprocessed cloud in the camera frame.
+    Returns:
+        (4, 4).
+    """
+    points_camera = np.asarray(points_camera)
+    if points_camera.ndim != 2 or points_camera.shape[1] != 3 or len(points_camera) == 0:
+        raise ValueError(f"points_camera must have shape (n ≥ 1, 3), got {points_camera.shape}")
+    T = np.eye(4)
+    T[:3, 3] = points_camera.mean(axis=0)
+    return T
+
+
+def rigidity_error(T: np.ndarray) -> tuple[float, float]:
+    """How far a 4×4 is from a rigid transform: (max |RᵀR − I|, |det R − 1|), bottom row aside."""
+    T = np.asarray(T, dtype=np.float64)
+    if T.shape != (4, 4):
+        raise ValueError(f"T must have shape (4, 4), got {T.shape}")
+    R = T[:3, :3]
+    return float(np.abs(R.T @ R - np.eye(3)).max()), float(abs(np.linalg.det(R) - 1.0))

@@ -59,3 +59,75 @@ def plot_meshes_grid(
     fig.tight_layout()
     fig.savefig(path)
     plt.close(fig)
+
+
+def gripper_outline(T_frame_hand: np.ndarray, width: float | None = None) -> np.ndarray:
+    """Polyline of a gripper drawn as a fork: left tip, left base, right base, right tip, then the
+    stem from the bases' midpoint back to the hand origin. (n, 4, 4) → (n, 7, 3), NaN-separated."""
+    from gdn_core import gripper
+
+    cp = gripper.control_points(T_frame_hand, gripper.OPEN_WIDTH if width is None else width)
+    base, lb, rb, lt, rt = (cp[..., k, :] for k in range(5))
+    nan = np.full_like(base, np.nan)
+    return np.stack([lt, lb, rb, rt, nan, 0.5 * (lb + rb), base], axis=-2)
+
+
+def plot_object_grasps(root, object_id: str, path, num_grasps: int = 20, seed: int = 0) -> None:
+    """PNG: the object's mesh with successful (green) and failed (red) dataset grasps drawn as
+    gripper outlines, beside one partial view (its points in the camera image)."""
+    import json
+    from pathlib import Path
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from mpl_toolkits.mplot3d.art3d import Poly3DCollection
+
+    from gdn_data import objects, views
+
+    root, path = Path(root), Path(path)
+    shard = root / "objects" / f"{object_id}.npz"
+    if not shard.exists():
+        raise ValueError(f"no object {object_id!r} in {root / 'objects'}")
+    with np.load(shard) as z:
+        spec = objects.ObjectSpec.from_dict(json.loads(str(z["spec"])))
+        grasps, labels = z["grasps"].astype(float), z["labels"]
+        points, K = z["view_points"][0], views.Intrinsics.from_array(z["view_intrinsics"][0])
+    mesh = objects.load_mesh(spec)
+    rng = np.random.default_rng(seed)
+
+    fig = plt.figure(figsize=(11, 5), dpi=110)
+    ax = fig.add_subplot(1, 2, 1, projection="3d")
+    eye = np.array([0.5, -0.7, 0.5]) / np.linalg.norm([0.5, -0.7, 0.5])
+    front = mesh.face_normals @ eye > 0.0
+    shade = 0.35 + 0.65 * np.clip(mesh.face_normals[front] @ _LIGHT, 0.0, 1.0)
+    colour = np.column_stack([0.6 * shade, 0.6 * shade, 0.65 * shade, np.full_like(shade, 0.8)])
+    ax.add_collection3d(Poly3DCollection(mesh.triangles[front], facecolors=colour, linewidths=0))
+    for outcome, c in ((True, "tab:green"), (False, "tab:red")):
+        idx = np.nonzero(labels == outcome)[0]
+        idx = rng.choice(idx, size=min(num_grasps, len(idx)), replace=False) if len(idx) else idx
+        for line in gripper_outline(grasps[idx]):
+            ax.plot(*line.T, color=c, linewidth=1.0)
+    half = 0.5 * mesh.extents.max() + 0.12
+    for axis, centre in zip("xyz", mesh.bounds.mean(axis=0), strict=True):
+        getattr(ax, f"set_{axis}lim")(centre - half, centre + half)
+    ax.set_box_aspect((1, 1, 1))
+    ax.view_init(elev=np.rad2deg(np.arcsin(eye[2])), azim=np.rad2deg(np.arctan2(eye[1], eye[0])))
+    ax.set_axis_off()
+    ax.set_title(
+        f"{object_id}: {labels.sum()} / {len(labels)} candidates succeed\n"
+        f"green: success, red: failure ({num_grasps} of each at most)",
+        fontsize=9,
+    )
+    ax2 = fig.add_subplot(1, 2, 2)
+    uv = views.points_to_pixels(points, K)
+    ax2.scatter(uv[:, 0], uv[:, 1], c=points[:, 2], s=2, cmap="viridis")
+    ax2.set_xlim(0, K.width)
+    ax2.set_ylim(K.height, 0)
+    ax2.set_aspect("equal")
+    ax2.set_title(f"partial view 0: {len(points)} points (colour: depth)", fontsize=9)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path)
+    plt.close(fig)

@@ -16,7 +16,9 @@ _SMALL_ANGLE = 1e-4
 
 def _check_shape(x: np.ndarray, tail: tuple[int, ...], name: str) -> None:
     if x.shape[x.ndim - len(tail) :] != tail or x.ndim < len(tail):
-        raise ValueError(f"{name} must have shape (..., {', '.join(map(str, tail))}), got {x.shape}")
+        raise ValueError(
+            f"{name} must have shape (..., {', '.join(map(str, tail))}), got {x.shape}"
+        )
 
 
 def _as_float(x: np.ndarray) -> np.ndarray:

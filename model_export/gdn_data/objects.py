@@ -13,6 +13,13 @@ fine for rendering (rays hit the outer surface first) and for physics (each part
 Open containers (cup, bowl, mug, the cap's crown) are thin shells: one closed profile with an outer
 wall, a rounded rim and an inner wall, revolved, so the cavity is open at the rim.
 
+For physics, whose bodies collide as unions of convex pieces, `generate_object_parts` and
+`load_convex_parts` cut each part along its own construction: horizontal bands of a revolved
+profile (whole where they reach the axis, angular wedges of a wall elsewhere), runs of a tube's
+segments, blocks of a slab's cells; convex parts stay whole. Bands, segments and cells merge, and
+wedges widen, only while the union stays within `PIECE_TOLERANCE` (0.5 mm) of the solid, where
+V-HACD's voxels thicken thin walls by millimetres.
+
 Real-world parameter ranges sampled per category (metres; "U" = uniform, D = diameter):
 
 =========  ===================================================================================
@@ -58,6 +65,7 @@ from __future__ import annotations
 import dataclasses
 import functools
 import hashlib
+import itertools
 import os
 import xml.etree.ElementTree as ET
 import zlib
@@ -105,6 +113,12 @@ RANDOM_MIN_EXTENT_FLOOR = 0.005
 
 _SECTIONS = 64
 
+# How far (m) the union of an object's convex pieces may stray from its solid (see
+# `generate_object_parts`): a third of the grasp sampler's 1.5 mm clearance, so a cleared grasp
+# does not become a collision. Halving it about doubles the pieces of a wide bowl or a cap
+# (~240 and ~390 at 0.5 mm, which slow PyBullet to ~55 ms a grasp against ~35 ms for a cup).
+PIECE_TOLERANCE = 0.0005
+
 
 # ---------------------------------------------------------------------------------------------
 # Geometry helpers
@@ -117,17 +131,56 @@ def _outward(mesh: trimesh.Trimesh) -> trimesh.Trimesh:
     return mesh
 
 
-def _assemble(parts: Sequence[trimesh.Trimesh]) -> trimesh.Trimesh:
-    """Concatenate watertight parts and move the origin to the bounding-box centre."""
+@dataclasses.dataclass
+class _Part:
+    """One watertight solid of an object, and the recipe of its convex decomposition.
+
+    mesh: the solid where it sits in the object.
+    pieces: tolerance (m, construction frame) -> point sets (k, 3), in the frame the solid was
+    built in, whose convex hulls make up the solid; run only when the pieces are asked for.
+    transform: (4, 4) from the construction frame to where `mesh` is now; every move of the
+    mesh goes through `_transformed`, which moves both.
+    """
+
+    mesh: trimesh.Trimesh
+    pieces: Callable[[float], list[np.ndarray]]
+    transform: np.ndarray = dataclasses.field(default_factory=lambda: np.eye(4))
+
+    def convex_points(self, tolerance: float) -> list[np.ndarray]:
+        """Point sets (k, 3) in the object frame, whose hulls match the solid within
+        `tolerance` (m) there: a stretching transform gets a finer split."""
+        stretch = float(np.linalg.norm(self.transform[:3, :3], 2))
+        return [
+            trimesh.transform_points(points, self.transform)
+            for points in self.pieces(tolerance / stretch)
+        ]
+
+
+def _convex(mesh: trimesh.Trimesh) -> _Part:
+    """A part that is convex already: its own single piece."""
+    points = np.array(mesh.vertices)
+    return _Part(mesh, lambda tolerance: [points])
+
+
+def _transformed(part: _Part, matrix: np.ndarray) -> _Part:
+    part.mesh.apply_transform(matrix)
+    part.transform = matrix @ part.transform
+    return part
+
+
+def _assemble(parts: Sequence[_Part]) -> tuple[trimesh.Trimesh, list[_Part]]:
+    """Concatenate watertight parts and move the origin to the bounding-box centre, parts too."""
     for part in parts:
-        if not part.is_watertight or not part.is_winding_consistent:
+        if not part.mesh.is_watertight or not part.mesh.is_winding_consistent:
             raise RuntimeError("generator produced a part that is not a closed oriented surface")
-    mesh = trimesh.util.concatenate([_outward(p) for p in parts])
-    mesh.apply_translation(-mesh.bounds.mean(axis=0))
-    return mesh
+    mesh = trimesh.util.concatenate([_outward(p.mesh) for p in parts])
+    shift = np.eye(4)
+    shift[:3, 3] = -mesh.bounds.mean(axis=0)
+    mesh.apply_transform(shift)
+    return mesh, [_transformed(part, shift) for part in parts]
 
 
-def _revolve(profile: np.ndarray, sections: int = _SECTIONS) -> trimesh.Trimesh:
+def _revolve(profile: np.ndarray, sections: int = _SECTIONS) -> _Part:
     """Solid of revolution about +z of an (r, z) polyline (n, 2) that starts and ends on the axis
     (or is a closed loop off the axis)."""
     profile = np.asarray(profile, dtype=float)
@@ -137,7 +190,17 @@ def _revolve(profile: np.ndarray, sections: int = _SECTIONS) -> trimesh.Trimesh:
     if not keep[-1]:
         keep[np.nonzero(keep)[0][-1]] = False
         keep[-1] = True
-    return _outward(trimesh.creation.revolve(profile[keep], sections=sections))
+    kept = profile[keep]
+    mesh = _outward(trimesh.creation.revolve(kept, sections=sections))
+    return _Part(mesh, lambda tolerance: _revolved_pieces(kept, sections, tolerance))
+
+
+def _torus(major: float, minor: float, major_sections: int, minor_sections: int) -> _Part:
+    """trimesh's torus about +z: the revolved circle of `minor_sections` points."""
+    mesh = trimesh.creation.torus(major, minor, major_sections, minor_sections)
+    phi = np.linspace(0.0, 2 * np.pi, minor_sections + 1)
+    loop = np.stack([major + minor * np.cos(phi), minor * np.sin(phi)], axis=1)
+    return _Part(mesh, lambda tolerance: _revolved_pieces(loop, major_sections, tolerance))
 
 
 def _arc(centre: Sequence[float], radius: float, a0: float, a1: float, n: int) -> np.ndarray:
@@ -203,7 +266,7 @@ def _tube(
     b: np.ndarray,
     exponent: float | np.ndarray = 2.0,
     sides: int = 24,
-) -> trimesh.Trimesh:
+) -> _Part:
     """Closed tube through `path` (n, 3) with superellipse sections of half-sizes `a` (n,) along
     `u` (n, 3) and `b` (n,) along `v` (n, 3), capped flat at both ends. exponent (scalar or (n,)):
     2 is an ellipse, larger values a rounded rectangle."""
@@ -230,12 +293,13 @@ def _tube(
     cap0 = np.stack([np.full(sides, start), j1[0], j[0]], axis=-1)
     cap1 = np.stack([np.full(sides, end), (n - 1) * sides + j[0], (n - 1) * sides + j1[0]], axis=-1)
     faces = np.vstack([quads_a, quads_b, cap0, cap1])
-    return _outward(trimesh.Trimesh(vertices, faces, process=True))
+    mesh = _outward(trimesh.Trimesh(vertices, faces, process=True))
+    return _Part(mesh, lambda tolerance: _tube_pieces(rings, tolerance))
 
 
 def _rounded_box(
     extents: Sequence[float], corner_radius: float, edge_radius: float, n_corner: int = 8
-) -> trimesh.Trimesh:
+) -> _Part:
     """Convex box with plan corners of `corner_radius` (vertical edges) and top/bottom edges of
     `edge_radius`: the convex hull of rounded-rectangle outlines stacked along z."""
     hx, hy, hz = 0.5 * np.asarray(extents, dtype=float)
@@ -255,29 +319,196 @@ def _rounded_box(
         points.append(
             np.stack([x, y, np.broadcast_to(z[:, None], x.shape)], axis=-1).reshape(-1, 3)
         )
-    return trimesh.convex.convex_hull(np.vstack(points))
+    return _convex(trimesh.convex.convex_hull(np.vstack(points)))
 
 
-def _scaled(mesh: trimesh.Trimesh, sx: float, sy: float, sz: float) -> trimesh.Trimesh:
-    mesh.apply_transform(np.diag([sx, sy, sz, 1.0]))
-    return _outward(mesh)
+def _scaled(part: _Part, sx: float, sy: float, sz: float) -> _Part:
+    _transformed(part, np.diag([sx, sy, sz, 1.0]))
+    _outward(part.mesh)
+    return part
 
 
-def _translated(mesh: trimesh.Trimesh, offset: Sequence[float]) -> trimesh.Trimesh:
-    mesh.apply_translation(offset)
-    return mesh
+def _translated(part: _Part, offset: Sequence[float]) -> _Part:
+    matrix = np.eye(4)
+    matrix[:3, 3] = offset
+    return _transformed(part, matrix)
 
 
-def _rotated(mesh: trimesh.Trimesh, angle: float, axis: Sequence[float]) -> trimesh.Trimesh:
-    mesh.apply_transform(trimesh.transformations.rotation_matrix(angle, axis))
-    return mesh
+def _rotated(part: _Part, angle: float, axis: Sequence[float]) -> _Part:
+    return _transformed(part, trimesh.transformations.rotation_matrix(angle, axis))
+
+
+# ---------------------------------------------------------------------------------------------
+# Convex decomposition: each part's pieces follow its construction (a revolved profile, a swept
+# tube, a slab), so they are exact up to merges and angular splits bounded by a tolerance.
+
+
+def _hull_depth(points: np.ndarray, probes: np.ndarray | None = None) -> float:
+    """How deep the deepest of `probes` (default: `points` (k, d)) lies inside the convex hull
+    of `points` (0 when all are on its boundary). For points on a solid's surface this is how
+    far the hull bridges a concavity of the solid: it sticks out by about as much over the
+    point, as long as the solid is thicker than that there."""
+    from scipy.spatial import ConvexHull
+
+    probes = points if probes is None else probes
+    equations = ConvexHull(points).equations
+    inside = -(probes @ equations[:, :-1].T + equations[:, -1])
+    return float(inside.min(axis=1).max())
+
+
+def _greedy_runs(n: int, fits: Callable[[int, int], bool]) -> list[tuple[int, int]]:
+    """Cut items 0..n-1 into consecutive runs [i, j), each grown while `fits(i, j)`."""
+    runs, start = [], 0
+    for end in range(1, n):
+        if not fits(start, end + 1):
+            runs.append((start, end))
+            start = end
+    return [*runs, (start, n)]
+
+
+def _profile_bands(profile: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Horizontal slices of the region a closed (r, z) profile (n, 2) encloses, with the axis
+    closing an open profile: trapezoids (b, 4, 2) (lo, z0), (hi, z0), (hi, z1), (lo, z1) between
+    consecutive vertex heights, and whether each one reaches the axis (b,).
+
+    Raises ValueError where a height cuts the region into more than one interval.
+    """
+    closed = np.array_equal(profile[0], profile[-1])
+    loop = profile if closed else np.vstack([profile, profile[:1]])
+    a, b = loop[:-1], loop[1:]
+    z_min, z_max = np.minimum(a[:, 1], b[:, 1]), np.maximum(a[:, 1], b[:, 1])
+    levels = np.unique(loop[:, 1])
+    bands, on_axis = [], []
+    for z0, z1 in itertools.pairwise(levels):
+        # thinner bands come from rounding (an offset curve meeting its floor): skip them
+        if z1 - z0 < 1e-9:
+            continue
+        sides = np.nonzero((z_min <= z0) & (z_max >= z1) & (z_max > z_min))[0]
+        if len(sides) != 2:
+            raise ValueError(f"profile slice at z = {z0:.6f} is not one interval")
+        t = (np.array([[z0], [z1]]) - a[sides, 1]) / (b[sides, 1] - a[sides, 1])
+        r = a[sides, 0] + t * (b[sides, 0] - a[sides, 0])  # (2 heights, 2 sides)
+        (lo0, hi0), (lo1, hi1) = r if r[:, 0].sum() < r[:, 1].sum() else r[:, ::-1]
+        bands.append([[lo0, z0], [hi0, z0], [hi1, z1], [lo1, z1]])
+        on_axis.append(max(lo0, lo1) <= 1e-12)
+    return np.array(bands), np.array(on_axis)
+
+
+def _wedge_count(radius: float, tolerance: float, sections: int) -> int:
+    """Angular wedges for a revolved piece reaching out to `radius`: a chord across 2 pi / n,
+    its ends pushed out by 2 / (1 + cos(pi / n)), strays r tan^2(pi / 2n) either side of the
+    circle. Past the mesh's own `sections` nothing is gained."""
+    if tolerance <= 0.0:
+        return sections
+    if radius <= tolerance:
+        return 3
+    n = int(np.ceil(np.pi / (2.0 * np.arctan(np.sqrt(tolerance / radius)))))
+    return int(np.clip(n, 3, sections))
+
+
+def _ring_points(profile: np.ndarray, theta: np.ndarray) -> np.ndarray:
+    """(r, z) points (k, 2) revolved to each angle of `theta` (m,): (k m, 3), axis points once."""
+    off = profile[profile[:, 0] > 0.0]
+    xyz = np.stack(
+        [
+            off[:, None, 0] * np.cos(theta)[None],
+            off[:, None, 0] * np.sin(theta)[None],
+            np.broadcast_to(off[:, None, 1], (len(off), len(theta))),
+        ],
+        axis=-1,
+    ).reshape(-1, 3)
+    axis = profile[profile[:, 0] <= 0.0]
+    return np.vstack([xyz, np.column_stack([np.zeros((len(axis), 2)), axis[:, 1]])])
+
+
+def _revolved_pieces(profile: np.ndarray, sections: int, tolerance: float) -> list[np.ndarray]:
+    """Convex pieces of `trimesh.creation.revolve(profile, sections=sections)`.
+
+    The enclosed region is cut into horizontal trapezoids, and consecutive ones are merged while
+    their hull strays under tolerance / 2 (a bottle's body and shoulder, a cup's straight wall
+    and rim). A run reaching the axis revolves into one convex solid (a floor, a bottle's neck),
+    exact on the mesh's own sections. Any other run (a wall) is cut into wedges, each the hull of
+    the run's outline at two angles; their number keeps the chords within tolerance / 2 at the
+    run's largest radius. At tolerance 0 the pieces are exact: the mesh's bands and sections.
+    """
+    from scipy.spatial import ConvexHull
+
+    bands, on_axis = _profile_bands(profile)
+    half = 0.5 * tolerance
+
+    def fits(i: int, j: int) -> bool:
+        return bool(on_axis[i] == on_axis[j - 1]) and _hull_depth(bands[i:j].reshape(-1, 2)) <= half
+
+    pieces = []
+    for i, j in _greedy_runs(len(bands), fits):
+        points = bands[i:j].reshape(-1, 2)
+        outline = points[ConvexHull(points).vertices]
+        if on_axis[i]:
+            pieces.append(_ring_points(outline, 2 * np.pi * np.arange(sections) / sections))
+            continue
+        n = _wedge_count(outline[:, 0].max(), half, sections)
+        pushed = outline * [1.0 if n == sections else 2.0 / (1.0 + np.cos(np.pi / n)), 1.0]
+        edges = 2 * np.pi * np.arange(n + 1) / n
+        pieces.extend(_ring_points(pushed, edges[k : k + 2]) for k in range(n))
+    return pieces
+
+
+def _tube_pieces(rings: np.ndarray, tolerance: float) -> list[np.ndarray]:
+    """Convex pieces of a tube through `rings` (n, sides, 3): runs of consecutive segments, each
+    the hull of its rings, grown while the hull strays under `tolerance` (bends and waists end a
+    run, straight stretches make one)."""
+
+    def fits(i: int, j: int) -> bool:
+        return _hull_depth(rings[i : j + 1].reshape(-1, 3)) <= tolerance
+
+    return [rings[i : j + 1].reshape(-1, 3) for i, j in _greedy_runs(len(rings) - 1, fits)]
+
+
+def _slab_pieces(top: np.ndarray, bottom: np.ndarray, tolerance: float) -> list[np.ndarray]:
+    """Convex pieces of a slab between grids `top` and `bottom` (k, m, 3), `bottom` straight
+    under `top`: blocks of grid cells, first bands of rows, then runs of columns in each band.
+
+    A block's hull strays from the slab in plan, where it bridges a curved edge of the block,
+    or up and down, where it bridges a sagging top or bottom. The slab is thin, so depth inside
+    the 3D hull would miss both (the points stay on its top and bottom faces): each is measured
+    on its own, and a block is kept while both stay within `tolerance`.
+    """
+    from scipy.spatial import ConvexHull
+
+    def block(i0: int, i1: int, j0: int, j1: int) -> np.ndarray:
+        rows, cols = slice(i0, i1 + 1), slice(j0, j1 + 1)
+        return np.vstack([top[rows, cols].reshape(-1, 3), bottom[rows, cols].reshape(-1, 3)])
+
+    def fits(i0: int, i1: int, j0: int, j1: int) -> bool:
+        points = block(i0, i1, j0, j1)
+        upper, lower = np.split(points, 2)
+        equations = ConvexHull(points).equations
+        normal, offset = equations[:, :3], equations[:, 3]
+        # height of each face's plane over each grid point; the hull's top is the lowest of the
+        # upward faces', its bottom the highest of the downward faces'
+        with np.errstate(divide="ignore", invalid="ignore"):
+            height = -(upper[:, :2] @ normal[:, :2].T + offset) / normal[:, 2]
+        ceiling = height[:, normal[:, 2] > 1e-9].min(axis=1)
+        floor = height[:, normal[:, 2] < -1e-9].max(axis=1)
+        vertical = max(np.max(ceiling - upper[:, 2]), np.max(lower[:, 2] - floor))
+        plan = upper[:, :2].reshape(i1 - i0 + 1, j1 - j0 + 1, 2)
+        outline = np.ones(plan.shape[:2], dtype=bool)
+        outline[1:-1, 1:-1] = False
+        return vertical <= tolerance and _hull_depth(upper[:, :2], plan[outline]) <= tolerance
+
+    k, m = top.shape[:2]
+    pieces = []
+    for i0, i1 in _greedy_runs(k - 1, lambda i, j: all(fits(i, j, c, c + 1) for c in range(m - 1))):
+        for j0, j1 in _greedy_runs(m - 1, lambda a, b, i0=i0, i1=i1: fits(i0, i1, a, b)):
+            pieces.append(block(i0, i1, j0, j1))
+    return pieces
 
 
 # ---------------------------------------------------------------------------------------------
 # Category generators: each takes its own RNG and returns the parts of one object.
 
 
-def _book(rng: np.random.Generator) -> list[trimesh.Trimesh]:
+def _book(rng: np.random.Generator) -> list[_Part]:
     length = rng.uniform(0.15, 0.30)
     width = length * rng.uniform(0.62, 0.80)
     thick = rng.uniform(0.015, 0.05)
@@ -310,7 +541,7 @@ def _book(rng: np.random.Generator) -> list[trimesh.Trimesh]:
     return parts
 
 
-def _cellphone(rng: np.random.Generator) -> list[trimesh.Trimesh]:
+def _cellphone(rng: np.random.Generator) -> list[_Part]:
     width = rng.uniform(0.06, 0.078)
     length = width * rng.uniform(1.9, 2.2)
     thick = rng.uniform(0.007, 0.011)
@@ -330,7 +561,7 @@ def _cellphone(rng: np.random.Generator) -> list[trimesh.Trimesh]:
     return parts
 
 
-def _bottle(rng: np.random.Generator) -> list[trimesh.Trimesh]:
+def _bottle(rng: np.random.Generator) -> list[_Part]:
     height = rng.uniform(0.18, 0.33)
     r_body = rng.uniform(0.055, 0.09) / 2
     r_neck = rng.uniform(0.022, 0.032) / 2
@@ -399,7 +630,7 @@ def _cup_outer(
     return np.vstack([[[0.0, 0.0]], arc, wall])
 
 
-def _cup(rng: np.random.Generator) -> list[trimesh.Trimesh]:
+def _cup(rng: np.random.Generator) -> list[_Part]:
     d_top = rng.uniform(0.06, 0.095)
     height = rng.uniform(0.06, 0.13)
     if rng.random() < 0.4:  # paper cup: thin wall, strong taper, rolled lip
@@ -417,12 +648,12 @@ def _cup(rng: np.random.Generator) -> list[trimesh.Trimesh]:
     outer = _cup_outer(r_top * taper, r_top, z_wall, rng.uniform(1.5, 3.0) * wall)
     parts = [_revolve(_shell_profile(outer, wall, bottom))]
     if lip:
-        torus = trimesh.creation.torus(r_top - wall / 2, lip, _SECTIONS, 12)
+        torus = _torus(r_top - wall / 2, lip, _SECTIONS, 12)
         parts.append(_translated(torus, (0, 0, height - lip)))
     return parts
 
 
-def _bowl(rng: np.random.Generator) -> list[trimesh.Trimesh]:
+def _bowl(rng: np.random.Generator) -> list[_Part]:
     radius = rng.uniform(0.11, 0.22) / 2
     height = float(np.clip(2 * radius * rng.uniform(0.3, 0.5), 0.04, 0.10))
     wall = rng.uniform(0.003, 0.006)
@@ -443,7 +674,7 @@ def _bowl(rng: np.random.Generator) -> list[trimesh.Trimesh]:
     return parts
 
 
-def _mug(rng: np.random.Generator) -> list[trimesh.Trimesh]:
+def _mug(rng: np.random.Generator) -> list[_Part]:
     radius = rng.uniform(0.07, 0.095) / 2
     height = rng.uniform(0.08, 0.115)
     wall = rng.uniform(0.003, 0.006)
@@ -485,7 +716,7 @@ def _interp_keys(s: np.ndarray, keys: np.ndarray) -> np.ndarray:
     return np.stack([np.interp(s, keys[:, 0], keys[:, c]) for c in range(1, keys.shape[1])], axis=1)
 
 
-def _hammer(rng: np.random.Generator) -> list[trimesh.Trimesh]:
+def _hammer(rng: np.random.Generator) -> list[_Part]:
     total = rng.uniform(0.25, 0.36)
     head_len = rng.uniform(0.095, 0.135)
     ay = rng.uniform(0.011, 0.016)
@@ -543,7 +774,7 @@ def _hammer(rng: np.random.Generator) -> list[trimesh.Trimesh]:
                 [[0.0, -h], [r_m - c, -h], [r_m, -h + c], [r_m, h - c], [r_m - c, h], [0.0, h]]
             )
         head = _rotated(_revolve(profile), -np.pi / 2, ex)
-    handle_len = total + head.bounds[0, 0]  # the head reaches back to x = bounds[0, 0] < 0
+    handle_len = total + head.mesh.bounds[0, 0]  # the head reaches back to x = bounds[0, 0] < 0
     r_end = 1.2 * az
     # dense rings over the rounded butt end
     end = np.sin(np.linspace(0.0, np.pi / 2, 8))
@@ -566,7 +797,7 @@ def _scissor_piece(
     blade_t: float,
     shank: float,
     handle_t: float,
-) -> list[trimesh.Trimesh]:
+) -> list[_Part]:
     """One rigid half in the z >= 0 layer: blade along +x, finger ring behind the pivot at -y,
     far enough off the axis that the other half's ring (mirrored to +y) does not touch it."""
     x = np.linspace(0.0, blade_len, 16)
@@ -579,14 +810,12 @@ def _scissor_piece(
             np.column_stack([outline, np.full(len(outline), blade_t)]),
         ]
     )
-    blade = trimesh.convex.convex_hull(pts)
+    blade = _convex(trimesh.convex.convex_hull(pts))
     hole = rng.uniform(0.009, 0.014)
     band = rng.uniform(0.0025, 0.004)
     stretch = rng.uniform(1.0, 1.4)
     centre = np.array([-shank, -(hole + 2 * band + rng.uniform(0.001, 0.005))])
-    ring = _scaled(
-        trimesh.creation.torus(hole + band, band, 48, 12), stretch, 1.0, handle_t / (2 * band)
-    )
+    ring = _scaled(_torus(hole + band, band, 48, 12), stretch, 1.0, handle_t / (2 * band))
     ring = _translated(ring, (centre[0], centre[1], blade_t / 2))
     toward = -centre / np.linalg.norm(centre)
     near = centre + toward * np.array([stretch, 1.0]) * (hole + band)
@@ -594,11 +823,11 @@ def _scissor_piece(
     for c, r in ((np.zeros(2), 0.85 * blade_w), (near, 1.3 * band)):
         disc = trimesh.creation.cylinder(r, handle_t, sections=24)
         discs.append(disc.vertices + np.array([c[0], c[1], blade_t / 2]))
-    bar = trimesh.convex.convex_hull(np.vstack(discs))
+    bar = _convex(trimesh.convex.convex_hull(np.vstack(discs)))
     return [blade, bar, ring]
 
 
-def _scissors(rng: np.random.Generator) -> list[trimesh.Trimesh]:
+def _scissors(rng: np.random.Generator) -> list[_Part]:
     length = rng.uniform(0.13, 0.25)
     blade_len = length * rng.uniform(0.5, 0.6)
     blade_w = rng.uniform(0.006, 0.011)
@@ -615,10 +844,10 @@ def _scissors(rng: np.random.Generator) -> list[trimesh.Trimesh]:
             _rotated(p, sign * opening / 2, (0, 0, 1))
         parts += piece
     screw = trimesh.creation.cylinder(rng.uniform(0.0025, 0.004), 2 * blade_t + 0.001, sections=24)
-    return [*parts, screw]
+    return [*parts, _convex(screw)]
 
 
-def _cap(rng: np.random.Generator) -> list[trimesh.Trimesh]:
+def _cap(rng: np.random.Generator) -> list[_Part]:
     half_len = rng.uniform(0.09, 0.105)
     half_wid = half_len * rng.uniform(0.82, 0.92)
     crown_h = rng.uniform(0.085, 0.115)
@@ -627,11 +856,10 @@ def _cap(rng: np.random.Generator) -> list[trimesh.Trimesh]:
     curve = _superellipse_quarter(
         (0.0, 0.0), (half_len, crown_h - wall / 2), rng.uniform(2.0, 2.6), 40, horizontal_first=True
     )
-    crown = _revolve(_shell_profile(curve, wall, wall))
-    crown.apply_transform(np.diag([1.0, half_wid / half_len, -1.0, 1.0]))
-    crown = _translated(_outward(crown), (0, 0, crown_h))
+    crown = _scaled(_revolve(_shell_profile(curve, wall, wall)), 1.0, half_wid / half_len, -1.0)
+    crown = _translated(crown, (0, 0, crown_h))
     button_r = rng.uniform(0.005, 0.007)
-    button = _scaled(trimesh.creation.icosphere(2, button_r), 1.0, 1.0, 0.5)
+    button = _scaled(_convex(trimesh.creation.icosphere(2, button_r)), 1.0, 1.0, 0.5)
     button = _translated(button, (0, 0, crown_h - 0.001))
     brim_len = rng.uniform(0.06, 0.085)
     brim_wid = half_wid + rng.uniform(0.003, 0.008)
@@ -653,7 +881,7 @@ def _cap(rng: np.random.Generator) -> list[trimesh.Trimesh]:
     return [crown, button, brim]
 
 
-def _slab(top: np.ndarray, thickness: float) -> trimesh.Trimesh:
+def _slab(top: np.ndarray, thickness: float) -> _Part:
     """Closed slab under a top surface grid (k, m, 3), `thickness` deep along -z."""
     k, m, _ = top.shape
     bottom = top - [0.0, 0.0, thickness]
@@ -674,10 +902,11 @@ def _slab(top: np.ndarray, thickness: float) -> trimesh.Trimesh:
     quads(idx[-1], idx[-1] + off)
     quads(idx[:, 0], idx[:, 0] + off)
     quads(idx[:, -1] + off, idx[:, -1])
-    return _outward(trimesh.Trimesh(vertices, np.vstack(faces), process=True))
+    mesh = _outward(trimesh.Trimesh(vertices, np.vstack(faces), process=True))
+    return _Part(mesh, lambda tolerance: _slab_pieces(top, bottom, tolerance))
 
 
-def _shampoo(rng: np.random.Generator) -> list[trimesh.Trimesh]:
+def _shampoo(rng: np.random.Generator) -> list[_Part]:
     height = rng.uniform(0.14, 0.25)
     width = rng.uniform(0.055, 0.09)
     depth = float(np.clip(width * rng.uniform(0.4, 0.65), 0.03, 0.055))
@@ -753,7 +982,7 @@ def _shampoo(rng: np.random.Generator) -> list[trimesh.Trimesh]:
     return [body, cap]
 
 
-_GENERATORS: dict[str, Callable[[np.random.Generator], list[trimesh.Trimesh]]] = {
+_GENERATORS: dict[str, Callable[[np.random.Generator], list[_Part]]] = {
     "book": _book,
     "bottle": _bottle,
     "bowl": _bowl,
@@ -767,12 +996,7 @@ _GENERATORS: dict[str, Callable[[np.random.Generator], list[trimesh.Trimesh]]] =
 }
 
 
-def generate_object(category: str, seed: int) -> trimesh.Trimesh:
-    """A watertight mesh of one object of `category`, in metres, identical for the same seed.
-
-    Object frame: origin at the bounding-box centre, +z up in the natural resting pose (see the
-    module docstring for the per-category layout and dimension ranges).
-    """
+def _generate(category: str, seed: int) -> tuple[trimesh.Trimesh, list[_Part]]:
     if category not in _GENERATORS:
         raise ValueError(f"unknown category {category!r}; expected one of {CATEGORIES}")
     if seed < 0:
@@ -780,6 +1004,38 @@ def generate_object(category: str, seed: int) -> trimesh.Trimesh:
     # The category name enters the seed so that e.g. cup 3 and bowl 3 draw unrelated numbers.
     rng = np.random.default_rng([zlib.crc32(category.encode()), int(seed)])
     return _assemble(_GENERATORS[category](rng))
+
+
+def generate_object(category: str, seed: int) -> trimesh.Trimesh:
+    """A watertight mesh of one object of `category`, in metres, identical for the same seed.
+
+    Object frame: origin at the bounding-box centre, +z up in the natural resting pose (see the
+    module docstring for the per-category layout and dimension ranges).
+    """
+    return _generate(category, seed)[0]
+
+
+def generate_object_parts(
+    category: str, seed: int, tolerance: float = PIECE_TOLERANCE
+) -> tuple[trimesh.Trimesh, list[trimesh.Trimesh]]:
+    """`generate_object`'s mesh and convex pieces whose union is the same solid.
+
+    Each part is split along its construction: a revolved profile into horizontal bands (whole
+    solids of revolution where they reach the axis, angular wedges of a wall elsewhere), a swept
+    tube into runs of segments, a slab into blocks of cells; a convex part is its own piece.
+    The union strays from the solid by at most about `tolerance` (m) where a piece bridges a
+    concavity or a wedge's flat face spans a curve. Pieces of one part tile it without overlap;
+    pieces of different parts overlap where the parts do.
+    """
+    mesh, parts = _generate(category, seed)
+    # On a 0.1 um grid no two points are within trimesh's merge distance (10 nm), which would
+    # fuse near-coincident ones (rings a rounding apart) and leave holes in the hull.
+    pieces = [
+        trimesh.convex.convex_hull(np.round(points, 7))
+        for part in parts
+        for points in part.convex_points(tolerance)
+    ]
+    return mesh, pieces
 
 
 # ---------------------------------------------------------------------------------------------
@@ -1080,3 +1336,24 @@ def load_mesh(spec: ObjectSpec) -> trimesh.Trimesh:
     if spec.scale != 1.0:
         mesh.apply_scale(spec.scale)
     return mesh
+
+
+def load_convex_parts(
+    spec: ObjectSpec, tolerance: float = PIECE_TOLERANCE
+) -> list[trimesh.Trimesh]:
+    """Convex pieces whose union is the solid of `load_mesh(spec)`, in the same frame: the
+    collision shape for `GraspPhysics.load_object(mesh, parts=...)`.
+
+    Procedural objects: `generate_object_parts`, within `tolerance` (m). random_urdfs objects:
+    the mesh's connected parts, the convex blocks of the source .obj (all convex in the
+    250-object subset), so exact.
+    """
+    if spec.category == RANDOM_CATEGORY:
+        return list(load_mesh(spec).split(only_watertight=False))
+    if spec.seed is None:
+        raise ValueError(f"{spec.object_id}: procedural objects need a seed")
+    _, pieces = generate_object_parts(spec.category, spec.seed, tolerance / spec.scale)
+    if spec.scale != 1.0:
+        for piece in pieces:
+            piece.apply_scale(spec.scale)
+    return pieces

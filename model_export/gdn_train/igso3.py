@@ -12,9 +12,9 @@ import functools
 
 import numpy as np
 import torch
-from gdn_core.igso3 import igso3_inverse_cdf_table
 from torch import Tensor
 
+from gdn_core.igso3 import igso3_inverse_cdf_table
 from gdn_train.so3 import _eager, rotvec_to_rotmat
 
 

@@ -1,6 +1,9 @@
-"""Procedural objects, random_urdfs subset, catalogue and split."""
+"""Procedural objects, their convex pieces, random_urdfs subset, catalogue and split."""
 
 import collections
+import dataclasses
+import functools
+import itertools
 import json
 import os
 
@@ -12,12 +15,15 @@ from gdn_data import objects
 from gdn_data.objects import (
     CATEGORIES,
     EXTENT_RANGES,
+    PIECE_TOLERANCE,
     RANDOM_CATEGORY,
     ObjectSpec,
     antipodal_widths,
     build_object_catalogue,
     generate_object,
+    generate_object_parts,
     graspable_width_ok,
+    load_convex_parts,
     load_mesh,
     load_random_urdf_mesh,
     random_urdf_objects,
@@ -25,6 +31,7 @@ from gdn_data.objects import (
     random_urdf_scale,
     split_train_test,
 )
+from gdn_data.physics import GRASP_CENTRE_Z, GraspPhysics, Outcome
 from gdn_data.plots import plot_meshes_grid
 
 SEEDS = (0, 1, 2)
@@ -285,3 +292,187 @@ def test_module_constants() -> None:
     )
     assert set(EXTENT_RANGES) == set(CATEGORIES)
     assert objects.GRASP_WIDTH_LIMIT < objects.PANDA_MAX_WIDTH == 0.08
+
+
+# ---------------------------------------------------------------------------------------------
+# Convex pieces
+
+
+@functools.cache
+def _object_and_pieces(category: str, seed: int):
+    return generate_object_parts(category, seed)
+
+
+def _inside_any(pieces: list[trimesh.Trimesh], points: np.ndarray, eps: float = 1e-7):
+    """(n,) bool: inside (or within eps of) at least one convex piece, by its face planes."""
+    inside = np.zeros(len(points), dtype=bool)
+    for piece in pieces:
+        normals, origins = piece.face_normals, piece.triangles[:, 0]
+        offsets = np.einsum("ij,ij->i", normals, origins)
+        inside |= np.all(points @ normals.T - offsets <= eps, axis=1)
+    return inside
+
+
+def _stray(mesh: trimesh.Trimesh, pieces: list[trimesh.Trimesh], n: int = 1000):
+    """(how far the solid's surface sticks out of the pieces' union, how far the union sticks
+    out of the solid), in metres, from n surface samples of each."""
+    on_mesh = trimesh.sample.sample_surface(mesh, n, seed=1)[0]
+    out = ~_inside_any(pieces, on_mesh)
+    union = trimesh.util.concatenate(pieces)
+    missed = trimesh.proximity.closest_point(union, on_mesh[out])[1] if out.any() else [0.0]
+    on_pieces = trimesh.sample.sample_surface(union, n, seed=2)[0]
+    excess = trimesh.proximity.closest_point(mesh, on_pieces)[1]
+    # Cut faces between pieces lie inside the solid; the mesh's parts are closed, so a point
+    # is inside the solid when one of them contains it.
+    far = np.nonzero(excess > 1e-5)[0]
+    components = mesh.split(only_watertight=False)
+    inside = np.any([c.contains(on_pieces[far]) for c in components], axis=0)
+    excess[far[inside]] = 0.0
+    return float(np.max(missed)), float(np.max(excess))
+
+
+# seed 1 too where the pieces are not the parts themselves (bowls and caps are slow to check)
+PIECE_CASES = [(c, 0) for c in CATEGORIES] + [
+    (c, 1) for c in ("bottle", "cup", "hammer", "mug", "scissors")
+]
+
+
+@pytest.mark.parametrize(("category", "seed"), PIECE_CASES)
+def test_convex_pieces_make_up_the_solid(category: str, seed: int) -> None:
+    mesh, pieces = _object_and_pieces(category, seed)
+    alone = generate_object(category, seed)
+    assert np.array_equal(mesh.vertices, alone.vertices) and np.array_equal(mesh.faces, alone.faces)
+    assert 1 <= len(pieces) <= 500
+    for piece in pieces:
+        assert piece.is_watertight and piece.is_convex
+        assert piece.volume == pytest.approx(piece.convex_hull.volume, rel=1e-6)
+    missed, excess = _stray(mesh, pieces)
+    # "about the tolerance": a bridged concavity is measured at the surface's own vertices
+    assert missed <= PIECE_TOLERANCE + 1e-4 and excess <= PIECE_TOLERANCE + 1e-4, (missed, excess)
+    # Pieces of one part do not overlap and stray by at most the tolerance, so the volumes
+    # differ by less than the tolerance times the surface area (in practice by a fraction).
+    volume = sum(p.volume for p in pieces)
+    assert abs(volume - mesh.volume) < 0.3 * PIECE_TOLERANCE * mesh.area
+
+
+@pytest.mark.parametrize("category", ["bowl", "cap"])
+def test_a_coarser_tolerance_gives_fewer_pieces_that_stray_further(category: str) -> None:
+    mesh, fine = _object_and_pieces(category, 0)
+    _, coarse = generate_object_parts(category, 0, tolerance=2e-3)
+    assert len(coarse) < 0.5 * len(fine)
+    fine_stray, coarse_stray = max(_stray(mesh, fine, 800)), max(_stray(mesh, coarse, 800))
+    assert fine_stray < coarse_stray <= 2e-3 + 2e-4
+
+
+def _circle_stray(radius: float, n: int) -> float:
+    """Brute force: largest radial gap between a circle and the chords of n wedges whose ends
+    sit at radius 2 r / (1 + cos(pi / n)), over 20001 angles across one wedge."""
+    push = 2.0 / (1.0 + np.cos(np.pi / n))
+    phi = np.linspace(-np.pi / n, np.pi / n, 20001)
+    chord = push * radius * np.cos(np.pi / n) / np.cos(phi)
+    return float(np.max(np.abs(chord - radius)))
+
+
+@pytest.mark.parametrize("radius", [0.01, 0.035, 0.05, 0.11])
+@pytest.mark.parametrize("tolerance", [2e-4, 5e-4, 1e-3])
+def test_wedge_count_is_the_fewest_whose_chords_stay_within_tolerance(radius, tolerance):
+    n = objects._wedge_count(radius, tolerance, sections=1000)
+    assert _circle_stray(radius, n) <= tolerance
+    assert _circle_stray(radius, n - 1) > tolerance
+    assert objects._wedge_count(radius, tolerance, sections=12) == min(n, 12)
+    assert objects._wedge_count(radius, 0.0, sections=64) == 64
+
+
+def test_profile_bands_match_slices_cut_by_brute_force() -> None:
+    rng = np.random.default_rng(0)
+    outer = np.array([[0.0, 0.0], [0.05, 0.0], [0.06, 0.03], [0.065, 0.06]])
+    profile = objects._shell_profile(outer, 0.004, 0.006)
+    bands, on_axis = objects._profile_bands(profile)
+    loop = np.vstack([profile, profile[:1]])
+    for (lo0, z0), (hi0, _), (hi1, z1), (lo1, _) in bands:
+        for u in rng.uniform(0.0, 1.0, 3):
+            z = z0 + u * (z1 - z0)
+            # every edge the height crosses, the axis edge included
+            crossings = [
+                a[0] + (b[0] - a[0]) * (z - a[1]) / (b[1] - a[1])
+                for a, b in itertools.pairwise(loop)
+                if min(a[1], b[1]) < z < max(a[1], b[1])
+            ]
+            assert np.allclose(sorted(crossings), [lo0 + u * (lo1 - lo0), hi0 + u * (hi1 - hi0)])
+    # the floor reaches the axis, the wall above it does not
+    floor = profile[-1, 1]
+    assert np.array_equal(on_axis, bands[:, 0, 1] < floor - 1e-12)
+
+
+def test_revolved_pieces_at_zero_tolerance_are_the_mesh_cells() -> None:
+    outer = np.array([[0.0, 0.0], [0.05, 0.0], [0.06, 0.03], [0.065, 0.06]])
+    profile = objects._shell_profile(outer, 0.004, 0.006)
+    part = objects._revolve(profile, sections=24)
+    _, on_axis = objects._profile_bands(profile)
+    exact = part.pieces(0.0)
+    # the floor's one solid of revolution, and 24 wedges per run of the wall: only bands between
+    # straight stretches of both sides merge, so several runs remain
+    assert on_axis.sum() == 1 and (len(exact) - 1) % 24 == 0 and len(exact) > 1 + 3 * 24
+    volumes = [trimesh.convex.convex_hull(p).volume for p in exact]
+    assert sum(volumes) == pytest.approx(part.mesh.volume, rel=1e-9)
+    # a straight-walled cup: its floor, and its wall as one run in the fewest wedges for 4 cm
+    cup = np.array([[0, 0], [0.04, 0], [0.04, 0.1], [0.037, 0.1], [0.037, 0.005], [0, 0.005]])
+    merged = objects._revolved_pieces(cup.astype(float), 64, 1e-3)
+    assert len(merged) == 1 + objects._wedge_count(0.04, 5e-4, 64)
+    assert len(objects._revolved_pieces(cup.astype(float), 64, 0.0)) == 1 + 64
+
+
+def grasp(centre, approach, finger_axis) -> np.ndarray:
+    """T_obj_hand (4, 4): grasp centre at `centre`, hand +z along `approach`, fingers along
+    +-`finger_axis`."""
+    z = np.asarray(approach, dtype=float) / np.linalg.norm(approach)
+    y = np.asarray(finger_axis, dtype=float)
+    y = (y - y.dot(z) * z) / np.linalg.norm(y - y.dot(z) * z)
+    T = np.eye(4)
+    T[:3, :3] = np.stack([np.cross(y, z), y, z], axis=1)
+    T[:3, 3] = np.asarray(centre, dtype=float) - GRASP_CENTRE_Z * z
+    return T
+
+
+def test_cup_rim_grasp_succeeds_on_the_convex_pieces() -> None:
+    spec = ObjectSpec("cup_000", "cup", seed=0)
+    mesh, pieces = load_mesh(spec), load_convex_parts(spec)
+    # where the wall is 1 cm below the rim: the first two crossings of a ray out of the axis
+    z = mesh.bounds[1, 2] - 0.01
+    hits = mesh.ray.intersects_location([(0.0, 1e-4, z)], [(1.0, 0.0, 0.0)])[0]
+    r_in, r_out = np.sort(hits[:, 0])[:2]
+    assert 0.0015 < r_out - r_in < 0.006
+    # top down, one finger inside the cup and one outside, closing across the wall
+    rim = grasp([(r_in + r_out) / 2, 0.0, z], [0, 0, -1], [1, 0, 0])
+    with GraspPhysics() as sim:
+        sim.load_object(mesh, parts=pieces)
+        assert sim.evaluate_one(rim, seed=0) == Outcome.SUCCESS
+        sim.load_object(mesh, parts=[mesh.convex_hull])  # the cavity filled in
+        assert sim.evaluate_one(rim, seed=0) == Outcome.COLLISION
+
+
+def test_load_convex_parts_follows_the_spec(random_subset: list[str]) -> None:
+    spec = ObjectSpec("mug_004", "mug", seed=4)
+    big = load_convex_parts(dataclasses.replace(spec, scale=2.0))
+    # the same tolerance on the object twice as large: half of it before scaling
+    _, small = generate_object_parts("mug", 4, PIECE_TOLERANCE / 2)
+    assert len(big) == len(small) > len(load_convex_parts(spec))
+    for b, s in zip(big, small, strict=True):
+        np.testing.assert_allclose(b.vertices, 2.0 * s.vertices, rtol=0, atol=1e-12)
+    bounds = np.array([p.bounds for p in big])
+    big_mesh = load_mesh(dataclasses.replace(spec, scale=2.0))
+    np.testing.assert_allclose(
+        bounds[:, 0].min(axis=0), big_mesh.bounds[0], atol=2 * PIECE_TOLERANCE
+    )
+    np.testing.assert_allclose(
+        bounds[:, 1].max(axis=0), big_mesh.bounds[1], atol=2 * PIECE_TOLERANCE
+    )
+    with pytest.raises(ValueError, match="seed"):
+        load_convex_parts(ObjectSpec("mug_x", "mug"))
+    # random_urdfs objects: their convex blocks, exactly the mesh
+    for path in random_subset[:3]:
+        spec = ObjectSpec("random_x", RANDOM_CATEGORY, source=path, scale=random_urdf_scale(path))
+        mesh, blocks = load_mesh(spec), load_convex_parts(spec)
+        assert all(b.is_convex for b in blocks)
+        assert sum(b.volume for b in blocks) == pytest.approx(mesh.volume, rel=1e-9)
+        assert sum(len(b.faces) for b in blocks) == len(mesh.faces)

@@ -1,0 +1,65 @@
+"""`gdn data …`: generate, summarise and look at the grasp dataset."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import typer
+
+app = typer.Typer(help="The grasp dataset: generate, stats, show.", no_args_is_help=True)
+
+
+def _root(out: Path | None, preset: str) -> Path:
+    from gdn_data.generate import DEFAULT_ROOT
+
+    return out if out is not None else DEFAULT_ROOT / preset
+
+
+@app.command()
+def generate(
+    small: bool = typer.Option(
+        False, "--small", help="CI preset: 22 objects, 80 candidates each, ~2 min on 2 cores."
+    ),
+    out: Path | None = typer.Option(None, help="Dataset folder (default artifacts/data/<preset>)."),
+    workers: int = typer.Option(0, help="Worker processes (0: one per core)."),
+) -> None:
+    """Generate the dataset, or resume an interrupted run (finished objects are skipped)."""
+    import time
+
+    from gdn_data.generate import PRESETS, generate_dataset
+    from gdn_data.stats import dataset_stats, format_stats
+
+    preset = "small" if small else "default"
+    root = _root(out, preset)
+    t0 = time.perf_counter()
+    generate_dataset(PRESETS[preset], root, workers or None)
+    typer.echo(f"dataset in {root} ({time.perf_counter() - t0:.0f} s this run)")
+    typer.echo(format_stats(dataset_stats(root)))
+
+
+@app.command()
+def stats(
+    out: Path | None = typer.Option(None, help="Dataset folder."),
+    small: bool = typer.Option(False, "--small", help="The --small preset's folder."),
+) -> None:
+    """Objects per category, candidates, success rates, timings."""
+    from gdn_data.stats import dataset_stats, format_stats
+
+    typer.echo(format_stats(dataset_stats(_root(out, "small" if small else "default"))))
+
+
+@app.command()
+def show(
+    object_id: str = typer.Argument(..., help="e.g. mug_003 or random_042"),
+    out: Path | None = typer.Option(None, help="Dataset folder."),
+    small: bool = typer.Option(False, "--small", help="The --small preset's folder."),
+    png: Path | None = typer.Option(None, help="Output PNG (default <dataset>/show/<id>.png)."),
+    num_grasps: int = typer.Option(20, help="Grasps of each outcome drawn."),
+) -> None:
+    """PNG of the mesh with successful (green) and failed (red) grasps, beside one partial view."""
+    from gdn_data.plots import plot_object_grasps
+
+    root = _root(out, "small" if small else "default")
+    png = png or root / "show" / f"{object_id}.png"
+    plot_object_grasps(root, object_id, png, num_grasps=num_grasps)
+    typer.echo(f"wrote {png}")

@@ -1,0 +1,179 @@
+"""`gdn data generate`: objects → antipodal candidates → physics labels → partial views → shards.
+
+Layout of a dataset folder (default `artifacts/data/<preset>/`):
+- `manifest.json`  the configuration, the object catalogue with its train/test split; written first;
+- `objects/<object_id>.npz`  one shard per finished object, written atomically (tmp + rename).
+
+Resumable by construction: an object is done when its shard exists, so a rerun skips it. Every
+random choice of an object is seeded from (config seed, object id), so the result does not depend
+on the order or the number of workers.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import multiprocessing as mp
+import os
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+from tqdm import tqdm
+
+from gdn_core import gripper
+from gdn_core.pointcloud import preprocess_points
+from gdn_data import objects, physics, views
+from gdn_data.candidates import CandidateParams, sample_antipodal_candidates
+
+DEFAULT_ROOT = Path("artifacts/data")
+
+
+@dataclass(frozen=True)
+class DatasetConfig:
+    """Everything that determines a dataset; stored in its manifest and hashed."""
+
+    name: str = "default"
+    seed: int = 0
+    per_category: int = 40
+    n_random: int = 250
+    test_fraction: float = 0.15
+    views_per_object: int = 8
+    image_size: int = 400
+    num_points: int = 1024  # preprocessed points stored per view (the model's input size)
+    candidates: CandidateParams = field(default_factory=CandidateParams)
+    protocol: physics.ProtocolParams = field(default_factory=physics.ProtocolParams)
+
+    def to_dict(self) -> dict:
+        d = asdict(self)
+        d["gripper_version"] = gripper.GRIPPER_VERSION
+        return d
+
+
+PRESETS: dict[str, DatasetConfig] = {
+    "default": DatasetConfig(),
+    # CI's dataset: two objects per category (one train, one test), few candidates and views.
+    "small": DatasetConfig(
+        name="small",
+        per_category=2,
+        n_random=2,
+        test_fraction=0.5,
+        views_per_object=2,
+        image_size=200,
+        candidates=CandidateParams(num_candidates=80),
+    ),
+}
+
+
+def object_seed(config_seed: int, object_id: str) -> int:
+    """A per-object seed independent of processing order."""
+    digest = hashlib.sha256(f"{config_seed}:{object_id}".encode()).digest()
+    return int.from_bytes(digest[:8], "little")
+
+
+def process_object(spec: objects.ObjectSpec, config: DatasetConfig, out_dir: Path) -> dict:
+    """Build one object's shard; returns its summary row."""
+    rng = np.random.default_rng(object_seed(config.seed, spec.object_id))
+    mesh = objects.load_mesh(spec)
+    t0 = time.perf_counter()
+    grasps = sample_antipodal_candidates(mesh, rng, config.candidates)
+    t1 = time.perf_counter()
+    with physics.GraspPhysics(config.protocol) as sim:
+        # exact convex pieces of the generated solid (no V-HACD: it thickens thin walls)
+        sim.load_object(mesh, parts=objects.load_convex_parts(spec))
+        labels = sim.evaluate(grasps, seed=int(rng.integers(2**31)))
+    t2 = time.perf_counter()
+    poses = views.sample_camera_poses(
+        config.views_per_object, rng, width=config.image_size, height=config.image_size
+    )
+    points, T_world_camera, intrinsics, raw_counts, visible = [], [], [], [], []
+    for T, K in poses:
+        view = views.render_view(mesh, T, K)
+        points.append(preprocess_points(view.points_camera, config.num_points))
+        T_world_camera.append(T)
+        intrinsics.append(K.as_array())
+        raw_counts.append(len(view.points_camera))
+        visible.append(views.visible_surface_fraction(mesh, view))
+    t3 = time.perf_counter()
+    row = {
+        "object_id": spec.object_id,
+        "category": spec.category,
+        "num_candidates": len(grasps),
+        "num_success": int(labels.sum()),
+        "candidates_s": t1 - t0,
+        "physics_s": t2 - t1,
+        "views_s": t3 - t2,
+    }
+    tmp = out_dir / f".{spec.object_id}.tmp.npz"
+    np.savez_compressed(
+        tmp,
+        spec=json.dumps(spec.to_dict()),
+        grasps=grasps.astype(np.float32),
+        labels=labels.astype(bool),
+        view_points=np.stack(points).astype(np.float32),
+        view_T_world_camera=np.stack(T_world_camera),
+        view_intrinsics=np.stack(intrinsics),
+        view_raw_counts=np.asarray(raw_counts),
+        view_visible_fraction=np.asarray(visible),
+        summary=json.dumps(row),
+    )
+    os.replace(tmp, out_dir / f"{spec.object_id}.npz")
+    return row
+
+
+def _worker(args: tuple) -> dict:
+    spec, config, out_dir = args
+    return process_object(spec, config, out_dir)
+
+
+def write_manifest(config: DatasetConfig, root: Path) -> dict:
+    """Write (or check) the manifest: the catalogue and split of this configuration."""
+    specs = objects.build_object_catalogue(config.per_category, config.n_random, config.seed)
+    split = objects.split_train_test(specs, config.test_fraction, config.seed)
+    manifest = {
+        "config": config.to_dict(),
+        "objects": [dict(s.to_dict(), split=split[s.object_id]) for s in specs],
+    }
+    path = root / "manifest.json"
+    if path.exists():
+        old = json.loads(path.read_text())
+        if old["config"] != json.loads(json.dumps(manifest["config"])):
+            raise ValueError(
+                f"{path} was written by another configuration; use another --out or delete it"
+            )
+    else:
+        root.mkdir(parents=True, exist_ok=True)
+        path.write_text(json.dumps(manifest, indent=1))
+    return manifest
+
+
+def generate_dataset(config: DatasetConfig, root: Path, workers: int | None = None) -> Path:
+    """Generate (or resume) a dataset under root; returns root."""
+    manifest = write_manifest(config, root)
+    out_dir = root / "objects"
+    out_dir.mkdir(exist_ok=True)
+    specs = objects.build_object_catalogue(config.per_category, config.n_random, config.seed)
+    todo = [s for s in specs if not (out_dir / f"{s.object_id}.npz").exists()]
+    workers = workers or os.cpu_count() or 1
+    desc = f"objects ({len(manifest['objects']) - len(todo)} done before)"
+    jobs = [(s, config, out_dir) for s in todo]
+    if workers == 1:
+        for job in tqdm(jobs, desc=desc, unit="obj"):
+            _worker(job)
+    else:
+        with mp.get_context("spawn").Pool(workers) as pool:
+            for _ in tqdm(
+                pool.imap_unordered(_worker, jobs), total=len(jobs), desc=desc, unit="obj"
+            ):
+                pass
+    return root
+
+
+def dataset_hash(root: Path) -> str:
+    """sha256 over the manifest and every shard (sorted): what a model records it was trained on."""
+    h = hashlib.sha256((root / "manifest.json").read_bytes())
+    for path in sorted((root / "objects").glob("*.npz")):
+        h.update(path.name.encode())
+        h.update(hashlib.sha256(path.read_bytes()).digest())
+    return h.hexdigest()

@@ -1,0 +1,117 @@
+"""Training batches the way the paper trains: B objects × G successful grasps, one view each.
+
+Each object of a batch is seen through one of its stored views; its grasps are expressed in that
+camera's frame and then in the model frame (`gdn_core.frames.model_frame_from_points`: camera
+orientation, origin at the mean of the preprocessed cloud), exactly as the service will build it.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from gdn_core import frames
+
+
+@dataclass
+class ObjectRecord:
+    """One object's shard, in memory."""
+
+    object_id: str
+    category: str
+    split: str
+    grasps: np.ndarray  # (M, 4, 4) T_obj_hand
+    labels: np.ndarray  # (M,) bool
+    view_points: np.ndarray  # (V, P, 3) preprocessed, camera frame
+    view_T_world_camera: np.ndarray  # (V, 4, 4); the object frame is the world frame
+
+    @property
+    def successes(self) -> np.ndarray:
+        return self.grasps[self.labels]
+
+
+def load_records(root: Path, split: str | None = None) -> list[ObjectRecord]:
+    """All finished objects of a dataset (optionally one split), sorted by object id."""
+    manifest = json.loads((root / "manifest.json").read_text())
+    split_of = {o["object_id"]: o["split"] for o in manifest["objects"]}
+    out = []
+    for path in sorted((root / "objects").glob("*.npz")):
+        object_id = path.stem
+        if split is not None and split_of.get(object_id) != split:
+            continue
+        with np.load(path) as z:
+            spec = json.loads(str(z["spec"]))
+            out.append(
+                ObjectRecord(
+                    object_id=object_id,
+                    category=spec["category"],
+                    split=split_of[object_id],
+                    grasps=z["grasps"].astype(np.float64),
+                    labels=z["labels"],
+                    view_points=z["view_points"],
+                    view_T_world_camera=z["view_T_world_camera"],
+                )
+            )
+    return out
+
+
+@dataclass
+class GraspBatch:
+    """A training batch; everything in each object's model frame."""
+
+    points: np.ndarray  # (B, P, 3) float32
+    T_model_hand: np.ndarray  # (B, G, 4, 4) float64
+    T_camera_model: np.ndarray  # (B, 4, 4)
+    object_ids: list[str]
+    view_indices: np.ndarray  # (B,)
+
+
+def view_in_model_frame(
+    record: ObjectRecord, view: int
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(points_model (P, 3), T_model_obj (4, 4), T_camera_model (4, 4)) for one stored view."""
+    points_camera = record.view_points[view].astype(np.float64)
+    T_camera_model = frames.model_frame_from_points(points_camera)
+    T_model_camera = frames.invert_rigid(T_camera_model)
+    T_camera_obj = frames.invert_rigid(record.view_T_world_camera[view])
+    points_model = frames.transform_points(T_model_camera, points_camera)
+    return points_model, T_model_camera @ T_camera_obj, T_camera_model
+
+
+class GraspBatchSampler:
+    """Samples B objects (with ≥ 1 success) × G successful grasps, a random view per object."""
+
+    def __init__(
+        self, records: list[ObjectRecord], objects_per_batch: int = 32, grasps_per_object: int = 32
+    ):
+        self.records = [r for r in records if r.labels.any()]
+        if not self.records:
+            raise ValueError("no object with a successful grasp: nothing to train on")
+        self.objects_per_batch = objects_per_batch
+        self.grasps_per_object = grasps_per_object
+
+    def sample(self, rng: np.random.Generator) -> GraspBatch:
+        B, G = self.objects_per_batch, self.grasps_per_object
+        replace = len(self.records) < B
+        chosen = rng.choice(len(self.records), size=B, replace=replace)
+        points, poses, T_cm, views = [], [], [], []
+        for k in chosen:
+            rec = self.records[k]
+            v = int(rng.integers(len(rec.view_points)))
+            p_model, T_model_obj, T_camera_model = view_in_model_frame(rec, v)
+            succ = rec.successes
+            pick = rng.choice(len(succ), size=G, replace=len(succ) < G)
+            points.append(p_model.astype(np.float32))
+            poses.append(T_model_obj @ succ[pick])
+            T_cm.append(T_camera_model)
+            views.append(v)
+        return GraspBatch(
+            points=np.stack(points),
+            T_model_hand=np.stack(poses),
+            T_camera_model=np.stack(T_cm),
+            object_ids=[self.records[k].object_id for k in chosen],
+            view_indices=np.asarray(views),
+        )

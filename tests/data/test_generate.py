@@ -1,0 +1,125 @@
+"""The --small dataset, generated once per test session, checked for real properties."""
+
+from __future__ import annotations
+
+import json
+import os
+
+import numpy as np
+import pytest
+import trimesh
+
+from gdn_core import frames, gripper
+from gdn_data import generate, loader, objects, physics
+
+
+@pytest.fixture(scope="session")
+def small_dataset(tmp_path_factory):
+    root = tmp_path_factory.mktemp("data") / "small"
+    generate.generate_dataset(generate.PRESETS["small"], root, workers=2)
+    return root
+
+
+@pytest.fixture(scope="session")
+def records(small_dataset):
+    return loader.load_records(small_dataset)
+
+
+def _spec(root, object_id) -> objects.ObjectSpec:
+    manifest = json.loads((root / "manifest.json").read_text())
+    return objects.ObjectSpec.from_dict(
+        next(o for o in manifest["objects"] if o["object_id"] == object_id)
+    )
+
+
+def _mesh(root, object_id) -> trimesh.Trimesh:
+    return objects.load_mesh(_spec(root, object_id))
+
+
+def test_every_object_of_the_catalogue_is_written_with_a_split(small_dataset, records):
+    manifest = json.loads((small_dataset / "manifest.json").read_text())
+    assert len(records) == len(manifest["objects"]) == 11 * 2
+    assert {r.category for r in records} == set(objects.CATEGORIES) | {objects.RANDOM_CATEGORY}
+    for cat in {r.category for r in records}:
+        splits = {r.split for r in records if r.category == cat}
+        assert splits == {"train", "test"}, cat
+    # successes exist in most objects: the sampler and the physics test are not at odds
+    assert sum(r.labels.any() for r in records) >= 0.8 * len(records)
+
+
+def test_labels_agree_with_a_rerun_of_the_physics_test(small_dataset, records):
+    rng = np.random.default_rng(0)
+    agree, total = 0, 0
+    for rec in records[::3]:
+        idx = rng.choice(len(rec.grasps), size=min(30, len(rec.grasps)), replace=False)
+        with physics.GraspPhysics(generate.PRESETS["small"].protocol) as sim:
+            spec = _spec(small_dataset, rec.object_id)
+            sim.load_object(objects.load_mesh(spec), parts=objects.load_convex_parts(spec))
+            relabel = sim.evaluate(rec.grasps[idx], seed=12345)
+        agree += int(np.sum(relabel == rec.labels[idx]))
+        total += len(idx)
+    assert agree / total >= 0.95, f"agreement {agree}/{total}"
+
+
+def test_successful_grasps_close_on_the_object_surface(small_dataset, records):
+    inside = []
+    for rec in records:
+        if not rec.labels.any():
+            continue
+        mesh = _mesh(small_dataset, rec.object_id)
+        surface = mesh.sample(4000, return_index=False)
+        for T in rec.successes[:20]:
+            pts_hand = frames.transform_points(frames.invert_rigid(T), surface)
+            inside.append(gripper.closing_region_contains(pts_hand).any())
+    assert np.mean(inside) >= 0.99
+
+
+def test_views_are_partial_and_see_only_front_faces(small_dataset, records):
+    for rec in records[::2]:
+        mesh = _mesh(small_dataset, rec.object_id)
+        for v in range(len(rec.view_points)):
+            T_world_camera = rec.view_T_world_camera[v]
+            pts_world = frames.transform_points(T_world_camera, rec.view_points[v].astype(float))
+            _, dist, face = trimesh.proximity.closest_point(mesh, pts_world)
+            assert np.median(dist) < 1e-3
+            rays = pts_world - T_world_camera[:3, 3]
+            facing = np.sum(mesh.face_normals[face] * rays, axis=1)
+            # a visible point sits on a face that looks back at the camera
+            assert np.mean(facing < 0) > 0.97, rec.object_id
+
+
+def test_loader_batches_are_in_the_model_frame(records):
+    sampler = loader.GraspBatchSampler(records, objects_per_batch=4, grasps_per_object=8)
+    batch = sampler.sample(np.random.default_rng(0))
+    assert batch.points.shape == (4, generate.PRESETS["small"].num_points, 3)
+    np.testing.assert_allclose(batch.points.mean(axis=1), 0.0, atol=1e-5)
+    by_id = {r.object_id: r for r in records}
+    for b, object_id in enumerate(batch.object_ids):
+        rec = by_id[object_id]
+        v = batch.view_indices[b]
+        # back to the object frame: T_obj_hand = T_obj_camera · T_camera_model · T_model_hand
+        T_obj_model = rec.view_T_world_camera[v] @ batch.T_camera_model[b]
+        T_obj_hand = T_obj_model @ batch.T_model_hand[b]
+        for T in T_obj_hand:
+            err = np.abs(rec.successes - T).reshape(len(rec.successes), -1).max(axis=1)
+            assert err.min() < 1e-6
+
+
+def test_generation_resumes_and_is_deterministic(small_dataset, tmp_path):
+    # copy the dataset, delete one shard, resume: only that shard is rebuilt, and identically.
+    import shutil
+
+    root = tmp_path / "copy"
+    shutil.copytree(small_dataset, root)
+    victim = sorted((root / "objects").glob("*.npz"))[3]
+    before = {p.name: p.stat().st_mtime_ns for p in (root / "objects").glob("*.npz")}
+    with np.load(victim) as z:
+        labels_before, grasps_before = z["labels"].copy(), z["grasps"].copy()
+    os.remove(victim)
+    generate.generate_dataset(generate.PRESETS["small"], root, workers=1)
+    after = {p.name: p.stat().st_mtime_ns for p in (root / "objects").glob("*.npz")}
+    assert set(after) == set(before)
+    assert [n for n in after if after[n] != before[n]] == [victim.name]
+    with np.load(victim) as z:
+        np.testing.assert_array_equal(z["grasps"], grasps_before)
+        np.testing.assert_array_equal(z["labels"], labels_before)

@@ -83,7 +83,7 @@ def _rotmat_to_quat(m: np.ndarray) -> np.ndarray:
     # Four candidate formulas, each well conditioned when its denominator is the largest.
     d = np.stack([tr, m[..., 0, 0], m[..., 1, 1], m[..., 2, 2]], axis=-1)
     choice = np.argmax(d, axis=-1)
-    q = np.empty(R.shape[:-2] + (4,), dtype=R.dtype)
+    q = np.empty((*R.shape[:-2], 4), dtype=R.dtype)
     # case w largest
     s0 = np.sqrt(np.maximum(1.0 + tr, 1e-300)) * 2.0
     q0 = np.stack(
@@ -235,7 +235,7 @@ def sixd_to_rotmat(x: np.ndarray) -> np.ndarray:
 def random_rotmat(shape: int | tuple[int, ...], rng: np.random.Generator) -> np.ndarray:
     """Rotations uniform on SO(3) (Haar), from normalised Gaussian quaternions. → (*shape, 3, 3)."""
     shape = (shape,) if isinstance(shape, int) else tuple(shape)
-    return quat_to_rotmat(rng.standard_normal(shape + (4,)))
+    return quat_to_rotmat(rng.standard_normal((*shape, 4)))
 
 
 def is_rotmat(R: np.ndarray, atol: float = 1e-6) -> np.ndarray:

@@ -54,7 +54,8 @@ def format_stats(s: dict) -> str:
     lines = [
         f"objects: {s['objects_done']} / {s['objects_total']}",
         "",
-        "| category | objects | train | test | candidates/object | successes/object | success rate |",
+        "| category | objects | train | test | candidates/object | successes/object "
+        "| success rate |",
         "|---|---:|---:|---:|---:|---:|---:|",
     ]
     for name, c in s["categories"].items():

@@ -102,14 +102,14 @@ def plot_object_grasps(root, object_id: str, path, num_grasps: int = 20, seed: i
     eye = np.array([0.5, -0.7, 0.5]) / np.linalg.norm([0.5, -0.7, 0.5])
     front = mesh.face_normals @ eye > 0.0
     shade = 0.35 + 0.65 * np.clip(mesh.face_normals[front] @ _LIGHT, 0.0, 1.0)
-    colour = np.column_stack([0.6 * shade, 0.6 * shade, 0.65 * shade, np.full_like(shade, 0.8)])
+    colour = np.column_stack([0.6 * shade, 0.6 * shade, 0.65 * shade, np.ones_like(shade)])
     ax.add_collection3d(Poly3DCollection(mesh.triangles[front], facecolors=colour, linewidths=0))
     for outcome, c in ((True, "tab:green"), (False, "tab:red")):
         idx = np.nonzero(labels == outcome)[0]
         idx = rng.choice(idx, size=min(num_grasps, len(idx)), replace=False) if len(idx) else idx
         for line in gripper_outline(grasps[idx]):
             ax.plot(*line.T, color=c, linewidth=1.0)
-    half = 0.5 * mesh.extents.max() + 0.12
+    half = 0.5 * mesh.extents.max() + 0.05
     for axis, centre in zip("xyz", mesh.bounds.mean(axis=0), strict=True):
         getattr(ax, f"set_{axis}lim")(centre - half, centre + half)
     ax.set_box_aspect((1, 1, 1))
@@ -123,10 +123,15 @@ def plot_object_grasps(root, object_id: str, path, num_grasps: int = 20, seed: i
     ax2 = fig.add_subplot(1, 2, 2)
     uv = views.points_to_pixels(points, K)
     ax2.scatter(uv[:, 0], uv[:, 1], c=points[:, 2], s=2, cmap="viridis")
-    ax2.set_xlim(0, K.width)
-    ax2.set_ylim(K.height, 0)
+    # crop to the object (with a margin) so its pixels are visible, image axes kept
+    lo, hi = uv.min(axis=0), uv.max(axis=0)
+    pad = 0.15 * (hi - lo).max() + 2
+    ax2.set_xlim(lo[0] - pad, hi[0] + pad)
+    ax2.set_ylim(hi[1] + pad, lo[1] - pad)
     ax2.set_aspect("equal")
-    ax2.set_title(f"partial view 0: {len(points)} points (colour: depth)", fontsize=9)
+    ax2.set_xlabel("u (px)")
+    ax2.set_ylabel("v (px)")
+    ax2.set_title(f"partial view 0: {len(points)} points, camera image (colour: depth)", fontsize=9)
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path)

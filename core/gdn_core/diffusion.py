@@ -13,9 +13,12 @@ Measured limits of the method (tests/core/test_diffusion.py, tests/train/test_to
   (to i ≈ 50 for R_0 = I, ≈ 10 for 150°, ≈ 2 for 180°); translation is exact everywhere;
 - the tangent mean is biased to first order away from I (≈ 5° at 90° with the exact noise);
 - both DDPM means drift mass toward I with noise (modes I and 90°: 0.61/0.39 with a perfect
-  denoiser); DDIM, built from the marginals only, keeps it (0.48/0.52);
+  denoiser); DDIM, built from the marginals only, keeps it (η = 0, 10 quadratic steps from 81:
+  0.46/0.54; from N: 0.48/0.52);
 - ᾱ_N ≈ 2.4e−7, so t̂_0 and R̂_0 at i = N multiply the network's error by ≈ 2000: sample with
-  `clip_t0` (translations are normalised into [−1, 1]).
+  `clip_t0` (translations are normalised into [−1, 1]); quadratic DDIM starts at ⌊0.8 N⌋ + 1
+  instead (`gdn_core.schedule.ddim_timesteps`), since at η = 0 even the clipped first jump
+  from N skews the mode masses (trained toy: max deviation 0.07–0.16 from N, 0.04–0.07 from 81).
 """
 
 from __future__ import annotations
@@ -423,16 +426,19 @@ def sample_ddim(
 ) -> tuple[np.ndarray, np.ndarray]:
     """DDIM sampling over the subsequence `ddim_timesteps(N, num_inference_steps, kind)`.
 
+    The prior sample is taken as G at the subsequence's first step: N for "uniform",
+    ⌊0.8 N⌋ + 1 for "quadratic" (Song et al.'s; see `ddim_timesteps`).
+
     Args:
         eps_fn: `eps_fn(t (B, 3), R (B, 3, 3), i) -> (B, 6)`.
-        t_N: (B, 3). R_N: (B, 3, 3).
+        t_N: (B, 3). R_N: (B, 3, 3), e.g. from `sample_prior`.
         num_inference_steps, kind: the subsequence, see `ddim_timesteps`.
         eta, guide, clip_t0: as in `ddim_step`.
     Returns:
         t_0 (B, 3), R_0 (B, 3, 3).
     """
     _check_pose(t_N, R_N)
-    # 1. the timestep subsequence N = i_K > … > i_0 = 0
+    # 1. the timestep subsequence i_K > … > i_0 = 0
     steps = ddim_timesteps(schedule.num_steps, num_inference_steps, kind)
     t, R = t_N, R_N
     for i, i_prev in itertools.pairwise(steps):

@@ -101,12 +101,28 @@ def cosine_schedule(
     )
 
 
-def ddim_timesteps(num_steps: int, num_inference_steps: int, kind: str = "uniform") -> np.ndarray:
-    """The DDIM subsequence N = i_K > … > i_0 = 0, returned as (K + 1,) ints from N down to 0.
+def _quadratic_start(num_steps: int, num_inference_steps: int) -> int:
+    """The first step M of the quadratic DDIM subsequence: max(⌊0.8 N⌋ + 1, K).
 
-    "uniform": i_k = round(N·k/K). "quadratic": i_k = round(N·(k/K)²), denser near i = 0 where
-    the samples get their detail; rounding collisions near 0 are pushed up to stay strictly
-    increasing (always possible for K ≤ N because N·(k/K)² ≤ N − K + k).
+    ⌊0.8 N⌋ + 1 is the top of Song et al.'s quadratic DDIM schedule (their code's
+    `linspace(0, √(0.8 N), K)²`, whose steps count from 0). Starting below N matters: with β_N
+    clipped, ᾱ_N ≈ 2.4e−7, and the first jump's `predict_start` multiplies the network's error
+    by 1/√ᾱ_i: ≈ 2000 at i = N, 3.4 at i = 81 of N = 100. The prior sample then stands in for
+    G_M. Measured on tests/train/test_toy_diffusion.py (η = 0, 10 trained models, 32000
+    samples each): max relative mode-mass deviation 0.040–0.071 from 81, 0.068–0.160 from N.
+    M is raised to K where K distinct steps would not fit below it (K = N visits every step).
+    """
+    return max(4 * num_steps // 5 + 1, num_inference_steps)
+
+
+def ddim_timesteps(num_steps: int, num_inference_steps: int, kind: str = "uniform") -> np.ndarray:
+    """The DDIM subsequence i_K > … > i_0 = 0, returned as (K + 1,) ints from i_K down to 0.
+
+    "uniform": i_k = round(N·k/K), from i_K = N (whose jump needs `clip_t0`, see
+    `gdn_core.diffusion.clip_start_translation`). "quadratic": i_k = round(M·(k/K)²) from
+    M = `_quadratic_start(N, K)` (81 for N = 100, K = 10), denser near i = 0 where the samples
+    get their detail; rounding collisions near 0 are pushed up to stay strictly increasing
+    (always possible for K ≤ M because M·(k/K)² ≤ M − K + k).
     """
     k_total = num_inference_steps
     if not isinstance(k_total, int | np.integer) or not 1 <= k_total <= num_steps:
@@ -119,7 +135,7 @@ def ddim_timesteps(num_steps: int, num_inference_steps: int, kind: str = "unifor
     if kind == "uniform":
         steps = np.round(num_steps * frac).astype(np.int64)
     else:
-        steps = np.round(num_steps * frac**2).astype(np.int64)
+        steps = np.round(_quadratic_start(num_steps, k_total) * frac**2).astype(np.int64)
         k = np.arange(k_total + 1)
         steps = np.maximum.accumulate(steps - k) + k
     return steps[::-1].copy()

@@ -431,8 +431,8 @@ def test_ideal_denoiser_mode_masses_per_sampler():
     """Measured property of the samplers with a perfect ε (no training), modes I and 90° about x.
 
     The DDIM jump Exp(√(1−ᾱ_prev−σ²) ε_R)·λ(√ᾱ_prev, R̂_0) is built from the marginals only, so
-    it keeps the masses (η = 0 with 10 quadratic steps: 0.48/0.52; η = 1 with all 100 steps,
-    which is DDPM with a group-consistent mean: 0.51/0.49). The DDPM posterior means of the
+    it keeps the masses (η = 0 with 10 quadratic steps from 81: 0.463/0.537; η = 1 with all 100
+    steps, which is DDPM with a group-consistent mean: 0.51/0.49). The DDPM posterior means of the
     paper and of Leach et al. come from the single-step chain, which is not closed on SO(3)
     (see the closure test): with noise they drift mass toward the identity — measured 0.61/0.39
     here, 0.67/0.33 for I + 120°, 0.75/0.25 for I + 150° and 1.0/0.0 for I + 180°, while

@@ -90,20 +90,35 @@ def test_from_metadata_rejects_bad_metadata(meta):
         DiffusionSchedule.from_metadata(meta)
 
 
+def _quadratic_naive(num_steps: int, k: int) -> list[int]:
+    """Loop transcription: start M = max(⌊0.8 N⌋ + 1, K), i_j = round(M (j/K)²), each step pushed
+    above the one before it, listed from i_K down to 0."""
+    top = max(int(0.8 * num_steps) + 1, k)
+    steps = [0]
+    for j in range(1, k + 1):
+        steps.append(max(round(top * (j / k) ** 2), steps[-1] + 1))
+    return steps[::-1]
+
+
 @pytest.mark.parametrize("kind", ["uniform", "quadratic"])
-@pytest.mark.parametrize("num_steps,k", [(100, 10), (100, 1), (100, 100), (100, 50), (7, 3)])
+@pytest.mark.parametrize(
+    "num_steps,k", [(100, 10), (100, 1), (100, 100), (100, 50), (100, 81), (100, 90), (7, 3)]
+)
 def test_ddim_timesteps_properties(kind, num_steps, k):
     steps = ddim_timesteps(num_steps, k, kind)
     assert steps.shape == (k + 1,)
     assert np.issubdtype(steps.dtype, np.integer)
-    assert steps[0] == num_steps and steps[-1] == 0
+    top = num_steps if kind == "uniform" else max(int(0.8 * num_steps) + 1, k)
+    assert steps[0] == top and steps[-1] == 0
     assert np.all(np.diff(steps) < 0)
+    if kind == "quadratic":
+        np.testing.assert_array_equal(steps, _quadratic_naive(num_steps, k))
 
 
 def test_ddim_timesteps_values_and_density():
     np.testing.assert_array_equal(ddim_timesteps(100, 10, "uniform"), np.arange(100, -1, -10))
     quad = ddim_timesteps(100, 10, "quadratic")
-    np.testing.assert_array_equal(quad, np.arange(10, -1, -1) ** 2)
+    np.testing.assert_array_equal(quad, [81, 66, 52, 40, 29, 20, 13, 7, 3, 1, 0])
     # Quadratic is denser near 0: gaps grow with i, and more of its steps lie below N/4.
     gaps = -np.diff(quad)
     assert np.all(np.diff(gaps) <= 0)
@@ -112,6 +127,16 @@ def test_ddim_timesteps_values_and_density():
         assert np.sum(quad <= 25) > np.sum(uni <= 25)
     # K = N leaves no freedom: every step is visited.
     np.testing.assert_array_equal(ddim_timesteps(30, 30, "quadratic"), np.arange(30, -1, -1))
+    np.testing.assert_array_equal(ddim_timesteps(7, 3, "quadratic"), [6, 3, 1, 0])
+
+
+def test_ddim_quadratic_starts_where_predict_start_is_well_conditioned():
+    """The first jump's predict_start scales the network's error by 1/√ᾱ at the first step:
+    ≈ 2000 at N (β_N is clipped), 3.4 at the quadratic start ⌊0.8 N⌋ + 1 = 81."""
+    sched = cosine_schedule(100)
+    first = ddim_timesteps(100, 10, "quadratic")[0]
+    assert 1 / np.sqrt(sched.alpha_bars[100]) > 2000
+    assert 3 < 1 / np.sqrt(sched.alpha_bars[first]) < 4
 
 
 @pytest.mark.parametrize(

@@ -12,9 +12,10 @@ Leach et al. drift mass toward the identity with noise even with a perfect denoi
 criterion for reasons that no training can fix; equal angles isolate what training and the
 samplers must get right.
 
-Criteria (per sampler, 8000 samples): every mode's mass within ±10 % of 1/8 (relative: in
-[0.1125, 0.1375]; the sampling noise is 3.3 % relative), mean geodesic error to the nearest
-rotation mode < 5°, mean error to the nearest translation mode < 1 cm.
+Criteria (per sampler, 8000 samples; 32000 for deterministic DDIM, see its test): every
+mode's mass within ±10 % of 1/8 (relative: in [0.1125, 0.1375]; the sampling noise is 3 %
+relative per mode), mean geodesic error to the nearest rotation mode < 5°, mean error to the
+nearest translation mode < 1 cm.
 """
 
 import math
@@ -40,6 +41,7 @@ T_MODES = np.array([[0.1, 0.0, 0.0], [-0.1, 0.0, 0.0]])  # m
 ROT_SPREAD = math.radians(2.0) / math.sqrt(3.0)  # per axis: 2° RMS angle
 T_SPREAD = 0.002 / math.sqrt(3.0)  # per axis: 2 mm RMS
 N_SAMPLES = 8000
+N_SAMPLES_DETERMINISTIC = 4 * N_SAMPLES
 TRAIN_ITERS = 3000
 BATCH = 512
 
@@ -74,37 +76,42 @@ class ToyDenoiser(nn.Module):
         return self.out(h)
 
 
+@pytest.fixture(scope="module", autouse=True)
+def one_thread():
+    """Training and sampling on one torch thread: CPU time is then the budget, and on the
+    shared 2-core machine two threads made the 8000-sample network calls ~3× slower."""
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(threads)
+
+
 @pytest.fixture(scope="module")
 def model() -> ToyDenoiser:
     torch.manual_seed(0)
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    try:
-        net = ToyDenoiser()
-        sched_t = td.schedule_to_tensors(SCHED)
-        opt = torch.optim.Adam(net.parameters(), lr=1e-3)
-        lr = torch.optim.lr_scheduler.OneCycleLR(
-            opt, max_lr=3e-3, total_steps=TRAIN_ITERS, pct_start=0.05
-        )
-        gen = torch.Generator().manual_seed(0)
-        wall, cpu = time.perf_counter(), time.process_time()
-        for _ in range(TRAIN_ITERS):
-            t0, R0 = _sample_data(BATCH, gen)
-            i = torch.randint(1, SCHED.num_steps + 1, (BATCH,), generator=gen)
-            t_i, R_i, eps = td.forward_noise(t0, R0, i, sched_t, gen)
-            loss = td.diffusion_loss(net(t_i, R_i, i), eps)
-            opt.zero_grad()
-            loss.backward()
-            opt.step()
-            lr.step()
-        wall, cpu = time.perf_counter() - wall, time.process_time() - cpu
-        # One thread, so CPU time is the budget (≤ 60 s); wall time also counts other load.
-        print(
-            f"\ntraining: {TRAIN_ITERS} iterations × {BATCH}, 1 thread: {cpu:.1f} s CPU, "
-            f"{wall:.1f} s wall, final loss {loss.item():.3f}"
-        )
-    finally:
-        torch.set_num_threads(threads)
+    net = ToyDenoiser()
+    sched_t = td.schedule_to_tensors(SCHED)
+    opt = torch.optim.Adam(net.parameters(), lr=1e-3)
+    lr = torch.optim.lr_scheduler.OneCycleLR(
+        opt, max_lr=3e-3, total_steps=TRAIN_ITERS, pct_start=0.05
+    )
+    gen = torch.Generator().manual_seed(0)
+    wall, cpu = time.perf_counter(), time.process_time()
+    for _ in range(TRAIN_ITERS):
+        t0, R0 = _sample_data(BATCH, gen)
+        i = torch.randint(1, SCHED.num_steps + 1, (BATCH,), generator=gen)
+        t_i, R_i, eps = td.forward_noise(t0, R0, i, sched_t, gen)
+        loss = td.diffusion_loss(net(t_i, R_i, i), eps)
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+        lr.step()
+    wall, cpu = time.perf_counter() - wall, time.process_time() - cpu
+    # One thread, so CPU time is the budget (≤ 60 s); wall time also counts other load.
+    print(
+        f"\ntraining: {TRAIN_ITERS} iterations × {BATCH}, 1 thread: {cpu:.1f} s CPU, "
+        f"{wall:.1f} s wall, final loss {loss.item():.3f}"
+    )
     return net.eval()
 
 
@@ -123,6 +130,11 @@ def eps_fn(model):
 def prior():
     rng = np.random.default_rng(1)
     return nd.sample_prior(N_SAMPLES, rng)
+
+
+@pytest.fixture(scope="module")
+def prior_deterministic():
+    return nd.sample_prior(N_SAMPLES_DETERMINISTIC, np.random.default_rng(1))
 
 
 def _score(name: str, t: np.ndarray, R: np.ndarray) -> tuple[np.ndarray, float, float]:
@@ -185,14 +197,23 @@ def test_ddim10_stochastic_recovers_every_mode(eps_fn, prior):
     assert geo < 5 and trans < 0.01
 
 
-def test_ddim10_deterministic_recovers_every_mode_but_skews_masses(eps_fn, prior):
-    """η = 0 lands every sample near a mode, but its masses miss ±10 %: the first jump
-    N → 81 multiplies the network's error by √(ᾱ_81/ᾱ_N) ≈ 600 (ᾱ_N = 2.4e−7 once β_N is
-    clipped to 0.999), so the clipped t̂_0 is a box corner chosen by the sign of that error.
-    Measured (max relative mass deviation): 0.10–0.16 from N over five trained models, 0.06
-    when the same 10 steps start at i = 95, 0.045 when they start from a true sample of
-    q(G_81); with a perfect denoiser 0.03 (modes I and 90°, `test_ideal_denoiser_...`)."""
-    t, R = nd.sample_ddim(eps_fn, *prior, None, SCHED, 10, "quadratic", clip_t0=1.0)
+def test_ddim10_deterministic_recovers_every_mode(eps_fn, prior_deterministic):
+    """η = 0, the service's default, with the quadratic steps 81, 66, …, 1, 0.
+
+    Starting at ⌊0.8 N⌋ + 1 = 81 rather than N is what makes this pass: from N the first jump
+    multiplies the network's error by √(ᾱ_81/ᾱ_N) ≈ 600 (the clipped t̂_0 is a box corner chosen
+    by the sign of that error, R̂_0 wraps around), and the masses miss ±10 % — measured max
+    relative deviation over 10 trained models (32000 samples): 0.068–0.160 from N, 0.040–0.071
+    from 81 (this model: 0.118 and 0.066). Starting from a true sample of q(G_N) does not help
+    (0.14), so it is the conditioning, not the prior.
+
+    The deterministic sampler sends each prior sample to one mode, so the draw is the only
+    noise; 32000 samples halve it (1.5 % relative per mode) so that the ±10 % band tests the
+    sampler. With 8000, even a perfect denoiser gives 0.01–0.07, and this model 0.05–0.11 over
+    four draws (0.114 for the other tests' draw); over 40 (model, draw) pairs 0.02–0.11, one
+    above 0.10 (33 of 40 from N).
+    """
+    t, R = nd.sample_ddim(eps_fn, *prior_deterministic, None, SCHED, 10, "quadratic", clip_t0=1.0)
     mass, geo, trans = _score("DDIM(10, quadratic, η = 0)", t, R)
+    _assert_masses(mass)
     assert geo < 5 and trans < 0.01
-    assert np.all(np.abs(mass - 1 / 8) <= 0.25 / 8), mass  # every mode present and sizeable

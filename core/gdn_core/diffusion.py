@@ -271,7 +271,7 @@ def ddpm_step(
     rng: np.random.Generator,
     schedule: DiffusionSchedule,
     temperature: float = 1.0,
-    mean: str = "tangent",
+    mean: str = "start",
     guide: Guide | None = None,
     clip_t0: float | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -281,7 +281,8 @@ def ddpm_step(
         t_i: (B, 3). R_i: (B, 3, 3). eps: (B, 6), the predicted noise ε_θ(G_i, i).
         i: the current step in [1, N].
         temperature: the low-temperature factor α ∈ [0, 1] scaling the posterior covariance.
-        mean: "tangent" (the paper's formula) or "start" (Leach et al.'s, from R̂_0).
+        mean: "start" (Leach et al.'s, from R̂_0; the default: the paper found it slightly
+            better, and the tangent formula is biased ≈ 5° at 90°) or "tangent" (the paper's).
         guide: optional `guide(μ_t, μ_R, i, β̃_i) -> (μ_t, μ_R)` that shifts the mean before the
             noise is added (cost guidance); β̃_i is the unscaled posterior variance.
         clip_t0: optional bound of the normalised translation; see `clip_start_translation`.
@@ -389,7 +390,7 @@ def sample_ddpm(
     rng: np.random.Generator,
     schedule: DiffusionSchedule,
     temperature: float = 1.0,
-    mean: str = "tangent",
+    mean: str = "start",
     guide: Guide | None = None,
     clip_t0: float | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:

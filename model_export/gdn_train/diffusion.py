@@ -252,7 +252,7 @@ def ddpm_step(
     i: int,
     sched: ScheduleTensors,
     temperature: float = 1.0,
-    mean: str = "tangent",
+    mean: str = "start",
     noise: Tensor | None = None,
     generator: torch.Generator | None = None,
     guide: Guide | None = None,

@@ -49,6 +49,24 @@ def stats(
 
 
 @app.command()
+def agreement(
+    out: Path | None = typer.Option(None, help="Dataset folder."),
+    small: bool = typer.Option(False, "--small", help="The --small preset's folder."),
+    num_grasps: int = typer.Option(1000, help="Stored candidates relabelled."),
+    seed: int = typer.Option(1, help="Seed of the rerun (the stored labels used others)."),
+    perturb_mm: float = typer.Option(0.0, help="Random translation of each pose, at most (mm)."),
+    perturb_deg: float = typer.Option(0.0, help="Random rotation of each pose, at most (deg)."),
+) -> None:
+    """Re-simulation agreement: relabel stored candidates with another seed (and perturbation)."""
+    import json
+
+    from gdn_data.stats import relabel_agreement
+
+    root = _root(out, "small" if small else "default")
+    typer.echo(json.dumps(relabel_agreement(root, num_grasps, seed, perturb_mm, perturb_deg)))
+
+
+@app.command()
 def show(
     object_id: str = typer.Argument(..., help="e.g. mug_003 or random_042"),
     out: Path | None = typer.Option(None, help="Dataset folder."),

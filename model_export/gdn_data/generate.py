@@ -26,6 +26,7 @@ from gdn_core import gripper
 from gdn_core.pointcloud import preprocess_points
 from gdn_data import objects, physics, views
 from gdn_data.candidates import CandidateParams, sample_antipodal_candidates
+from gdn_data.loader import shard_paths
 
 DEFAULT_ROOT = Path("artifacts/data")
 
@@ -153,6 +154,8 @@ def generate_dataset(config: DatasetConfig, root: Path, workers: int | None = No
     manifest = write_manifest(config, root)
     out_dir = root / "objects"
     out_dir.mkdir(exist_ok=True)
+    for stale in out_dir.glob(".*.tmp.npz"):  # half-written by an interrupted run
+        stale.unlink()
     specs = objects.build_object_catalogue(config.per_category, config.n_random, config.seed)
     todo = [s for s in specs if not (out_dir / f"{s.object_id}.npz").exists()]
     workers = workers or os.cpu_count() or 1
@@ -173,7 +176,7 @@ def generate_dataset(config: DatasetConfig, root: Path, workers: int | None = No
 def dataset_hash(root: Path) -> str:
     """sha256 over the manifest and every shard (sorted): what a model records it was trained on."""
     h = hashlib.sha256((root / "manifest.json").read_bytes())
-    for path in sorted((root / "objects").glob("*.npz")):
+    for path in shard_paths(root):
         h.update(path.name.encode())
         h.update(hashlib.sha256(path.read_bytes()).digest())
     return h.hexdigest()

@@ -33,12 +33,18 @@ class ObjectRecord:
         return self.grasps[self.labels]
 
 
+def shard_paths(root: Path) -> list[Path]:
+    """The finished object shards of a dataset, sorted. A shard being written (or left behind
+    by an interrupted run) is a dot-file `.<id>.tmp.npz` and is not one of them."""
+    return sorted(p for p in (root / "objects").glob("*.npz") if not p.name.startswith("."))
+
+
 def load_records(root: Path, split: str | None = None) -> list[ObjectRecord]:
     """All finished objects of a dataset (optionally one split), sorted by object id."""
     manifest = json.loads((root / "manifest.json").read_text())
     split_of = {o["object_id"]: o["split"] for o in manifest["objects"]}
     out = []
-    for path in sorted((root / "objects").glob("*.npz")):
+    for path in shard_paths(root):
         object_id = path.stem
         if split is not None and split_of.get(object_id) != split:
             continue

@@ -7,12 +7,14 @@ from pathlib import Path
 
 import numpy as np
 
+from gdn_data.loader import shard_paths
+
 
 def dataset_stats(root: Path) -> dict:
     """Summary of a dataset folder: per-category rows and totals."""
     manifest = json.loads((root / "manifest.json").read_text())
     rows = []
-    for path in sorted((root / "objects").glob("*.npz")):
+    for path in shard_paths(root):
         with np.load(path) as z:
             row = json.loads(str(z["summary"]))
             row["visible_fraction"] = float(np.mean(z["view_visible_fraction"]))
@@ -42,7 +44,7 @@ def dataset_stats(root: Path) -> dict:
         "cpu_seconds": {
             k: sum(r[k] for r in rows) for k in ("candidates_s", "physics_s", "views_s")
         },
-        "labelling_grasps_per_cpu_second": n_cand / physics_s if physics_s else 0.0,
+        "grasps_per_worker_s": n_cand / physics_s if physics_s else 0.0,
         "visible_fraction_mean": float(np.mean([r["visible_fraction"] for r in rows]))
         if rows
         else 0.0,
@@ -68,9 +70,56 @@ def format_stats(s: dict) -> str:
     lines += [
         "",
         f"candidates: {s['candidates']}, successes: {s['success']}",
-        f"CPU seconds: candidates {cpu['candidates_s']:.0f}, physics {cpu['physics_s']:.0f}, "
+        f"worker seconds: candidates {cpu['candidates_s']:.0f}, physics {cpu['physics_s']:.0f}, "
         f"views {cpu['views_s']:.0f}",
-        f"labelling throughput: {s['labelling_grasps_per_cpu_second']:.1f} grasps per CPU-second",
+        f"labelling throughput: {s['grasps_per_worker_s']:.1f} grasps per worker-second",
         f"mean visible-surface fraction per view: {s['visible_fraction_mean']:.2f}",
     ]
     return "\n".join(lines)
+
+
+def relabel_agreement(
+    root: Path,
+    num_grasps: int = 1000,
+    seed: int = 1,
+    perturb_mm: float = 0.0,
+    perturb_deg: float = 0.0,
+) -> dict:
+    """Relabel random stored candidates with another seed (and optionally a small pose
+    perturbation: a uniform random translation ≤ perturb_mm, rotation ≤ perturb_deg) and report
+    how often the physics test agrees with the stored label."""
+    from gdn_core import so3
+    from gdn_data import objects, physics
+
+    manifest = json.loads((root / "manifest.json").read_text())
+    protocol = physics.ProtocolParams(**manifest["config"]["protocol"])
+    specs = {o["object_id"]: objects.ObjectSpec.from_dict(o) for o in manifest["objects"]}
+    rng = np.random.default_rng(seed)
+    shards = shard_paths(root)
+    per_object = max(1, num_grasps // len(shards))
+    agree, total = 0, 0
+    for path in shards:
+        with np.load(path) as z:
+            grasps, labels = z["grasps"].astype(float), z["labels"]
+        idx = rng.choice(len(grasps), size=min(per_object, len(grasps)), replace=False)
+        T = grasps[idx].copy()
+        if perturb_mm or perturb_deg:
+            axis = rng.normal(size=(len(T), 3))
+            axis /= np.linalg.norm(axis, axis=1, keepdims=True)
+            angle = np.deg2rad(perturb_deg) * rng.uniform(size=(len(T), 1))
+            T[:, :3, :3] = T[:, :3, :3] @ so3.rotvec_to_rotmat(axis * angle)
+            shift = rng.normal(size=(len(T), 3))
+            shift *= (
+                perturb_mm
+                * 1e-3
+                * rng.uniform(size=(len(T), 1))
+                / np.linalg.norm(shift, axis=1, keepdims=True)
+            )
+            T[:, :3, 3] += shift
+        spec = specs[path.stem]
+        with physics.GraspPhysics(protocol) as sim:
+            sim.load_object(objects.load_mesh(spec), parts=objects.load_convex_parts(spec))
+            relabel = sim.evaluate(T, seed=int(rng.integers(2**31)))
+        agree += int(np.sum(relabel == labels[idx]))
+        total += len(idx)
+    return {"grasps": total, "agreement": agree / max(total, 1)}

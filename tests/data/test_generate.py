@@ -111,13 +111,15 @@ def test_generation_resumes_and_is_deterministic(small_dataset, tmp_path):
 
     root = tmp_path / "copy"
     shutil.copytree(small_dataset, root)
-    victim = sorted((root / "objects").glob("*.npz"))[3]
-    before = {p.name: p.stat().st_mtime_ns for p in (root / "objects").glob("*.npz")}
+    victim = loader.shard_paths(root)[3]
+    (root / "objects" / ".half_written.tmp.npz").write_bytes(b"interrupted")
+    before = {p.name: p.stat().st_mtime_ns for p in loader.shard_paths(root)}
     with np.load(victim) as z:
         labels_before, grasps_before = z["labels"].copy(), z["grasps"].copy()
     os.remove(victim)
     generate.generate_dataset(generate.PRESETS["small"], root, workers=1)
-    after = {p.name: p.stat().st_mtime_ns for p in (root / "objects").glob("*.npz")}
+    after = {p.name: p.stat().st_mtime_ns for p in loader.shard_paths(root)}
+    assert not (root / "objects" / ".half_written.tmp.npz").exists()
     assert set(after) == set(before)
     assert [n for n in after if after[n] != before[n]] == [victim.name]
     with np.load(victim) as z:

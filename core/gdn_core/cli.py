@@ -19,8 +19,13 @@ app.add_typer(data_app, name="data")
 def info() -> None:
     """Print the versions of the definitions a model records (gripper, diffusion schedule)."""
     from gdn_core import gripper
+    from gdn_core.schedule import cosine_schedule
 
-    typer.echo(json.dumps({"gripper_version": gripper.GRIPPER_VERSION}, indent=2))
+    info = {
+        "gripper_version": gripper.GRIPPER_VERSION,
+        "diffusion_schedule": cosine_schedule().to_metadata(),
+    }
+    typer.echo(json.dumps(info, indent=2))
 
 
 @gripper_app.command("fit")

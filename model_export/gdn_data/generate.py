@@ -128,9 +128,8 @@ def _worker(args: tuple) -> dict:
     return process_object(spec, config, out_dir)
 
 
-def write_manifest(config: DatasetConfig, root: Path) -> dict:
-    """Write (or check) the manifest: the catalogue and split of this configuration."""
-    specs = objects.build_object_catalogue(config.per_category, config.n_random, config.seed)
+def write_manifest(config: DatasetConfig, root: Path, specs: list[objects.ObjectSpec]) -> dict:
+    """Write (or check) the manifest: the catalogue `specs` of this configuration and its split."""
     split = objects.split_train_test(specs, config.test_fraction, config.seed)
     manifest = {
         "config": config.to_dict(),
@@ -151,12 +150,12 @@ def write_manifest(config: DatasetConfig, root: Path) -> dict:
 
 def generate_dataset(config: DatasetConfig, root: Path, workers: int | None = None) -> Path:
     """Generate (or resume) a dataset under root; returns root."""
-    manifest = write_manifest(config, root)
+    specs = objects.build_object_catalogue(config.per_category, config.n_random, config.seed)
+    manifest = write_manifest(config, root, specs)
     out_dir = root / "objects"
     out_dir.mkdir(exist_ok=True)
     for stale in out_dir.glob(".*.tmp.npz"):  # half-written by an interrupted run
         stale.unlink()
-    specs = objects.build_object_catalogue(config.per_category, config.n_random, config.seed)
     todo = [s for s in specs if not (out_dir / f"{s.object_id}.npz").exists()]
     workers = workers or os.cpu_count() or 1
     desc = f"objects ({len(manifest['objects']) - len(todo)} done before)"

@@ -28,7 +28,9 @@ class CandidateParams:
     """Parameters of the antipodal sampler (recorded in the dataset manifest)."""
 
     num_candidates: int = 1000
-    friction_cone_deg: float = 15.0  # half-angle of the ray perturbation and antipodal test
+    # Half-angle of the ray perturbation and antipodal test: wider than the protocol's friction
+    # cone (atan 0.5 = 26.6°) at the edges, so the labels see grasps that slip.
+    friction_cone_deg: float = 25.0
     min_width: float = 0.002  # contact pairs closer than this are a sliver, not a grasp
     max_width: float = gripper.OPEN_WIDTH - 0.004  # leave the fingers room to approach
     depths: tuple[float, ...] = (0.0, 0.01, 0.02)  # contact midpoint at z = 0.105 − depth

@@ -38,7 +38,7 @@ class DatasetConfig:
     name: str = "default"
     seed: int = 0
     per_category: int = 40
-    n_random: int = 250
+    n_random: int = 200
     test_fraction: float = 0.15
     views_per_object: int = 8
     image_size: int = 400

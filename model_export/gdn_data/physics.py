@@ -18,7 +18,7 @@ Protocol parameters (the defaults of :class:`ProtocolParams`)::
     object inertia            the mesh's own at that mass (principal axes)
     object collision shape    convex parts (see convex_parts): exact for unions of convex
                               pieces, V-HACD (10⁶ voxels) otherwise
-    friction                  object lateral 1.0 (Bullet multiplies it by the finger's 1.0);
+    friction                  object lateral 0.5 (Bullet multiplies it by the finger's 1.0);
                               finger contact as in the URDF: stiffness 3e4 N/m, damping 1e3,
                               spinning friction 0.1, friction anchor
     hand                      floating, carried by a fixed constraint of at most 500 N (it
@@ -26,16 +26,16 @@ Protocol parameters (the defaults of :class:`ProtocolParams`)::
     initial collision         COLLISION if the open hand penetrates the object by > 1 mm
     closing                   gravity off; each finger position-controlled to 0 at ≤ 0.2 m/s
                               under 20 N (the URDF's velocity and effort limits); ends when
-                              both fingers move slower than 5 mm/s, at most after 0.25 s
+                              both fingers move slower than 5 mm/s, at most after 0.2 s
     empty grasp               EMPTY if the finger gap is < 1 mm or a finger touches nothing
     lift                      gravity 9.81 m/s² on (along +approach); retreat 5 cm along
-                              -approach in 0.25 s, cosine profile (peak 3.9 m/s²)
+                              -approach in 0.15 s, cosine profile (peak 10.9 m/s²)
     linear shake              ±1 cm along the approach axis and ±1 cm along a seeded random
                               direction in the palm plane (x-y of the hand)
-    rotational shake          ±8° about the finger axis and ±8° about the approach axis,
+    rotational shake          ±10° about the finger axis and ±10° about the approach axis,
                               about the grasp centre (hand z = 0.105 m)
-    shake timing              4 Hz, seeded phases, 0.375 s under a Hann envelope (peak 6.3
-                              m/s² and 88 rad/s²), then a 0.05 s hold
+    shake timing              4 Hz, seeded phases, one period (0.25 s) under a Hann envelope
+                              (peak 22.9 m/s² and 181 rad/s²), then a 0.04 s hold
     dropped                   DROPPED if the object's centre of mass drifts > 5 cm from where
                               it sat in the hand (checked every 12 steps, ends the run early)
     success                   SUCCESS if the object touches both fingers after the hold
@@ -97,21 +97,24 @@ class ProtocolParams:
     density: float = 500.0  # kg/m³, times the mesh volume
     mass_min: float = 0.05
     mass_max: float = 1.0
-    friction: float = 1.0  # object lateral friction
+    # Object lateral friction (Bullet multiplies it by the finger's 1.0). 0.5, not ACRONYM's 1.0:
+    # with 1.0, 97–100 % of collision-free antipodal candidates held, a label with no signal.
+    friction: float = 0.5
     hold_force: float = 500.0  # N, the most the hand's fixed constraint applies
     penetration_tol: float = 0.001  # m, deeper initial penetration is a COLLISION
     finger_force: float = 20.0  # N per finger
     finger_speed: float = 0.2  # m/s per finger
-    close_time: float = 0.25  # s, the longest closing
+    close_time: float = 0.2  # s, the longest closing (fingers close 4 cm at 0.2 m/s)
     stall_speed: float = 0.005  # m/s, both fingers slower than this twice in a row: closed
     empty_gap: float = 0.001  # m, a finger gap below this is EMPTY
     lift_height: float = 0.05
-    lift_time: float = 0.25
+    lift_time: float = 0.15
     shake_linear: float = 0.01  # m, amplitude of each linear component
-    shake_angular: float = math.radians(8.0)  # amplitude of each rotational component
+    shake_angular: float = math.radians(10.0)  # amplitude of each rotational component
     shake_frequency: float = 4.0  # Hz
-    shake_time: float = 0.375
-    hold_time: float = 0.05
+    # One period at 4 Hz: longer shakes changed < 1 % of labels and cost a third more steps.
+    shake_time: float = 0.25
+    hold_time: float = 0.04
     drop_distance: float = 0.05  # m, drift of the object in the hand that ends a run early
 
     def steps(self, duration: float) -> int:

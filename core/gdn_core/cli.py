@@ -8,11 +8,14 @@ import json
 import typer
 
 from gdn_data.cli import app as data_app
+from gdn_train import cli as train_cli
 
 app = typer.Typer(help="Grasp Diffusion Network: data, training, export, serving and picking.")
 gripper_app = typer.Typer(help="The Franka Panda gripper model: collision spheres, control points.")
 app.add_typer(gripper_app, name="gripper")
 app.add_typer(data_app, name="data")
+app.command("train")(train_cli.train)
+app.command("export")(train_cli.export)
 
 
 @app.command()

@@ -12,6 +12,13 @@ CORE_MODULES = [
     "gdn_core.gripper",
     "gdn_core.frames",
     "gdn_core.pointcloud",
+    "gdn_core.pointnet_groups",
+    "gdn_core.guidance",
+    "gdn_core.grasp_codec",
+    "gdn_core.diffusion_euclidean",
+    "gdn_core.model_metadata",
+    "gdn_service.model",
+    "gdn_service.sampling",
 ]
 
 

@@ -1,0 +1,314 @@
+"""Object-collision cost guidance for grasp diffusion, in NumPy.
+
+The paper (section "Object Collision Cost-Guided Grasp Diffusion") covers the gripper with S
+spheres (`gdn_core.gripper`) and the partial point cloud with N spheres of one radius r_j, and
+penalises every overlapping pair within a safety margin ε ≥ 0:
+
+    C(G) = Σ_m Σ_j relu(−‖x_m(G) − x_j‖ + r_m + r_j + ε).
+
+C is in metres and grows with the cloud's density, since every point inside a gripper sphere
+adds its own term.
+
+Its gradient is taken in the paper's 3-prismatic + 3-revolute joint parameterisation
+q = (p, e). We use it locally: around the current pose G = [R, t],
+
+    G(q) = [Rz(e₃) Ry(e₂) Rx(e₁) R,  t + p],
+
+i.e. a world-frame translation p and world-frame xyz Euler angles e applied about the hand
+origin t, where a revolute chain mounted after the prismatic one rotates (`apply_joint_step`).
+Evaluating at q = 0 avoids gimbal lock, and there the Euler derivative equals the world-frame
+angular gradient: ∂C/∂p = Σ_m ∂C/∂x_m and ∂C/∂e = Σ_m (x_m − t) × ∂C/∂x_m. Rotating about the
+hand origin rather than the grasp centre moves the grasp centre by 0.105 m × angle (≈ 9 mm at 5°).
+
+A guidance step is Δq = −λ ∇C with the translation and rotation parts clipped independently to
+(δ_p, δ_r), directions kept (the paper's step-size adaptation; its ablation uses 3 cm and 5°).
+The paper shifts the DDPM posterior mean by λ Σ_i g with λ ← λ Σ_i⁻¹ so guidance does not vanish
+as Σ_i → 0; the two factors cancel, so the sampler passes the step size already scaled and
+`guidance_step` applies the plain clipped step. `guide_poses` runs M such steps, recomputing the
+gradient each time (the paper's intermediate gradient steps).
+
+Poses and cloud must share one metric frame: a sampler working on normalised translations
+converts to metres before calling. Cost: a dense float32 pass over all B·S·N pairs preselects
+the overlaps, which alone are recomputed in float64 (chunks of grasps bound the memory).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from gdn_core.gripper import OPEN_WIDTH, sphere_centres, sphere_radii
+
+CLOUD_RADIUS = 0.005
+# The gripper spheres already reach up to 6 mm (fingers) and 16 mm (hand) beyond the collision
+# meshes, and at open width the finger spheres reach 4.6 mm into the closing region, so a 1 cm
+# margin would push away grasps of objects wider than ~4 cm; 5 mm still activates the cost before
+# contact, which keeps a guided grasp clear of the cloud under the sampler's remaining small noise.
+MARGIN = 0.005
+MAX_TRANSLATION = 0.03
+MAX_ROTATION = math.radians(5.0)
+# Grasps are processed in chunks so the dense sphere × point arrays stay below this many entries.
+_MAX_PAIRS = 8_000_000
+# Pairs are preselected in float32 (half the memory traffic of the dense sphere × point pass) with
+# a slack on d² − thr² that bounds its rounding (inputs, |x|², |c|² and the 5-term product are
+# each off by a few ε₃₂ relative to |x|² + |c|² + thr²); the candidates are then recomputed exactly.
+_PRESELECT_SLACK = 32.0 * float(np.finfo(np.float32).eps)
+
+
+def _check_poses(T_frame_hand: np.ndarray) -> np.ndarray:
+    T = np.asarray(T_frame_hand, dtype=float)
+    if T.ndim != 3 or T.shape[1:] != (4, 4):
+        raise ValueError(f"T_frame_hand must have shape (B, 4, 4), got {T.shape}")
+    if not np.all(np.isfinite(T)):
+        raise ValueError("T_frame_hand must be finite")
+    return T
+
+
+def _check_cloud(cloud_frame: np.ndarray) -> np.ndarray:
+    cloud = np.asarray(cloud_frame, dtype=float)
+    if cloud.ndim != 2 or cloud.shape[1] != 3 or len(cloud) == 0:
+        raise ValueError(f"cloud_frame must have shape (N, 3) with N ≥ 1, got {cloud.shape}")
+    if not np.all(np.isfinite(cloud)):
+        raise ValueError("cloud_frame must be finite")
+    return cloud
+
+
+def _check_scalar(value: float, name: str, positive: bool = False) -> float:
+    """A finite real ≥ 0 (> 0 if positive) as float; anything else raises ValueError."""
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be a real number, got {value!r}") from None
+    if not math.isfinite(v) or v < 0.0 or (positive and v == 0.0):
+        raise ValueError(f"{name} must be finite and {'>' if positive else '≥'} 0, got {value}")
+    return v
+
+
+def _sphere_cloud_terms(
+    centres: np.ndarray, cloud: np.ndarray, thresholds: np.ndarray, with_gradient: bool
+) -> tuple[np.ndarray, np.ndarray | None]:
+    """Cost and ∂C/∂x_m per gripper sphere, over the overlapping pairs only.
+
+    Args:
+        centres: (M, 3) sphere centres. cloud: (N, 3). thresholds: (M,) r_m + r_j + ε.
+    Returns:
+        cost (M,) and, if with_gradient, ∂C/∂x_m (M, 3), else None.
+    """
+    m, n = len(centres), len(cloud)
+    x2 = np.einsum("ij,ij->i", centres, centres)
+    c2 = np.einsum("ij,ij->i", cloud, cloud)
+    slack = _PRESELECT_SLACK * (x2 + c2.max() + thresholds**2)
+    # d² − thr² − slack as one matrix product: [x, |x|² − thr² − slack, 1] · [−2c, 1, |c|²]ᵀ.
+    lhs = np.column_stack([centres, x2 - thresholds**2 - slack, np.ones(m)]).astype(np.float32)
+    rhs = np.vstack([-2.0 * cloud.T, np.ones(n), c2]).astype(np.float32)
+    # flatnonzero + divmod is several times faster than a 2-D nonzero on the mask.
+    rows, cols = np.divmod(np.flatnonzero(lhs @ rhs < 0.0), n)
+    # The few candidate pairs are recomputed exactly in float64: rounding never changes a value.
+    # (np.take gathers rows about twice as fast as fancy indexing.)
+    diff = np.take(centres, rows, axis=0) - np.take(cloud, cols, axis=0)
+    d = np.sqrt(np.einsum("ij,ij->i", diff, diff))
+    overlap = np.take(thresholds, rows) - d
+    active = overlap > 0.0
+    cost = np.bincount(rows, weights=np.where(active, overlap, 0.0), minlength=m)
+    if not with_gradient:
+        return cost, None
+    # ∂relu(thr − d)/∂x_m = −(x_m − x_j) / d; a coincident pair (d = 0) has no direction.
+    scale = np.where(active & (d > 0.0), -1.0 / np.where(d > 0.0, d, 1.0), 0.0)
+    grad = np.stack([np.bincount(rows, weights=diff[:, k] * scale, minlength=m) for k in range(3)])
+    return cost, grad.T
+
+
+def _cost_and_gradient(
+    T_frame_hand: np.ndarray,
+    cloud_frame: np.ndarray,
+    cloud_radius: float,
+    margin: float,
+    width: float | np.ndarray,
+    with_gradient: bool,
+) -> tuple[np.ndarray, np.ndarray | None]:
+    T = _check_poses(T_frame_hand)
+    cloud = _check_cloud(cloud_frame)
+    cloud_radius = _check_scalar(cloud_radius, "cloud_radius")
+    margin = _check_scalar(margin, "margin")
+    # Centring on the cloud keeps the preselection's rounding small far from the origin.
+    centre = cloud.mean(axis=0)
+    cloud = cloud - centre
+    x = sphere_centres(T, width) - centre  # (B, S, 3)
+    B, S = x.shape[:2]
+    thresholds = sphere_radii() + cloud_radius + margin  # (S,)
+    cost = np.zeros(B)
+    grad = np.zeros((B, 6)) if with_gradient else None
+    chunk = max(1, _MAX_PAIRS // (S * len(cloud)))
+    for start in range(0, B, chunk):
+        xs = x[start : start + chunk]
+        b = len(xs)
+        c, g = _sphere_cloud_terms(xs.reshape(-1, 3), cloud, np.tile(thresholds, b), with_gradient)
+        cost[start : start + b] = c.reshape(b, S).sum(axis=1)
+        if grad is not None:
+            g = g.reshape(b, S, 3)
+            lever = xs - (T[start : start + b, :3, 3] - centre)[:, None, :]
+            grad[start : start + b, :3] = g.sum(axis=1)
+            grad[start : start + b, 3:] = np.cross(lever, g).sum(axis=1)
+    return cost, grad
+
+
+def collision_cost(
+    T_frame_hand: np.ndarray,
+    cloud_frame: np.ndarray,
+    cloud_radius: float = CLOUD_RADIUS,
+    margin: float = MARGIN,
+    width: float | np.ndarray = OPEN_WIDTH,
+) -> np.ndarray:
+    """The paper's collision cost C(G) of gripper poses against a point cloud.
+
+    Args:
+        T_frame_hand: (B, 4, 4) hand poses.
+        cloud_frame: (N, 3) point-cloud sphere centres, N ≥ 1, in the same frame.
+        cloud_radius: r_j in metres, ≥ 0. margin: ε in metres, ≥ 0.
+        width: float or (B,) gripper opening in [0, OPEN_WIDTH] m.
+    Returns:
+        (B,) cost in metres (sum of the overlaps of all sphere pairs within the margin).
+    """
+    return _cost_and_gradient(T_frame_hand, cloud_frame, cloud_radius, margin, width, False)[0]
+
+
+def collision_cost_and_gradient(
+    T_frame_hand: np.ndarray,
+    cloud_frame: np.ndarray,
+    cloud_radius: float = CLOUD_RADIUS,
+    margin: float = MARGIN,
+    width: float | np.ndarray = OPEN_WIDTH,
+) -> tuple[np.ndarray, np.ndarray]:
+    """C(G) and its gradient in the local joint parameterisation q = (p, e) at q = 0.
+
+    Args: as `collision_cost`.
+    Returns:
+        cost (B,) and grad (B, 6) = [∂C/∂p, ∂C/∂e]: ∂C/∂p is dimensionless (a sum of unit
+        vectors over the overlapping pairs), ∂C/∂e in metres per radian, for `apply_joint_step`.
+    """
+    return _cost_and_gradient(T_frame_hand, cloud_frame, cloud_radius, margin, width, True)
+
+
+def in_collision(
+    T_frame_hand: np.ndarray,
+    cloud_frame: np.ndarray,
+    cloud_radius: float = CLOUD_RADIUS,
+    margin: float = 0.0,
+    width: float | np.ndarray = OPEN_WIDTH,
+) -> np.ndarray:
+    """Whether any gripper sphere overlaps any cloud sphere (closer than r_m + r_j + margin).
+
+    Args: as `collision_cost`, with margin 0 by default (touching is not a collision).
+    Returns:
+        (B,) bool.
+    """
+    return collision_cost(T_frame_hand, cloud_frame, cloud_radius, margin, width) > 0.0
+
+
+def euler_xyz_to_rotmat(e: np.ndarray) -> np.ndarray:
+    """Rz(e₃) Ry(e₂) Rx(e₁): rotations about the fixed x, then y, then z axes.
+
+    Args:
+        e: (..., 3) angles in radians.
+    Returns:
+        (..., 3, 3).
+    """
+    e = np.asarray(e, dtype=float)
+    if e.ndim < 1 or e.shape[-1] != 3:
+        raise ValueError(f"e must have shape (..., 3), got {e.shape}")
+    cx, cy, cz = np.cos(e[..., 0]), np.cos(e[..., 1]), np.cos(e[..., 2])
+    sx, sy, sz = np.sin(e[..., 0]), np.sin(e[..., 1]), np.sin(e[..., 2])
+    rows = [
+        cz * cy, cz * sy * sx - sz * cx, cz * sy * cx + sz * sx,
+        sz * cy, sz * sy * sx + cz * cx, sz * sy * cx - cz * sx,
+        -sy, cy * sx, cy * cx,
+    ]  # fmt: skip
+    return np.stack(rows, axis=-1).reshape(*e.shape[:-1], 3, 3)
+
+
+def apply_joint_step(T_frame_hand: np.ndarray, dq: np.ndarray) -> np.ndarray:
+    """Move poses by joint steps: R' = Rz(e₃) Ry(e₂) Rx(e₁) R, t' = t + p (about the hand origin).
+
+    Args:
+        T_frame_hand: (B, 4, 4) hand poses. dq: (B, 6) = [p, e], p in metres in `frame`, e the
+            world-frame xyz Euler angles in radians.
+    Returns:
+        (B, 4, 4) new poses; a zero step returns the pose bit for bit.
+    """
+    T = _check_poses(T_frame_hand)
+    dq = np.asarray(dq, dtype=float)
+    if dq.shape != (len(T), 6):
+        raise ValueError(f"dq must have shape {(len(T), 6)}, got {dq.shape}")
+    out = T.copy()
+    out[:, :3, :3] = euler_xyz_to_rotmat(dq[:, 3:]) @ T[:, :3, :3]
+    out[:, :3, 3] = T[:, :3, 3] + dq[:, :3]
+    return out
+
+
+def _clip_norm(v: np.ndarray, limit: float) -> np.ndarray:
+    """Scale each row of v (B, k) down to norm ≤ limit, keeping its direction."""
+    norm = np.linalg.norm(v, axis=1, keepdims=True)
+    return v * np.minimum(1.0, limit / np.maximum(norm, np.finfo(float).tiny))
+
+
+def guidance_step(
+    T_frame_hand: np.ndarray,
+    cloud_frame: np.ndarray,
+    step_size: float,
+    cloud_radius: float = CLOUD_RADIUS,
+    margin: float = MARGIN,
+    width: float | np.ndarray = OPEN_WIDTH,
+    max_translation: float = MAX_TRANSLATION,
+    max_rotation: float = MAX_ROTATION,
+) -> np.ndarray:
+    """One clipped gradient-descent step on the collision cost: T ← T(clip(−λ ∇C)).
+
+    Args:
+        T_frame_hand: (B, 4, 4) hand poses. cloud_frame: (N, 3).
+        step_size: λ ≥ 0, already scaled by the sampler (see the module docstring).
+        cloud_radius, margin, width: as `collision_cost`.
+        max_translation: δ_p > 0, bound of ‖p‖ in metres. max_rotation: δ_r > 0, bound of ‖e‖ in
+            radians; the angle of the composed Euler rotation exceeds ‖e‖ by a relative
+            ≤ ‖e‖ / (6√3) (second-order cross terms; 0.8 % at 5°).
+    Returns:
+        (B, 4, 4) guided poses; poses with zero cost are returned unchanged.
+    """
+    step_size = _check_scalar(step_size, "step_size")
+    max_translation = _check_scalar(max_translation, "max_translation", True)
+    max_rotation = _check_scalar(max_rotation, "max_rotation", True)
+    _, grad = collision_cost_and_gradient(T_frame_hand, cloud_frame, cloud_radius, margin, width)
+    dq = -step_size * grad
+    dq = np.concatenate(
+        [_clip_norm(dq[:, :3], max_translation), _clip_norm(dq[:, 3:], max_rotation)], axis=1
+    )
+    return apply_joint_step(T_frame_hand, dq)
+
+
+def guide_poses(
+    T_frame_hand: np.ndarray,
+    cloud_frame: np.ndarray,
+    num_steps: int,
+    step_size: float,
+    cloud_radius: float = CLOUD_RADIUS,
+    margin: float = MARGIN,
+    width: float | np.ndarray = OPEN_WIDTH,
+    max_translation: float = MAX_TRANSLATION,
+    max_rotation: float = MAX_ROTATION,
+) -> np.ndarray:
+    """M = num_steps guidance steps, each at the gradient of the pose the last one reached.
+
+    Args:
+        T_frame_hand: (B, 4, 4). cloud_frame: (N, 3). num_steps: M ≥ 0.
+        The other arguments as `guidance_step`.
+    Returns:
+        (B, 4, 4) guided poses.
+    """
+    if isinstance(num_steps, bool) or not isinstance(num_steps, int | np.integer) or num_steps < 0:
+        raise ValueError(f"num_steps must be an integer ≥ 0, got {num_steps!r}")
+    T = _check_poses(T_frame_hand).copy()
+    for _ in range(num_steps):
+        T = guidance_step(
+            T, cloud_frame, step_size, cloud_radius, margin, width, max_translation, max_rotation
+        )
+    return T

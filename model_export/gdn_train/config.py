@@ -1,0 +1,101 @@
+"""Training configuration: `gdn train CONFIG` reads a TOML file into these dataclasses.
+
+A config file has a `[model]` and a `[train]` table; keys left out take the defaults below, and
+unknown keys are an error (a typo must not silently train the default). `configs/` holds the
+shipped model's config and the baselines'.
+"""
+
+from __future__ import annotations
+
+import tomllib
+from dataclasses import asdict, dataclass, field, fields
+from pathlib import Path
+from typing import Any
+
+from gdn_core.pointnet_groups import GroupingLevel
+
+MODEL_KINDS = ("gdn", "euclidean", "cvae")
+
+
+@dataclass(frozen=True)
+class ModelConfig:
+    """Network sizes and the input conventions the exported model records in its metadata."""
+
+    kind: str = "gdn"  # gdn | euclidean | cvae
+    num_points: int = 1024
+    # Model-frame metres per normalised unit, for points and translations alike: hand origins
+    # lie within ~0.3 m of the cloud's mean (objects ≤ 36 cm, the hand 0.105 m behind the grasp).
+    translation_scale: float = 0.3
+    # PointNet++ levels: (centroids, radius in metres, neighbours) and their shared MLPs.
+    sa1: tuple[int, float, int] = (256, 0.02, 32)
+    sa1_mlp: tuple[int, ...] = (32, 32, 64)
+    sa2: tuple[int, float, int] = (64, 0.05, 32)
+    sa2_mlp: tuple[int, ...] = (64, 64, 128)
+    global_mlp: tuple[int, ...] = (128, 256, 256)
+    point_dim: int = 256  # z_p and the context c
+    step_dim: int = 64  # sinusoidal z_i
+    hidden: int = 256  # z_G
+    num_blocks: int = 4
+    num_diffusion_steps: int = 100
+    latent_dim: int = 4  # CVAE only
+    kl_weight: float = 1e-2  # CVAE only
+
+    def __post_init__(self) -> None:
+        if self.kind not in MODEL_KINDS:
+            raise ValueError(f"model.kind must be one of {MODEL_KINDS}, got {self.kind!r}")
+        self.grouping_levels()  # validates the levels
+
+    def grouping_levels(self) -> list[GroupingLevel]:
+        return [GroupingLevel(int(c), float(r), int(k)) for c, r, k in (self.sa1, self.sa2)]
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """The optimisation: the paper's Adam 3e-4 on 32 objects × 32 grasps, plus an EMA."""
+
+    data: str = "artifacts/data/default"
+    out: str = "artifacts/runs/gdn"
+    seed: int = 0
+    steps: int = 20000
+    max_minutes: float | None = None  # stop (and checkpoint) after this much wall time
+    objects_per_batch: int = 32
+    grasps_per_object: int = 32
+    learning_rate: float = 3e-4
+    ema_decay: float = 0.999
+    checkpoint_every: int = 500
+    log_every: int = 50
+    threads: int | None = None  # torch CPU threads (None: torch's default)
+
+
+@dataclass(frozen=True)
+class Config:
+    model: ModelConfig = field(default_factory=ModelConfig)
+    train: TrainConfig = field(default_factory=TrainConfig)
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+def _build(cls: type, table: dict[str, Any], where: str) -> Any:
+    known = {f.name: f for f in fields(cls)}
+    unknown = sorted(set(table) - set(known))
+    if unknown:
+        raise ValueError(f"unknown key(s) in [{where}]: {', '.join(unknown)}")
+    values = {k: tuple(v) if isinstance(v, list) else v for k, v in table.items()}
+    return cls(**values)
+
+
+def config_from_dict(data: dict[str, Any]) -> Config:
+    unknown = sorted(set(data) - {"model", "train"})
+    if unknown:
+        raise ValueError(f"unknown table(s): {', '.join(unknown)}; expected [model] and [train]")
+    return Config(
+        model=_build(ModelConfig, data.get("model", {}), "model"),
+        train=_build(TrainConfig, data.get("train", {}), "train"),
+    )
+
+
+def load_config(path: Path | str) -> Config:
+    """Read a TOML config (see the module docstring)."""
+    with open(path, "rb") as f:
+        return config_from_dict(tomllib.load(f))

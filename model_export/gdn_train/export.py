@@ -1,0 +1,197 @@
+"""`gdn export`: a training checkpoint → encoder and generator ONNX graphs with their metadata.
+
+The EMA weights are exported. Graphs (dynamic batch, float32, opset 18):
+- encoder.onnx: points (B, P, 3) normalised, centroids1 (B, S1), neighbours1 (B, S1, K1),
+  centroids2 (B, S2), neighbours2 (B, S2, K2) int64 → z_p (B, D);
+- denoiser.onnx (gdn, euclidean): grasp (N, 12 | 9), step (N,) int64, z_p (N, D) → eps (N, 6 | 9);
+- decoder.onnx (cvae): latent (N, L), z_p (N, D) → grasp (N, 9) = [t, 6D].
+Both carry the same `gdn_core.model_metadata` JSON, which the service reads.
+"""
+
+from __future__ import annotations
+
+import datetime as dt
+import json
+import platform
+from pathlib import Path
+from typing import Any
+
+import torch
+from torch import nn
+
+from gdn_core import gripper
+from gdn_core.model_metadata import FORMAT_VERSION, METADATA_KEY, metadata_to_json
+from gdn_core.schedule import cosine_schedule
+from gdn_train.config import Config, config_from_dict
+from gdn_train.network import CVAEDecoder
+from gdn_train.train import CHECKPOINT, GraspTrainer
+
+ENCODER_INPUTS = ["points", "centroids1", "neighbours1", "centroids2", "neighbours2"]
+OPSET = 18
+
+
+def load_trained(run_dir: Path) -> tuple[Config, GraspTrainer, dict[str, Any]]:
+    """The config, the EMA model (eval mode, CPU) and the checkpoint of a training run."""
+    ckpt = torch.load(Path(run_dir) / CHECKPOINT, map_location="cpu", weights_only=False)
+    cfg = config_from_dict(ckpt["config"])
+    model = GraspTrainer(cfg.model)
+    model.load_state_dict(ckpt["ema"])
+    return cfg, model.eval(), ckpt
+
+
+def example_inputs(cfg: Config, batch: int = 2) -> dict[str, tuple[torch.Tensor, ...]]:
+    """Random inputs of the right shapes and dtypes for tracing and parity checks."""
+    m = cfg.model
+    (s1, _, k1), (s2, _, k2) = m.sa1, m.sa2
+    gen = torch.Generator().manual_seed(0)
+    encoder = (
+        torch.randn(batch, m.num_points, 3, generator=gen) * 0.3,
+        torch.randint(0, m.num_points, (batch, s1), generator=gen),
+        torch.randint(0, m.num_points, (batch, s1, k1), generator=gen),
+        torch.randint(0, s1, (batch, s2), generator=gen),
+        torch.randint(0, s1, (batch, s2, k2), generator=gen),
+    )
+    z_p = torch.randn(batch * 3, m.point_dim, generator=gen)
+    if m.kind == "cvae":
+        generator = (torch.randn(batch * 3, m.latent_dim, generator=gen), z_p)
+    else:
+        width = 12 if m.kind == "gdn" else 9
+        generator = (
+            torch.randn(batch * 3, width, generator=gen),
+            torch.randint(1, m.num_diffusion_steps + 1, (batch * 3,), generator=gen),
+            z_p,
+        )
+    return {"encoder": encoder, "generator": generator}
+
+
+def _graph_specs(cfg: Config) -> dict[str, dict[str, Any]]:
+    kind = cfg.model.kind
+    generator = (
+        {"file": "decoder.onnx", "inputs": ["latent", "z_p"], "outputs": ["grasp"]}
+        if kind == "cvae"
+        else {"file": "denoiser.onnx", "inputs": ["grasp", "step", "z_p"], "outputs": ["eps"]}
+    )
+    return {
+        "encoder": {"file": "encoder.onnx", "inputs": ENCODER_INPUTS, "outputs": ["z_p"]},
+        "generator": generator,
+    }
+
+
+def build_metadata(cfg: Config, ckpt: dict[str, Any], dataset: dict[str, Any]) -> dict[str, Any]:
+    """The `gdn_core.model_metadata` record of a trained model."""
+    m = cfg.model
+    diffusion = None if m.kind == "cvae" else cosine_schedule(m.num_diffusion_steps).to_metadata()
+    return {
+        "format_version": FORMAT_VERSION,
+        "model_kind": m.kind,
+        "rotation": "rotmat" if m.kind == "gdn" else "sixd",
+        "num_points": m.num_points,
+        "preprocess": {"num_points": m.num_points, "max_candidates": 4096, "seed": 0},
+        "translation_scale": float(m.translation_scale),
+        "model_frame": (
+            "gdn_core.frames.model_frame_from_points: the camera's axes, origin at the mean of "
+            "the preprocessed camera-frame cloud; grasps are T_model_hand of panda_hand"
+        ),
+        "grouping": [level.to_metadata() for level in m.grouping_levels()],
+        "diffusion": diffusion,
+        "latent_dim": m.latent_dim if m.kind == "cvae" else None,
+        "graphs": _graph_specs(cfg),
+        "gripper_version": gripper.GRIPPER_VERSION,
+        "dataset": dataset,
+        "training": {
+            "config": cfg.to_dict(),
+            "steps": int(ckpt["step"]),
+            "wall_time_s": float(ckpt["elapsed_s"]),
+            "device": ckpt["device"],
+            "world_size": int(ckpt["world_size"]),
+            "torch_version": ckpt["torch_version"],
+            "final_loss": ckpt["history"][-1][1] if ckpt["history"] else None,
+            "exported": dt.datetime.now(dt.UTC).isoformat(timespec="seconds"),
+            "host": platform.node(),
+        },
+    }
+
+
+class _EncoderGraph(nn.Module):
+    def __init__(self, model: GraspTrainer):
+        super().__init__()
+        self.encoder = model.encoder
+
+    def forward(self, points, centroids1, neighbours1, centroids2, neighbours2):
+        return self.encoder(points, centroids1, neighbours1, centroids2, neighbours2)
+
+
+def _export_graph(
+    module: nn.Module, args: tuple, names: dict[str, Any], path: Path, batch_axis: str
+) -> None:
+    dim = torch.export.Dim(batch_axis, min=1, max=100_000)
+    dynamic = tuple({0: dim} for _ in names["inputs"])  # positional: arg names differ
+    program = torch.onnx.export(
+        module,
+        args,
+        input_names=names["inputs"],
+        output_names=names["outputs"],
+        dynamic_shapes=dynamic,
+        opset_version=OPSET,
+        dynamo=True,
+        verbose=False,
+    )
+    program.save(str(path))
+
+
+def export_model(run_dir: Path, out_dir: Path, dataset: dict[str, Any]) -> dict[str, Any]:
+    """Export a run's EMA model to out_dir/{encoder,denoiser|decoder}.onnx; returns the metadata."""
+    import onnx
+
+    cfg, model, ckpt = load_trained(run_dir)
+    metadata = build_metadata(cfg, ckpt, dataset)
+    text = metadata_to_json(metadata)
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    specs = metadata["graphs"]
+    inputs = example_inputs(cfg)
+    generator: nn.Module = (
+        CVAEDecoder(model.generator) if cfg.model.kind == "cvae" else model.generator
+    )
+    with torch.no_grad():
+        _export_graph(
+            _EncoderGraph(model),
+            inputs["encoder"],
+            specs["encoder"],
+            out_dir / specs["encoder"]["file"],
+            "batch",
+        )
+        _export_graph(
+            generator,
+            inputs["generator"],
+            specs["generator"],
+            out_dir / specs["generator"]["file"],
+            "grasps",
+        )
+    for graph in ("encoder", "generator"):
+        path = out_dir / specs[graph]["file"]
+        proto = onnx.load(str(path))
+        # one self-contained file per graph (the exporter may write weights beside it)
+        entry = proto.metadata_props.add()
+        entry.key, entry.value = METADATA_KEY, text
+        onnx.save_model(proto, str(path), save_as_external_data=False)
+        stray = path.with_suffix(path.suffix + ".data")
+        if stray.exists():
+            stray.unlink()
+    (out_dir / "metadata.json").write_text(json.dumps(metadata, indent=1, sort_keys=True))
+    return metadata
+
+
+def dataset_record(root: Path) -> dict[str, Any]:
+    """What a model records about its training data: path, name, hash, object counts."""
+    from gdn_data.generate import dataset_hash
+
+    manifest = json.loads((Path(root) / "manifest.json").read_text())
+    splits = [o["split"] for o in manifest["objects"]]
+    return {
+        "path": str(root),
+        "name": manifest["config"]["name"],
+        "hash": dataset_hash(Path(root)),
+        "num_train_objects": splits.count("train"),
+        "num_test_objects": splits.count("test"),
+    }

@@ -1,0 +1,371 @@
+"""`gdn train CONFIG`: the training loop for GDN and its two baselines.
+
+1. batches of B objects × G successful grasps, one random view per object (`gdn_data.loader`),
+   PointNet++ neighbourhoods from `gdn_core.pointnet_groups` (cached per view);
+2. the loss of the model's kind (`GraspTrainer.loss`): GDN's E‖ε − ε_θ(G_i, i, c)‖² over both
+   parts, GDN-Euclidean's on [t, 6D], or the CVAE's L2 reconstruction + 1e-2 KL;
+3. Adam (3e-4), an EMA of the weights (what is exported), checkpoints every `checkpoint_every`
+   steps and at the end; a rerun with the same `out` resumes from the last checkpoint, bit-for-bit
+   the same as an uninterrupted run on the same device;
+4. a loss curve (PNG) and a held-out loss on fixed test-split batches at each checkpoint.
+
+Several GPUs or hosts: run it under `torchrun` (e.g. `torchrun --nproc_per_node 4 -m
+gdn_train.train CONFIG`); each rank draws its own batches and DistributedDataParallel averages the
+gradients, so the effective batch is world_size × B objects.
+"""
+
+from __future__ import annotations
+
+import copy
+import json
+import math
+import os
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch import Tensor, nn
+from tqdm import tqdm
+
+from gdn_core.pointnet_groups import pointnet_groups
+from gdn_core.schedule import cosine_schedule
+from gdn_data.loader import GraspBatch, GraspBatchSampler, ObjectRecord, load_records
+from gdn_train import diffusion as tdiff
+from gdn_train.config import Config, ModelConfig
+from gdn_train.network import PointNetEncoder, build_generator
+from gdn_train.so3 import rotmat_to_sixd
+
+CHECKPOINT = "checkpoint.pt"
+
+
+@dataclass
+class BatchTensors:
+    """A training batch as tensors, normalised: points (B, P, 3), 4 index tensors, poses (B·G)."""
+
+    points: Tensor
+    groups: tuple[Tensor, Tensor, Tensor, Tensor]
+    t0: Tensor  # (B·G, 3) translation / scale
+    R0: Tensor  # (B·G, 3, 3)
+    grasps_per_object: int
+
+
+class GroupCache:
+    """PointNet++ indices per (object, view): a view's cloud never changes, so build them once."""
+
+    def __init__(self, cfg: ModelConfig):
+        self.levels = cfg.grouping_levels()
+        self._cache: dict[tuple[str, int], list[np.ndarray]] = {}
+
+    def get(self, object_id: str, view: int, points_model: np.ndarray) -> list[np.ndarray]:
+        key = (object_id, view)
+        if key not in self._cache:
+            groups = pointnet_groups(points_model, self.levels)
+            # int16 holds every index (< 1024 points) at a quarter of the memory
+            self._cache[key] = [a.astype(np.int16) for pair in groups for a in pair]
+        return self._cache[key]
+
+
+def batch_to_tensors(
+    batch: GraspBatch, cfg: ModelConfig, cache: GroupCache, device: torch.device
+) -> BatchTensors:
+    """Normalise a `GraspBatch` (model frame, metres) into the network's inputs."""
+    scale = cfg.translation_scale
+    per_view = [
+        cache.get(oid, int(v), batch.points[b])
+        for b, (oid, v) in enumerate(zip(batch.object_ids, batch.view_indices, strict=True))
+    ]
+    groups = tuple(
+        torch.as_tensor(np.stack([g[k] for g in per_view]).astype(np.int64), device=device)
+        for k in range(4)
+    )
+    B, G = batch.T_model_hand.shape[:2]
+    T = batch.T_model_hand.reshape(B * G, 4, 4)
+    return BatchTensors(
+        points=torch.as_tensor(batch.points / scale, dtype=torch.float32, device=device),
+        groups=groups,
+        t0=torch.as_tensor(T[:, :3, 3] / scale, dtype=torch.float32, device=device),
+        R0=torch.as_tensor(T[:, :3, :3], dtype=torch.float32, device=device),
+        grasps_per_object=G,
+    )
+
+
+class GraspTrainer(nn.Module):
+    """Encoder + grasp network; `forward` is the loss of the model's kind (one DDP module)."""
+
+    def __init__(self, cfg: ModelConfig):
+        super().__init__()
+        self.cfg = cfg
+        self.encoder = PointNetEncoder(cfg)
+        self.generator = build_generator(cfg)
+        self.schedule = tdiff.schedule_to_tensors(cosine_schedule(cfg.num_diffusion_steps))
+
+    def forward(self, batch: BatchTensors, generator: torch.Generator | None = None) -> Tensor:
+        z_p = self.encoder(batch.points, *batch.groups)
+        z_p = z_p.repeat_interleave(batch.grasps_per_object, dim=0)
+        n = len(batch.t0)
+        device = batch.t0.device
+        if self.cfg.kind == "cvae":
+            grasp = torch.cat([batch.R0.reshape(n, 9), batch.t0], dim=-1)
+            mu, logvar = self.generator.encode(grasp, z_p)
+            noise = torch.randn(mu.shape, generator=generator, device=device)
+            recon = self.generator.decode(mu + torch.exp(0.5 * logvar) * noise, z_p)
+            target = torch.cat([batch.t0, rotmat_to_sixd(batch.R0)], dim=-1)
+            rec = ((recon - target) ** 2).sum(-1).mean()
+            kl = (-0.5 * (1 + logvar - mu**2 - logvar.exp()).sum(-1)).mean()
+            return rec + self.cfg.kl_weight * kl
+        i = torch.randint(
+            1, self.cfg.num_diffusion_steps + 1, (n,), generator=generator, device=device
+        )
+        sched = self.schedule
+        if self.cfg.kind == "euclidean":
+            x0 = torch.cat([batch.t0, rotmat_to_sixd(batch.R0)], dim=-1)
+            eps = torch.randn(x0.shape, generator=generator, device=device)
+            ab = sched.alpha_bars.to(device)[i].unsqueeze(-1)
+            x_i = ab.sqrt() * x0 + (1 - ab).sqrt() * eps
+            return ((self.generator(x_i, i, z_p) - eps) ** 2).sum(-1).mean()
+        # GDN: SO(3) × R³ diffusion, ε = [ε_t, ε_R]
+        sched_d = _schedule_on(sched, device)
+        t_i, R_i, eps = tdiff.forward_noise(batch.t0, batch.R0, i, sched_d, generator)
+        grasp = torch.cat([R_i.reshape(n, 9), t_i], dim=-1)
+        return tdiff.diffusion_loss(self.generator(grasp, i, z_p), eps)
+
+
+def _schedule_on(sched: tdiff.ScheduleTensors, device: torch.device) -> tdiff.ScheduleTensors:
+    if sched.betas.device == device:
+        return sched
+    return tdiff.ScheduleTensors(
+        sched.num_steps,
+        *(getattr(sched, k).to(device) for k in ("betas", "alphas", "alpha_bars")),
+        sched.posterior_variances.to(device),
+    )
+
+
+class EMA:
+    """Exponential moving average of a module's parameters (buffers copied)."""
+
+    def __init__(self, module: nn.Module, decay: float):
+        self.decay = decay
+        self.module = copy.deepcopy(module).eval()
+        for p in self.module.parameters():
+            p.requires_grad_(False)
+
+    @torch.no_grad()
+    def update(self, module: nn.Module, step: int) -> None:
+        # warm-up (as in common EMA implementations): early averages forget the random init
+        decay = min(self.decay, (1 + step) / (10 + step))
+        for e, p in zip(self.module.parameters(), module.parameters(), strict=True):
+            e.mul_(decay).add_(p.detach(), alpha=1 - decay)
+
+
+def _resolve_device(name: str) -> torch.device:
+    if name == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    if name.startswith("cuda") and not torch.cuda.is_available():
+        raise ValueError(f"--device {name}: no CUDA device is available")
+    return torch.device(name)
+
+
+def _dist_info() -> tuple[int, int, int]:
+    """(rank, local_rank, world_size) from torchrun's environment; (0, 0, 1) otherwise."""
+    world = int(os.environ.get("WORLD_SIZE", "1"))
+    return int(os.environ.get("RANK", "0")), int(os.environ.get("LOCAL_RANK", "0")), world
+
+
+def plot_losses(history: list[tuple[int, float, float | None]], path: Path) -> None:
+    """Training loss (raw and smoothed) and held-out loss against the step → PNG."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    steps = np.array([h[0] for h in history])
+    loss = np.array([h[1] for h in history])
+    fig, ax = plt.subplots(figsize=(7, 4))
+    ax.plot(steps, loss, alpha=0.3, label="train (per log interval)")
+    if len(loss) >= 5:
+        k = max(1, len(loss) // 20)
+        smooth = np.convolve(loss, np.ones(k) / k, mode="valid")
+        ax.plot(steps[k - 1 :], smooth, label=f"train, moving mean of {k}")
+    held = [(s, v) for s, _, v in history if v is not None]
+    if held:
+        ax.plot(*zip(*held, strict=True), "o-", label="held-out (test split, EMA)")
+    ax.set_xlabel("step")
+    ax.set_ylabel("loss")
+    ax.set_yscale("log")
+    ax.grid(alpha=0.3)
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def _held_out_batches(records: list[ObjectRecord], cfg: Config, seed: int) -> list[GraspBatch]:
+    if not records:
+        return []
+    sampler = GraspBatchSampler(records, cfg.train.objects_per_batch, cfg.train.grasps_per_object)
+    rng = np.random.default_rng(seed + 10_000)
+    return [sampler.sample(rng) for _ in range(2)]
+
+
+def train(cfg: Config, device_name: str = "auto", progress: bool = True) -> Path:
+    """Train (or resume) cfg; returns the output folder holding checkpoint.pt and loss.png."""
+    tc = cfg.train
+    rank, local_rank, world = _dist_info()
+    device = _resolve_device(device_name)
+    if world > 1:
+        import torch.distributed as dist
+
+        if device.type == "cuda":
+            device = torch.device("cuda", local_rank)
+            torch.cuda.set_device(device)
+        dist.init_process_group("nccl" if device.type == "cuda" else "gloo")
+    if tc.threads:
+        torch.set_num_threads(tc.threads)
+    out = Path(tc.out)
+    out.mkdir(parents=True, exist_ok=True)
+
+    # 1. data
+    train_records = load_records(Path(tc.data), split="train")
+    if not train_records:
+        raise ValueError(f"{tc.data} has no training objects")
+    sampler = GraspBatchSampler(train_records, tc.objects_per_batch, tc.grasps_per_object)
+    held_out = _held_out_batches(load_records(Path(tc.data), split="test"), cfg, tc.seed)
+    cache = GroupCache(cfg.model)
+
+    # 2. model, optimiser, EMA — or the checkpoint's
+    torch.manual_seed(tc.seed)
+    model = GraspTrainer(cfg.model).to(device)
+    optimiser = torch.optim.Adam(model.parameters(), lr=tc.learning_rate)
+    ema = EMA(model, tc.ema_decay)
+    rng = np.random.default_rng([tc.seed, rank])
+    torch_gen = torch.Generator(device=device).manual_seed(tc.seed * 1000 + rank)
+    step, elapsed, history = 0, 0.0, []
+    ckpt_path = out / CHECKPOINT
+    if ckpt_path.exists():
+        ckpt = torch.load(ckpt_path, map_location=device, weights_only=False)
+        if ckpt["config"] != cfg.to_dict():
+            raise ValueError(f"{ckpt_path} was trained with another config; use another out")
+        model.load_state_dict(ckpt["model"])
+        ema.module.load_state_dict(ckpt["ema"])
+        optimiser.load_state_dict(ckpt["optimiser"])
+        rng.bit_generator.state = ckpt["numpy_rng"][rank]
+        torch_gen.set_state(ckpt["torch_rng"][rank].cpu())
+        step, elapsed, history = ckpt["step"], ckpt["elapsed_s"], ckpt["history"]
+    net: nn.Module = model
+    if world > 1:
+        from torch.nn.parallel import DistributedDataParallel
+
+        net = DistributedDataParallel(
+            model, device_ids=[local_rank] if device.type == "cuda" else None
+        )
+
+    def save() -> None:
+        states = _gather_rng_states(rng, torch_gen, world)
+        if rank != 0:
+            return
+        held = _held_out_loss(ema.module, held_out, cfg.model, cache, device, tc.seed)
+        if history:
+            history[-1] = (history[-1][0], history[-1][1], held)
+        tmp = out / f".{CHECKPOINT}.tmp"
+        torch.save(
+            {
+                "config": cfg.to_dict(),
+                "model": model.state_dict(),
+                "ema": ema.module.state_dict(),
+                "optimiser": optimiser.state_dict(),
+                "numpy_rng": states[0],
+                "torch_rng": states[1],
+                "step": step,
+                "elapsed_s": elapsed,
+                "history": history,
+                "device": str(device),
+                "world_size": world,
+                "torch_version": torch.__version__,
+            },
+            tmp,
+        )
+        os.replace(tmp, ckpt_path)
+        plot_losses(history, out / "loss.png")
+        (out / "history.json").write_text(json.dumps(history))
+
+    # 3. the loop
+    bar = tqdm(
+        total=tc.steps, initial=step, desc=f"train {cfg.model.kind}", disable=not progress or rank
+    )
+    running, running_n = 0.0, 0
+    start = time.perf_counter() - elapsed
+    while step < tc.steps:
+        batch = batch_to_tensors(sampler.sample(rng), cfg.model, cache, device)
+        loss = net(batch, torch_gen)
+        optimiser.zero_grad(set_to_none=True)
+        loss.backward()
+        optimiser.step()
+        ema.update(model, step)
+        step += 1
+        running += float(loss.detach())
+        running_n += 1
+        elapsed = time.perf_counter() - start
+        bar.update(1)
+        if step % tc.log_every == 0 or step == tc.steps:
+            history.append((step, running / running_n, None))
+            bar.set_postfix(loss=f"{running / running_n:.4f}")
+            running, running_n = 0.0, 0
+        out_of_time = tc.max_minutes is not None and elapsed > 60.0 * tc.max_minutes
+        if step % tc.checkpoint_every == 0 or step == tc.steps or out_of_time:
+            save()
+        if out_of_time:
+            break
+    bar.close()
+    if world > 1:
+        import torch.distributed as dist
+
+        dist.destroy_process_group()
+    return out
+
+
+def _gather_rng_states(
+    rng: np.random.Generator, torch_gen: torch.Generator, world: int
+) -> tuple[list, list]:
+    """Every rank's RNG states (for an exact resume), collected on all ranks."""
+    mine = (rng.bit_generator.state, torch_gen.get_state())
+    if world == 1:
+        return [mine[0]], [mine[1]]
+    import torch.distributed as dist
+
+    gathered: list = [None] * world
+    dist.all_gather_object(gathered, mine)
+    return [g[0] for g in gathered], [g[1] for g in gathered]
+
+
+@torch.no_grad()
+def _held_out_loss(
+    model: GraspTrainer,
+    batches: list[GraspBatch],
+    cfg: ModelConfig,
+    cache: GroupCache,
+    device: torch.device,
+    seed: int,
+) -> float | None:
+    """Mean loss of the EMA model on fixed test-split batches with fixed noise."""
+    if not batches:
+        return None
+    gen = torch.Generator(device=device).manual_seed(seed + 20_000)
+    losses = [float(model(batch_to_tensors(b, cfg, cache, device), gen)) for b in batches]
+    return float(np.mean(losses)) if all(math.isfinite(v) for v in losses) else float("nan")
+
+
+def main() -> None:
+    """Entry point for torchrun: `python -m gdn_train.train CONFIG [DEVICE]`."""
+    import sys
+
+    from gdn_train.config import load_config
+
+    if len(sys.argv) not in (2, 3):
+        raise SystemExit("usage: python -m gdn_train.train CONFIG [DEVICE]")
+    train(load_config(sys.argv[1]), sys.argv[2] if len(sys.argv) == 3 else "auto")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,98 @@
+"""An exported GDN model in onnxruntime: the encoder and generator graphs plus their metadata.
+
+Everything the pre- and post-processing needs is read from the graphs' metadata
+(`gdn_core.model_metadata`): nothing here restates a training constant. The model folder holds
+`encoder.onnx` and `denoiser.onnx` (diffusion kinds) or `decoder.onnx` (CVAE).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from gdn_core.model_metadata import METADATA_KEY, metadata_from_json
+from gdn_core.pointcloud import preprocess_points
+from gdn_core.pointnet_groups import GroupingLevel, batch_pointnet_groups
+from gdn_core.schedule import DiffusionSchedule
+
+
+def _session(path: Path, threads: int) -> Any:
+    import onnxruntime as ort
+
+    options = ort.SessionOptions()
+    # The default sizes the pool to the host's cores and ignores container CPU quotas; a server
+    # must not burn idle CPU in spinning threads either.
+    options.intra_op_num_threads = threads
+    options.inter_op_num_threads = 1
+    options.add_session_config_entry("session.intra_op.allow_spinning", "0")
+    return ort.InferenceSession(str(path), options, providers=["CPUExecutionProvider"])
+
+
+class GraspModel:
+    """The encoder and generator sessions of one exported model, and what its metadata says."""
+
+    def __init__(self, model_dir: Path | str, threads: int = 1):
+        model_dir = Path(model_dir)
+        if not (model_dir / "encoder.onnx").is_file():
+            raise FileNotFoundError(f"{model_dir} holds no encoder.onnx")
+        self.encoder = _session(model_dir / "encoder.onnx", threads)
+        meta = self.encoder.get_modelmeta().custom_metadata_map
+        if METADATA_KEY not in meta:
+            raise ValueError(f"{model_dir}/encoder.onnx carries no {METADATA_KEY}")
+        self.metadata: dict[str, Any] = metadata_from_json(meta[METADATA_KEY])
+        graphs = self.metadata["graphs"]
+        self.generator = _session(model_dir / graphs["generator"]["file"], threads)
+        gen_meta = self.generator.get_modelmeta().custom_metadata_map.get(METADATA_KEY)
+        if gen_meta is None or metadata_from_json(gen_meta) != self.metadata:
+            raise ValueError(f"{model_dir}: the generator's metadata differs from the encoder's")
+        self.model_dir = model_dir
+        self.kind: str = self.metadata["model_kind"]
+        self.rotation: str = self.metadata["rotation"]
+        self.num_points: int = self.metadata["num_points"]
+        self.translation_scale: float = self.metadata["translation_scale"]
+        self.levels = [GroupingLevel.from_metadata(g) for g in self.metadata["grouping"]]
+        self.schedule = (
+            DiffusionSchedule.from_metadata(self.metadata["diffusion"])
+            if self.metadata["diffusion"] is not None
+            else None
+        )
+        self.latent_dim: int | None = self.metadata["latent_dim"]
+        self._encoder_inputs = graphs["encoder"]["inputs"]
+        self._generator_inputs = graphs["generator"]["inputs"]
+
+    def preprocess(self, points_camera: np.ndarray) -> np.ndarray:
+        """A raw camera-frame cloud (n, 3) → the model's input cloud (num_points, 3)."""
+        p = self.metadata["preprocess"]
+        return preprocess_points(points_camera, p["num_points"], p["max_candidates"], p["seed"])
+
+    def encode(self, points_model: np.ndarray) -> np.ndarray:
+        """Model-frame clouds (B, num_points, 3) in metres → z_p (B, D) float32."""
+        points_model = np.asarray(points_model, dtype=np.float64)
+        if points_model.ndim != 3 or points_model.shape[1:] != (self.num_points, 3):
+            raise ValueError(
+                f"points_model must have shape (B, {self.num_points}, 3), got {points_model.shape}"
+            )
+        groups = batch_pointnet_groups(points_model, self.levels)
+        feeds = [(points_model / self.translation_scale).astype(np.float32)]
+        for centroids, neighbours in groups:
+            feeds += [centroids, neighbours]
+        return self.encoder.run(None, dict(zip(self._encoder_inputs, feeds, strict=True)))[0]
+
+    def predict_noise(self, grasp: np.ndarray, step: int, z_p: np.ndarray) -> np.ndarray:
+        """ε_θ for a batch at one diffusion step: grasp (N, w), z_p (N, D) → (N, w_out) float64."""
+        if self.kind == "cvae":
+            raise ValueError("a CVAE has no denoiser; use decode()")
+        steps = np.full(len(grasp), step, dtype=np.int64)
+        feeds = [grasp.astype(np.float32), steps, z_p.astype(np.float32)]
+        out = self.generator.run(None, dict(zip(self._generator_inputs, feeds, strict=True)))
+        return out[0].astype(np.float64)
+
+    def decode(self, latent: np.ndarray, z_p: np.ndarray) -> np.ndarray:
+        """The CVAE's decoder: latent (N, L), z_p (N, D) → [t / scale, 6D] (N, 9) float64."""
+        if self.kind != "cvae":
+            raise ValueError(f"a {self.kind} model has no decoder")
+        feeds = [latent.astype(np.float32), z_p.astype(np.float32)]
+        out = self.generator.run(None, dict(zip(self._generator_inputs, feeds, strict=True)))
+        return out[0].astype(np.float64)

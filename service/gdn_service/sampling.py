@@ -1,0 +1,185 @@
+"""Grasp sampling around an exported model: DDPM / DDIM in NumPy, collision-cost guidance.
+
+For one model-frame cloud (`gdn_core.frames.model_frame_from_points`):
+1. encode the cloud once (z_p), repeat it for every grasp;
+2. denoise from the prior with DDPM (low temperature α) or DDIM (`gdn_core.diffusion`), or, for
+   the baselines, Euclidean diffusion on [t, 6D] or the CVAE's decoder;
+3. guide (GDN only, optional): at each step the posterior mean takes M clipped gradient steps on
+   the gripper-vs-cloud sphere cost (`gdn_core.guidance`), and K extra steps at i = 0 (the
+   denoiser at i = 1 predicting the start, then M guidance steps) follow;
+4. return T_model_hand in metres.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from gdn_core import diffusion, diffusion_euclidean, guidance
+from gdn_core.grasp_codec import pose_to_matrix, pose_to_rotmat_input, sixd_vector_to_pose
+from gdn_service.model import GraspModel
+
+METHODS = ("ddim", "ddpm")
+
+
+@dataclass(frozen=True)
+class GuidanceSettings:
+    """The paper's collision-cost guidance: M inner steps per denoising step, K extra at i = 0."""
+
+    inner_steps: int = 1  # M
+    extra_steps: int = 0  # K
+    step_size: float = 0.01  # λ in metres (or radians) per unit of gradient, before clipping
+    max_translation: float = guidance.MAX_TRANSLATION
+    max_rotation: float = guidance.MAX_ROTATION
+    cloud_radius: float = guidance.CLOUD_RADIUS
+    margin: float = guidance.MARGIN
+
+    def __post_init__(self) -> None:
+        if self.inner_steps < 0 or self.extra_steps < 0:
+            raise ValueError(f"inner_steps and extra_steps must be ≥ 0, got {self}")
+
+
+@dataclass(frozen=True)
+class SamplerSettings:
+    """How to sample: DDIM(10, quadratic) by default, as the service does."""
+
+    method: str = "ddim"
+    num_inference_steps: int = 10  # DDIM only
+    timesteps: str = "quadratic"  # DDIM only
+    eta: float = 0.0  # DDIM only
+    temperature: float = 1.0  # DDPM's low-temperature α
+    clip_t0: float = 1.0  # bound of the predicted normalised translation
+    guidance: GuidanceSettings | None = None
+
+    def __post_init__(self) -> None:
+        if self.method not in METHODS:
+            raise ValueError(f"method must be one of {METHODS}, got {self.method!r}")
+
+
+def _guide(cloud_model: np.ndarray, scale: float, g: GuidanceSettings) -> diffusion.Guide:
+    """The diffusion loop's guide hook: M clipped steps on the metric pose, back to normalised."""
+
+    def guide(t_mean: np.ndarray, R_mean: np.ndarray, i: int, variance: float):
+        # The paper scales λ by 1/Σ_i and the shift by Σ_i: they cancel (gdn_core.guidance).
+        T = guidance.guide_poses(
+            pose_to_matrix(t_mean * scale, R_mean),
+            cloud_model,
+            g.inner_steps,
+            g.step_size,
+            g.cloud_radius,
+            g.margin,
+            max_translation=g.max_translation,
+            max_rotation=g.max_rotation,
+        )
+        return T[:, :3, 3] / scale, T[:, :3, :3]
+
+    return guide
+
+
+def sample_grasps(
+    model: GraspModel,
+    points_model: np.ndarray,
+    num_grasps: int,
+    settings: SamplerSettings,
+    rng: np.random.Generator,
+) -> np.ndarray:
+    """Sample grasps for one cloud.
+
+    Args:
+        model: the exported model.
+        points_model: (num_points, 3) the preprocessed cloud in the model frame, metres.
+        num_grasps: n ≥ 1.
+        settings: the sampler; guidance applies to GDN models only.
+        rng: drives the prior and the DDPM noise.
+    Returns:
+        (n, 4, 4) T_model_hand.
+    """
+    if num_grasps < 1:
+        raise ValueError(f"num_grasps must be ≥ 1, got {num_grasps}")
+    if settings.guidance is not None and model.kind != "gdn":
+        raise ValueError(f"collision guidance needs a GDN model, this one is {model.kind!r}")
+    # 1. encode once
+    z_p = np.repeat(model.encode(points_model[None]), num_grasps, axis=0)
+    scale = model.translation_scale
+    if model.kind == "cvae":
+        latent = rng.standard_normal((num_grasps, model.latent_dim))
+        t, R = sixd_vector_to_pose(model.decode(latent, z_p))
+        return pose_to_matrix(t * scale, R)
+    if model.kind == "euclidean":
+        return _sample_euclidean(model, z_p, num_grasps, settings, rng)
+    # 2. denoise on SO(3) × R³
+    schedule = model.schedule
+
+    def eps_fn(t: np.ndarray, R: np.ndarray, i: int) -> np.ndarray:
+        return model.predict_noise(pose_to_rotmat_input(t, R), i, z_p)
+
+    g = settings.guidance
+    guide = _guide(points_model, scale, g) if g is not None and g.inner_steps > 0 else None
+    t, R = diffusion.sample_prior(num_grasps, rng)
+    if settings.method == "ddpm":
+        t, R = diffusion.sample_ddpm(
+            eps_fn, t, R, rng, schedule, settings.temperature, "start", guide, settings.clip_t0
+        )
+    else:
+        t, R = diffusion.sample_ddim(
+            eps_fn,
+            t,
+            R,
+            rng,
+            schedule,
+            settings.num_inference_steps,
+            settings.timesteps,
+            settings.eta,
+            guide,
+            settings.clip_t0,
+        )
+    # 3. K extra steps at i = 0: the start predicted at i = 1, guided again
+    if g is not None and guide is not None:
+        for _ in range(g.extra_steps):
+            eps = diffusion.clip_start_translation(
+                t, eps_fn(t, R, 1), 1, schedule, settings.clip_t0
+            )
+            t, R = diffusion.predict_start(t, R, eps, 1, schedule)
+            t, R = guide(t, R, 0, 0.0)
+    return pose_to_matrix(t * scale, R)
+
+
+def _sample_euclidean(
+    model: GraspModel,
+    z_p: np.ndarray,
+    num_grasps: int,
+    settings: SamplerSettings,
+    rng: np.random.Generator,
+) -> np.ndarray:
+    """GDN-Euclidean: diffusion on [t / scale, 6D], Gram–Schmidt at the end."""
+
+    def eps_fn(x: np.ndarray, i: int) -> np.ndarray:
+        return model.predict_noise(x, i, z_p)
+
+    x = rng.standard_normal((num_grasps, 9))
+    # x̂_0's translation is clipped like GDN's; the 6D part is not: Gram–Schmidt ignores its
+    # scale, and clipping it to a box would saturate both columns into the same corner.
+    bound = np.array([settings.clip_t0] * 3 + [np.inf] * 6)
+    if settings.method == "ddpm":
+        x = diffusion_euclidean.sample_ddpm(
+            eps_fn, x, rng, model.schedule, settings.temperature, bound
+        )
+    else:
+        x = diffusion_euclidean.sample_ddim(
+            eps_fn, x, model.schedule, settings.num_inference_steps, settings.timesteps, bound
+        )
+    t, R = sixd_vector_to_pose(x)
+    return pose_to_matrix(t * model.translation_scale, R)
+
+
+def describe(settings: SamplerSettings) -> str:
+    """A short human-readable name, e.g. 'DDIM(10, quadratic) + guidance K=3 M=2'."""
+    if settings.method == "ddim":
+        name = f"DDIM({settings.num_inference_steps}, {settings.timesteps})"
+    else:
+        name = f"DDPM(α={settings.temperature:g})"
+    g = settings.guidance
+    if g is not None and g.inner_steps > 0:
+        name += f" + guidance K={g.extra_steps} M={g.inner_steps}"
+    return name

@@ -16,6 +16,7 @@ app.add_typer(gripper_app, name="gripper")
 app.add_typer(data_app, name="data")
 app.command("train")(train_cli.train)
 app.command("export")(train_cli.export)
+app.command("eval")(train_cli.evaluate)
 
 
 @app.command()

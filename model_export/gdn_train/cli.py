@@ -34,3 +34,39 @@ def export(
     cfg, _, _ = load_trained(run)
     metadata = export_model(run, out, dataset_record(Path(cfg.train.data)))
     typer.echo(f"exported {metadata['model_kind']} model to {out}")
+
+
+def evaluate(
+    model: Path = typer.Option(DEFAULT_MODEL, help="The GDN model folder."),
+    euclidean: Path | None = typer.Option(None, help="A GDN-Euclidean model folder (a row)."),
+    cvae: Path | None = typer.Option(None, help="A CVAE model folder (a row)."),
+    data: Path = typer.Option(Path("artifacts/data/default"), help="Dataset folder."),
+    views: int = typer.Option(5, min=1, help="Random stored views per object."),
+    grasps: int = typer.Option(100, min=1, help="Grasps per view and method."),
+    objects_per_category: int | None = typer.Option(
+        None, min=1, help="Evaluate only the first N test objects of each category."
+    ),
+    guidance_grid: bool = typer.Option(
+        True, help="All K ∈ {0,1,3} × M ∈ {1,2,3} guidance rows (else only K=3, M=2)."
+    ),
+    workers: int = typer.Option(0, help="Worker processes (0: one per core)."),
+    seed: int = typer.Option(0),
+    out: Path = typer.Option(Path("artifacts/eval"), help="Folder for results.md and plots."),
+    json_path: Path | None = typer.Option(None, "--json", help="Also write every number here."),
+) -> None:
+    """Success (physics), EMD and collision rate of each method on the test split."""
+    from gdn_train.evaluate import EvalConfig, paper_methods, run_evaluation, write_report
+
+    cfg = EvalConfig(
+        data=str(data),
+        views=views,
+        grasps=grasps,
+        objects_per_category=objects_per_category,
+        seed=seed,
+        workers=workers,
+        methods=paper_methods(model, euclidean, cvae, full=guidance_grid),
+    )
+    report = run_evaluation(cfg)
+    table = write_report(report, out, json_path)
+    typer.echo(table.read_text())
+    typer.echo(f"report in {out} ({report['wall_time_s']:.0f} s)")

@@ -3,8 +3,10 @@
 The EMA weights are exported. Graphs (dynamic batch, float32, opset 18):
 - encoder.onnx: points (B, P, 3) normalised, centroids1 (B, S1), neighbours1 (B, S1, K1),
   centroids2 (B, S2), neighbours2 (B, S2, K2) int64 → z_p (B, D);
-- denoiser.onnx (gdn, euclidean): grasp (N, 12 | 9), step (N,) int64, z_p (N, D) → eps (N, 6 | 9);
-- decoder.onnx (cvae): latent (N, L), z_p (N, D) → grasp (N, 9) = [t, 6D].
+- denoiser.onnx (gdn, euclidean): grasp (N, 12 | 9), step (1,) int64, z_p (1, D) → eps (N, 6 | 9);
+- decoder.onnx (cvae): latent (N, L), z_p (1, D) → grasp (N, 9) = [t, 6D].
+The generators serve one cloud per call: its context broadcasts over the N grasps, so the FiLM
+terms (a, b of every block) are computed once per diffusion step rather than once per grasp.
 Both carry the same `gdn_core.model_metadata` JSON, which the service reads.
 """
 
@@ -51,14 +53,16 @@ def example_inputs(cfg: Config, batch: int = 2) -> dict[str, tuple[torch.Tensor,
         torch.randint(0, s1, (batch, s2), generator=gen),
         torch.randint(0, s1, (batch, s2, k2), generator=gen),
     )
-    z_p = torch.randn(batch * 3, m.point_dim, generator=gen)
+    # One cloud per generator call: its context (z_p, step) is (1, ·) and broadcasts over the
+    # grasps, so the FiLM terms are computed once per step, not per grasp.
+    z_p = torch.randn(1, m.point_dim, generator=gen)
     if m.kind == "cvae":
         generator = (torch.randn(batch * 3, m.latent_dim, generator=gen), z_p)
     else:
         width = 12 if m.kind == "gdn" else 9
         generator = (
             torch.randn(batch * 3, width, generator=gen),
-            torch.randint(1, m.num_diffusion_steps + 1, (batch * 3,), generator=gen),
+            torch.randint(1, m.num_diffusion_steps + 1, (1,), generator=gen),
             z_p,
         )
     return {"encoder": encoder, "generator": generator}
@@ -122,10 +126,15 @@ class _EncoderGraph(nn.Module):
 
 
 def _export_graph(
-    module: nn.Module, args: tuple, names: dict[str, Any], path: Path, batch_axis: str
+    module: nn.Module, args: tuple, names: dict[str, Any], path: Path, shared_context: bool
 ) -> None:
-    dim = torch.export.Dim(batch_axis, min=1, max=100_000)
-    dynamic = tuple({0: dim} for _ in names["inputs"])  # positional: arg names differ
+    """Export with a dynamic first axis: on every input (the encoder's batch of clouds), or only
+    on the first (the generator's grasps; its context inputs keep their static 1)."""
+    dim = torch.export.Dim("batch", min=1, max=100_000)
+    # positional: the graph's input names differ from the modules' argument names
+    dynamic = tuple(
+        {0: dim} if k == 0 or not shared_context else None for k in range(len(names["inputs"]))
+    )
     program = torch.onnx.export(
         module,
         args,
@@ -159,14 +168,14 @@ def export_model(run_dir: Path, out_dir: Path, dataset: dict[str, Any]) -> dict[
             inputs["encoder"],
             specs["encoder"],
             out_dir / specs["encoder"]["file"],
-            "batch",
+            shared_context=False,
         )
         _export_graph(
             generator,
             inputs["generator"],
             specs["generator"],
             out_dir / specs["generator"]["file"],
-            "grasps",
+            shared_context=True,
         )
     for graph in ("encoder", "generator"):
         path = out_dir / specs[graph]["file"]

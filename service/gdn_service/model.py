@@ -81,18 +81,24 @@ class GraspModel:
         return self.encoder.run(None, dict(zip(self._encoder_inputs, feeds, strict=True)))[0]
 
     def predict_noise(self, grasp: np.ndarray, step: int, z_p: np.ndarray) -> np.ndarray:
-        """ε_θ for a batch at one diffusion step: grasp (N, w), z_p (N, D) → (N, w_out) float64."""
+        """ε_θ of one cloud's grasps at one step: grasp (N, w), z_p (1, D) → (N, w_out) float64.
+
+        The context (z_p, step) is shared by the grasps: the graph computes it once per call.
+        """
         if self.kind == "cvae":
             raise ValueError("a CVAE has no denoiser; use decode()")
-        steps = np.full(len(grasp), step, dtype=np.int64)
-        feeds = [grasp.astype(np.float32), steps, z_p.astype(np.float32)]
+        if z_p.ndim != 2 or len(z_p) != 1:
+            raise ValueError(f"z_p must be one cloud's (1, D), got {z_p.shape}")
+        feeds = [grasp.astype(np.float32), np.array([step], dtype=np.int64), z_p]
         out = self.generator.run(None, dict(zip(self._generator_inputs, feeds, strict=True)))
         return out[0].astype(np.float64)
 
     def decode(self, latent: np.ndarray, z_p: np.ndarray) -> np.ndarray:
-        """The CVAE's decoder: latent (N, L), z_p (N, D) → [t / scale, 6D] (N, 9) float64."""
+        """The CVAE's decoder: latent (N, L), z_p (1, D) → [t / scale, 6D] (N, 9) float64."""
         if self.kind != "cvae":
             raise ValueError(f"a {self.kind} model has no decoder")
+        if z_p.ndim != 2 or len(z_p) != 1:
+            raise ValueError(f"z_p must be one cloud's (1, D), got {z_p.shape}")
         feeds = [latent.astype(np.float32), z_p.astype(np.float32)]
         out = self.generator.run(None, dict(zip(self._generator_inputs, feeds, strict=True)))
         return out[0].astype(np.float64)

@@ -99,8 +99,8 @@ def sample_grasps(
         raise ValueError(f"num_grasps must be ≥ 1, got {num_grasps}")
     if settings.guidance is not None and model.kind != "gdn":
         raise ValueError(f"collision guidance needs a GDN model, this one is {model.kind!r}")
-    # 1. encode once
-    z_p = np.repeat(model.encode(points_model[None]), num_grasps, axis=0)
+    # 1. encode once; the generator broadcasts the (1, D) context over the grasps
+    z_p = model.encode(points_model[None])
     scale = model.translation_scale
     if model.kind == "cvae":
         latent = rng.standard_normal((num_grasps, model.latent_dim))

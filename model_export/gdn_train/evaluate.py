@@ -1,0 +1,306 @@
+"""`gdn eval`: grasp quality of exported models, following the paper's protocol.
+
+For every test-split object, V random stored views (default 5) and n grasps per view (default
+100), each method samples grasps from the view's partial cloud through the product's own path
+(`gdn_service.model` + `gdn_service.sampling`: onnxruntime and NumPy). The grasps go back to the
+object frame (T_obj_hand = T_obj_camera · T_camera_model · T_model_hand) and are scored by:
+- success: the dataset's own physics test (`gdn_data.physics`, with the dataset's protocol);
+- EMD to the ground truth: against n successful dataset grasps of the object resampled per view
+  (`gdn_train.metrics.grasp_emd`);
+- collision: the open gripper penetrating the full mesh (`gdn_train.metrics`).
+The ground-truth row is the dataset's successful grasps, resampled and re-simulated with another
+seed (its EMD is between two independent resamplings).
+"""
+
+from __future__ import annotations
+
+import json
+import multiprocessing as mp
+import time
+from collections import defaultdict
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from tqdm import tqdm
+
+from gdn_core import frames
+from gdn_core.guidance import MAX_ROTATION
+
+GROUND_TRUTH = "ground truth"
+
+
+@dataclass(frozen=True)
+class Method:
+    """A row of the evaluation: a model folder and sampler settings (None for ground truth)."""
+
+    name: str
+    model_dir: str | None = None
+    settings: Any = None  # gdn_service.sampling.SamplerSettings
+
+
+@dataclass(frozen=True)
+class EvalConfig:
+    data: str = "artifacts/data/default"
+    split: str = "test"
+    views: int = 5
+    grasps: int = 100
+    objects_per_category: int | None = None  # None: every object of the split
+    seed: int = 0
+    workers: int = 0  # 0: one per core
+    methods: tuple[Method, ...] = field(default_factory=tuple)
+
+
+def paper_methods(
+    gdn: Path, euclidean: Path | None = None, cvae: Path | None = None, full: bool = True
+) -> tuple[Method, ...]:
+    """The paper's rows: ground truth, GDN-DDPM α ∈ {1, 0.75, 0.5}, GDN-DDIM(10, quadratic),
+    GDN-DDPM(0.75) + guidance K ∈ {0, 1, 3} × M ∈ {1, 2, 3}, DDIM(10) + guidance (K=3, M=2),
+    GDN-Euclidean and the CVAE (when given). `full=False` keeps one guidance row per kind."""
+    from gdn_service.sampling import GuidanceSettings, SamplerSettings
+
+    rows = [Method(GROUND_TRUTH)]
+    for alpha in (1.0, 0.75, 0.5):
+        rows.append(
+            Method(f"GDN DDPM α={alpha:g}", str(gdn), SamplerSettings("ddpm", temperature=alpha))
+        )
+    rows.append(Method("GDN DDIM(10)", str(gdn), SamplerSettings("ddim")))
+    grid = [(k, m) for k in (0, 1, 3) for m in (1, 2, 3)] if full else [(3, 2)]
+    for k, m in grid:
+        guided = SamplerSettings(
+            "ddpm", temperature=0.75, guidance=GuidanceSettings(inner_steps=m, extra_steps=k)
+        )
+        rows.append(Method(f"GDN DDPM α=0.75 + guidance K={k} M={m}", str(gdn), guided))
+    rows.append(
+        Method(
+            "GDN DDIM(10) + guidance K=3 M=2",
+            str(gdn),
+            SamplerSettings("ddim", guidance=GuidanceSettings(inner_steps=2, extra_steps=3)),
+        )
+    )
+    if euclidean is not None:
+        rows.append(
+            Method(
+                "GDN-Euclidean DDPM α=0.75",
+                str(euclidean),
+                SamplerSettings("ddpm", temperature=0.75),
+            )
+        )
+    if cvae is not None:
+        rows.append(Method("CVAE", str(cvae), SamplerSettings()))
+    return tuple(rows)
+
+
+def _test_objects(cfg: EvalConfig) -> list[dict[str, Any]]:
+    manifest = json.loads((Path(cfg.data) / "manifest.json").read_text())
+    done = {p.stem for p in (Path(cfg.data) / "objects").glob("*.npz")}
+    chosen = [o for o in manifest["objects"] if o["split"] == cfg.split and o["object_id"] in done]
+    if cfg.objects_per_category is not None:
+        per: dict[str, list] = defaultdict(list)
+        for o in chosen:
+            per[o["category"]].append(o)
+        chosen = [o for objs in per.values() for o in objs[: cfg.objects_per_category]]
+    if not chosen:
+        raise ValueError(f"{cfg.data} has no finished {cfg.split!r} objects to evaluate")
+    return chosen
+
+
+_MODELS: dict[str, Any] = {}
+
+
+def _model(model_dir: str) -> Any:
+    from gdn_service.model import GraspModel
+
+    if model_dir not in _MODELS:
+        _MODELS[model_dir] = GraspModel(model_dir, threads=1)
+    return _MODELS[model_dir]
+
+
+def evaluate_object(entry: dict[str, Any], cfg: EvalConfig) -> list[dict[str, Any]]:
+    """Per-view rows (object, view, method, success, collision, EMD, sampling time)."""
+    from gdn_data import objects, physics
+    from gdn_data.generate import object_seed
+    from gdn_service.sampling import sample_grasps
+    from gdn_train.metrics import grasp_emd, open_gripper_collisions, sample_equal_size
+
+    root = Path(cfg.data)
+    manifest = json.loads((root / "manifest.json").read_text())
+    protocol = physics.ProtocolParams(**manifest["config"]["protocol"])
+    spec = objects.ObjectSpec.from_dict(entry)
+    with np.load(root / "objects" / f"{spec.object_id}.npz") as z:
+        grasps, labels = z["grasps"].astype(np.float64), z["labels"]
+        view_points, view_T = z["view_points"], z["view_T_world_camera"]
+    successes = grasps[labels]
+    if len(successes) == 0:
+        return []
+    mesh = objects.load_mesh(spec)
+    rng = np.random.default_rng([cfg.seed, object_seed(0, spec.object_id) % 2**32])
+    views = rng.choice(len(view_points), size=min(cfg.views, len(view_points)), replace=False)
+    rows = []
+    with physics.GraspPhysics(protocol) as sim:
+        sim.load_object(mesh, parts=objects.load_convex_parts(spec))
+        for v in views:
+            points_camera = view_points[v].astype(np.float64)
+            T_camera_model = frames.model_frame_from_points(points_camera)
+            points_model = frames.transform_points(
+                frames.invert_rigid(T_camera_model), points_camera
+            )
+            T_obj_model = view_T[v] @ T_camera_model
+            reference = sample_equal_size(successes, cfg.grasps, rng)
+            for k, method in enumerate(cfg.methods):
+                t0 = time.perf_counter()
+                if method.model_dir is None:
+                    T_obj_hand = sample_equal_size(successes, cfg.grasps, rng)
+                else:
+                    T_model_hand = sample_grasps(
+                        _model(method.model_dir), points_model, cfg.grasps, method.settings, rng
+                    )
+                    T_obj_hand = T_obj_model @ T_model_hand
+                sample_s = time.perf_counter() - t0
+                ok = sim.evaluate(T_obj_hand, seed=int(rng.integers(2**31)))
+                collides = open_gripper_collisions(mesh, T_obj_hand, rng)
+                rows.append(
+                    {
+                        "object_id": spec.object_id,
+                        "category": spec.category,
+                        "view": int(v),
+                        "method": method.name,
+                        "method_index": k,
+                        "success": float(ok.mean()),
+                        "collision": float(collides.mean()),
+                        "emd": grasp_emd(T_obj_hand, reference),
+                        "sample_s": sample_s,
+                    }
+                )
+    return rows
+
+
+def _worker(args: tuple[dict[str, Any], EvalConfig]) -> list[dict[str, Any]]:
+    return evaluate_object(*args)
+
+
+def run_evaluation(cfg: EvalConfig, progress: bool = True) -> dict[str, Any]:
+    """Evaluate every method on the test objects; returns the report (see `summarise_rows`)."""
+    if not cfg.methods:
+        raise ValueError("no methods to evaluate")
+    entries = _test_objects(cfg)
+    import os
+
+    workers = cfg.workers or os.cpu_count() or 1
+    jobs = [(e, cfg) for e in entries]
+    rows: list[dict[str, Any]] = []
+    t0 = time.perf_counter()
+    bar = tqdm(total=len(jobs), desc="eval objects", unit="obj", disable=not progress)
+    if workers == 1:
+        for job in jobs:
+            rows += _worker(job)
+            bar.update(1)
+    else:
+        with mp.get_context("spawn").Pool(workers) as pool:
+            for part in pool.imap_unordered(_worker, jobs):
+                rows += part
+                bar.update(1)
+    bar.close()
+    report = summarise_rows(rows, [m.name for m in cfg.methods])
+    report["config"] = {
+        **{k: v for k, v in asdict(cfg).items() if k != "methods"},
+        "methods": [
+            {"name": m.name, "model_dir": m.model_dir, "settings": _settings_dict(m.settings)}
+            for m in cfg.methods
+        ],
+    }
+    report["wall_time_s"] = time.perf_counter() - t0
+    report["rows"] = rows
+    return report
+
+
+def _settings_dict(settings: Any) -> dict[str, Any] | None:
+    if settings is None:
+        return None
+    d = asdict(settings)
+    if d.get("guidance") and d["guidance"]["max_rotation"] == MAX_ROTATION:
+        d["guidance"]["max_rotation_deg"] = 5.0
+    return d
+
+
+def summarise_rows(rows: list[dict[str, Any]], methods: list[str]) -> dict[str, Any]:
+    """Per method: success, EMD and collision (mean, std over views), per-category success."""
+    from gdn_train.metrics import summarise
+
+    by_method: dict[str, list[dict[str, Any]]] = defaultdict(list)
+    for r in rows:
+        by_method[r["method"]].append(r)
+    summary = []
+    for name in methods:
+        rs = by_method.get(name, [])
+        cats: dict[str, list[float]] = defaultdict(list)
+        for r in rs:
+            cats[r["category"]].append(r["success"])
+        summary.append(
+            {
+                "method": name,
+                "views": len(rs),
+                "success": summarise([r["success"] for r in rs]),
+                "emd": summarise([r["emd"] for r in rs]),
+                "collision": summarise([r["collision"] for r in rs]),
+                "sample_ms": 1000.0 * float(np.mean([r["sample_s"] for r in rs])) if rs else None,
+                "success_by_category": {c: float(np.mean(v)) for c, v in sorted(cats.items())},
+            }
+        )
+    return {"methods": summary}
+
+
+def write_report(report: dict[str, Any], out_dir: Path, json_path: Path | None = None) -> Path:
+    """results.md (table + per-category table), success.png, emd.png and the JSON."""
+    from gdn_train.metrics import box_plot, markdown_table
+
+    out_dir.mkdir(parents=True, exist_ok=True)
+    table_rows = [
+        {
+            "method": m["method"],
+            "success": m["success"]["mean"],
+            "success_std": m["success"]["std"],
+            "emd": m["emd"]["mean"],
+            "emd_std": m["emd"]["std"],
+            "collision": m["collision"]["mean"],
+            "sample_ms": m["sample_ms"],
+            "views": m["views"],
+        }
+        for m in report["methods"]
+    ]
+    columns = [
+        ("method", "method", ""),
+        ("success", "success", ".1%"),
+        ("success_std", "± (views)", ".1%"),
+        ("emd", "EMD", ".3f"),
+        ("emd_std", "± (views)", ".3f"),
+        ("collision", "collision", ".1%"),
+        ("sample_ms", "sampling ms / view", ".0f"),
+        ("views", "views", "d"),
+    ]
+    categories = sorted({c for m in report["methods"] for c in m["success_by_category"]})
+    cat_rows = [{"method": m["method"], **m["success_by_category"]} for m in report["methods"]]
+    cat_columns = [("method", "method", ""), *((c, c, ".0%") for c in categories)]
+    text = (
+        markdown_table(table_rows, columns)
+        + "\n\nSuccess by category:\n\n"
+        + markdown_table(cat_rows, cat_columns)
+        + "\n"
+    )
+    (out_dir / "results.md").write_text(text)
+    rows = report["rows"]
+    for metric, label in (("success", "success rate per view"), ("emd", "EMD per view")):
+        groups = {
+            m["method"]: [r[metric] for r in rows if r["method"] == m["method"]]
+            for m in report["methods"]
+        }
+        box_plot(
+            groups,
+            label,
+            f"{label} ({len(rows) // max(len(groups), 1)} views)",
+            out_dir / f"{metric}.png",
+        )
+    json_path = json_path or out_dir / "results.json"
+    json_path.write_text(json.dumps(report, indent=1))
+    return out_dir / "results.md"

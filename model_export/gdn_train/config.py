@@ -27,11 +27,14 @@ class ModelConfig:
     # lie within ~0.3 m of the cloud's mean (objects ≤ 36 cm, the hand 0.105 m behind the grasp).
     translation_scale: float = 0.3
     # PointNet++ levels: (centroids, radius in metres, neighbours) and their shared MLPs.
-    sa1: tuple[int, float, int] = (256, 0.02, 32)
+    # Smaller than the paper's encoder (6-DOF GraspNet's: 512 and 128 centroids of 64 neighbours,
+    # MLPs up to 1024 wide) to fit the 2-core CPU budget: 0.14 s forward + backward for 32
+    # clouds against 0.71 s for 256 × 32 / 64 × 32 centroids (measured on this machine).
+    sa1: tuple[int, float, int] = (128, 0.025, 16)
     sa1_mlp: tuple[int, ...] = (32, 32, 64)
-    sa2: tuple[int, float, int] = (64, 0.05, 32)
+    sa2: tuple[int, float, int] = (32, 0.06, 16)
     sa2_mlp: tuple[int, ...] = (64, 64, 128)
-    global_mlp: tuple[int, ...] = (128, 256, 256)
+    global_mlp: tuple[int, ...] = (128, 256)
     point_dim: int = 256  # z_p and the context c
     step_dim: int = 64  # sinusoidal z_i
     hidden: int = 256  # z_G

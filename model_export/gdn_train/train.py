@@ -245,7 +245,7 @@ def train(cfg: Config, device_name: str = "auto", progress: bool = True) -> Path
     ckpt_path = out / CHECKPOINT
     if ckpt_path.exists():
         ckpt = torch.load(ckpt_path, map_location=device, weights_only=False)
-        if ckpt["config"] != cfg.to_dict():
+        if _resume_key(ckpt["config"]) != _resume_key(cfg.to_dict()):
             raise ValueError(f"{ckpt_path} was trained with another config; use another out")
         model.load_state_dict(ckpt["model"])
         ema.module.load_state_dict(ckpt["ema"])
@@ -271,7 +271,7 @@ def train(cfg: Config, device_name: str = "auto", progress: bool = True) -> Path
         tmp = out / f".{CHECKPOINT}.tmp"
         torch.save(
             {
-                "config": cfg.to_dict(),
+                "config": cfg.to_dict(),  # the last run's: steps and max_minutes may grow
                 "model": model.state_dict(),
                 "ema": ema.module.state_dict(),
                 "optimiser": optimiser.state_dict(),
@@ -323,6 +323,12 @@ def train(cfg: Config, device_name: str = "auto", progress: bool = True) -> Path
 
         dist.destroy_process_group()
     return out
+
+
+def _resume_key(config: dict) -> dict:
+    """The part of a config a resumed run must share: all but how long to train."""
+    train = {k: v for k, v in config["train"].items() if k not in ("steps", "max_minutes")}
+    return {"model": config["model"], "train": train}
 
 
 def _gather_rng_states(

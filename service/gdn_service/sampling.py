@@ -12,6 +12,7 @@ For one model-frame cloud (`gdn_core.frames.model_frame_from_points`):
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass
 
 import numpy as np
@@ -83,6 +84,7 @@ def sample_grasps(
     num_grasps: int,
     settings: SamplerSettings,
     rng: np.random.Generator,
+    timings: dict[str, float] | None = None,
 ) -> np.ndarray:
     """Sample grasps for one cloud.
 
@@ -92,6 +94,7 @@ def sample_grasps(
         num_grasps: n ≥ 1.
         settings: the sampler; guidance applies to GDN models only.
         rng: drives the prior and the DDPM noise.
+        timings: if given, receives the seconds spent in "encode", "denoise" and "guidance".
     Returns:
         (n, 4, 4) T_model_hand.
     """
@@ -99,23 +102,52 @@ def sample_grasps(
         raise ValueError(f"num_grasps must be ≥ 1, got {num_grasps}")
     if settings.guidance is not None and model.kind != "gdn":
         raise ValueError(f"collision guidance needs a GDN model, this one is {model.kind!r}")
+    start = time.perf_counter()
+    spent = {"guidance": 0.0}
     # 1. encode once; the generator broadcasts the (1, D) context over the grasps
     z_p = model.encode(points_model[None])
-    scale = model.translation_scale
+    spent["encode"] = time.perf_counter() - start
+    # 2.–3. denoise (and guide)
     if model.kind == "cvae":
         latent = rng.standard_normal((num_grasps, model.latent_dim))
         t, R = sixd_vector_to_pose(model.decode(latent, z_p))
-        return pose_to_matrix(t * scale, R)
-    if model.kind == "euclidean":
-        return _sample_euclidean(model, z_p, num_grasps, settings, rng)
-    # 2. denoise on SO(3) × R³
+    elif model.kind == "euclidean":
+        t, R = _sample_euclidean(model, z_p, num_grasps, settings, rng)
+    else:
+        t, R = _sample_gdn(model, z_p, points_model, num_grasps, settings, rng, spent)
+    if timings is not None:
+        spent["denoise"] = time.perf_counter() - start - spent["encode"] - spent["guidance"]
+        timings.update(spent)
+    # 4. metres
+    return pose_to_matrix(t * model.translation_scale, R)
+
+
+def _sample_gdn(
+    model: GraspModel,
+    z_p: np.ndarray,
+    points_model: np.ndarray,
+    num_grasps: int,
+    settings: SamplerSettings,
+    rng: np.random.Generator,
+    spent: dict[str, float],
+) -> tuple[np.ndarray, np.ndarray]:
+    """GDN on SO(3) × R³, guided when settings.guidance asks; spent["guidance"] accumulates."""
     schedule = model.schedule
 
     def eps_fn(t: np.ndarray, R: np.ndarray, i: int) -> np.ndarray:
         return model.predict_noise(pose_to_rotmat_input(t, R), i, z_p)
 
     g = settings.guidance
-    guide = _guide(points_model, scale, g) if g is not None and g.inner_steps > 0 else None
+    guide = None
+    if g is not None and g.inner_steps > 0:
+        plain_guide = _guide(points_model, model.translation_scale, g)
+
+        def guide(t_mean: np.ndarray, R_mean: np.ndarray, i: int, variance: float):
+            t0 = time.perf_counter()
+            out = plain_guide(t_mean, R_mean, i, variance)
+            spent["guidance"] += time.perf_counter() - t0
+            return out
+
     t, R = diffusion.sample_prior(num_grasps, rng)
     if settings.method == "ddpm":
         t, R = diffusion.sample_ddpm(
@@ -134,7 +166,7 @@ def sample_grasps(
             guide,
             settings.clip_t0,
         )
-    # 3. K extra steps at i = 0: the start predicted at i = 1, guided again
+    # K extra steps at i = 0: the start predicted at i = 1, guided again
     if g is not None and guide is not None:
         for _ in range(g.extra_steps):
             eps = diffusion.clip_start_translation(
@@ -142,7 +174,7 @@ def sample_grasps(
             )
             t, R = diffusion.predict_start(t, R, eps, 1, schedule)
             t, R = guide(t, R, 0, 0.0)
-    return pose_to_matrix(t * scale, R)
+    return t, R
 
 
 def _sample_euclidean(
@@ -151,8 +183,8 @@ def _sample_euclidean(
     num_grasps: int,
     settings: SamplerSettings,
     rng: np.random.Generator,
-) -> np.ndarray:
-    """GDN-Euclidean: diffusion on [t / scale, 6D], Gram–Schmidt at the end."""
+) -> tuple[np.ndarray, np.ndarray]:
+    """GDN-Euclidean: diffusion on [t / scale, 6D], Gram–Schmidt at the end → (t / scale, R)."""
 
     def eps_fn(x: np.ndarray, i: int) -> np.ndarray:
         return model.predict_noise(x, i, z_p)
@@ -169,8 +201,7 @@ def _sample_euclidean(
         x = diffusion_euclidean.sample_ddim(
             eps_fn, x, model.schedule, settings.num_inference_steps, settings.timesteps, bound
         )
-    t, R = sixd_vector_to_pose(x)
-    return pose_to_matrix(t * model.translation_scale, R)
+    return sixd_vector_to_pose(x)
 
 
 def describe(settings: SamplerSettings) -> str:

@@ -1,0 +1,1 @@
+"""The GDN inference service: FastAPI + onnxruntime + NumPy (no torch)."""

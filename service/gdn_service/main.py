@@ -1,0 +1,96 @@
+"""The FastAPI app: `create_app()`; run with `gdn serve` or `uvicorn gdn_service.main:app`."""
+
+from __future__ import annotations
+
+import threading
+import time
+from contextlib import asynccontextmanager
+
+import numpy as np
+from fastapi import FastAPI, Request
+from fastapi.exceptions import RequestValidationError
+
+from gdn_service.body_limit import BodySizeLimit
+from gdn_service.metrics import ServiceMetrics
+from gdn_service.pipeline import GraspPipeline
+from gdn_service.routes import error_response, router
+from gdn_service.schemas import GraspRequest
+from gdn_service.settings import ServiceSettings, get_settings
+
+API_VERSION = "1.0.0"
+
+
+def warm_up_request() -> GraspRequest:
+    """A small synthetic request (a 6 cm box face 0.6 m in front of the camera)."""
+    rng = np.random.default_rng(0)
+    face = rng.uniform(-0.03, 0.03, (512, 2))
+    points = np.column_stack([face, 0.6 + 0.01 * face[:, 0] ** 2])
+    return GraspRequest(points=points.tolist(), num_grasps=8, top_k=1, seed=0)
+
+
+def _load(app: FastAPI, settings: ServiceSettings) -> None:
+    """Load the model and run one inference; only then is the service ready."""
+    try:
+        t0 = time.perf_counter()
+        pipeline = GraspPipeline(settings)
+        pipeline.run(warm_up_request())
+        app.state.startup_s = time.perf_counter() - t0
+        app.state.pipeline = pipeline
+    except Exception as exc:  # the reason is served by /readyz
+        app.state.load_error = f"model failed to load: {exc}"
+        raise
+
+
+def create_app(settings: ServiceSettings | None = None) -> FastAPI:
+    settings = settings or get_settings()
+
+    @asynccontextmanager
+    async def lifespan(app: FastAPI):
+        # Load in a thread: /healthz answers at once, /readyz says 503 until the warm-up is done.
+        loader = threading.Thread(target=_load, args=(app, settings), daemon=True)
+        loader.start()
+        yield
+
+    app = FastAPI(
+        title="GDN grasp service",
+        version=API_VERSION,
+        description="6-DoF Franka Panda grasps from one partial point cloud (Grasp Diffusion "
+        "Network). Poses are T_base_hand of pybullet_data's panda.urdf `panda_hand` link.",
+        lifespan=lifespan,
+    )
+    app.state.settings = settings
+    app.state.pipeline = None
+    app.state.load_error = None
+    app.state.in_flight = 0
+    app.state.metrics = ServiceMetrics()
+    app.include_router(router)
+    app.add_middleware(BodySizeLimit, max_bytes=settings.max_body_bytes)
+
+    @app.exception_handler(RequestValidationError)
+    async def invalid_request(request: Request, exc: RequestValidationError):
+        details = [
+            {
+                "field": ".".join(str(p) for p in e["loc"] if p != "body") or "body",
+                "reason": e["msg"],
+            }
+            for e in exc.errors()
+        ]
+        return error_response(422, "invalid_request", details)
+
+    @app.middleware("http")
+    async def count_requests(request: Request, call_next):
+        t0 = time.perf_counter()
+        response = await call_next(request)
+        route = request.scope.get("route")
+        path = route.path if route is not None else "unmatched"
+        m = request.app.state.metrics
+        m.requests.labels(path, str(response.status_code)).inc()
+        m.latency.labels(path).observe(time.perf_counter() - t0)
+        return response
+
+    return app
+
+
+def app() -> FastAPI:
+    """uvicorn factory: `uvicorn --factory gdn_service.main:app`."""
+    return create_app()

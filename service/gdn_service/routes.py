@@ -1,0 +1,104 @@
+"""HTTP routes of API v1. The work is `GraspPipeline.run`; here: admission, threads, errors."""
+
+from __future__ import annotations
+
+from typing import Annotated, Any
+
+import anyio
+from fastapi import APIRouter, Depends, Request
+from fastapi.responses import JSONResponse, Response
+from prometheus_client import CONTENT_TYPE_LATEST, generate_latest
+
+from gdn_service.metrics import STAGES, ServiceMetrics
+from gdn_service.pipeline import GraspPipeline
+from gdn_service.schemas import ErrorResponse, GraspRequest, GraspResponse
+from gdn_service.validate import InputError
+
+router = APIRouter()
+
+
+def error_response(status: int, error: str, details: list[dict[str, str]], headers=None):
+    body = ErrorResponse(error=error, details=details).model_dump()
+    return JSONResponse(status_code=status, content=body, headers=headers)
+
+
+def get_pipeline(request: Request) -> GraspPipeline | None:
+    return request.app.state.pipeline
+
+
+def get_metrics(request: Request) -> ServiceMetrics:
+    return request.app.state.metrics
+
+
+Pipeline = Annotated[GraspPipeline | None, Depends(get_pipeline)]
+Metrics = Annotated[ServiceMetrics, Depends(get_metrics)]
+
+_ERRORS: dict[int | str, dict[str, Any]] = {
+    413: {"model": ErrorResponse, "description": "Body over the size limit."},
+    422: {"model": ErrorResponse, "description": "A field is invalid; details name it."},
+    503: {"model": ErrorResponse, "description": "Not ready, or busy (see Retry-After)."},
+}
+
+
+@router.post("/v1/grasps", response_model=GraspResponse, responses=_ERRORS)
+async def post_grasps(body: GraspRequest, request: Request, pipeline: Pipeline, metrics: Metrics):
+    """Ranked grasps (T_base_hand) for one partial point cloud and the camera's pose."""
+    state = request.app.state
+    if pipeline is None:
+        return error_response(503, "not_ready", [], {"Retry-After": "1"})
+    # Admission: at the limit answer at once instead of queueing without bound.
+    if state.in_flight >= state.settings.max_concurrency:
+        metrics.rejected_busy.inc()
+        return error_response(
+            503,
+            "busy",
+            [{"field": "", "reason": f"{state.in_flight} requests in flight, the limit"}],
+            {"Retry-After": str(state.settings.retry_after_s)},
+        )
+    state.in_flight += 1
+    metrics.in_flight.inc()
+    try:
+        response = await anyio.to_thread.run_sync(pipeline.run, body)
+    except InputError as exc:
+        return error_response(422, "invalid_request", [{"field": exc.field, "reason": exc.reason}])
+    finally:
+        state.in_flight -= 1
+        metrics.in_flight.dec()
+    for name in STAGES:
+        metrics.stage.labels(name).observe(getattr(response.timings_ms, name) / 1000.0)
+    return response
+
+
+@router.get("/v1/model")
+async def get_model(request: Request, pipeline: Pipeline) -> dict[str, Any]:
+    """The served model's metadata and the service's limits."""
+    if pipeline is None:
+        return error_response(503, "not_ready", [], {"Retry-After": "1"})
+    limits = request.app.state.settings.model_dump(mode="json")
+    return {
+        "model": pipeline.model_info.model_dump(),
+        "metadata": pipeline.model.metadata,
+        "limits": limits,
+    }
+
+
+@router.get("/healthz")
+async def healthz() -> dict[str, str]:
+    """Liveness: the process answers."""
+    return {"status": "ok"}
+
+
+@router.get("/readyz", responses={503: {"model": ErrorResponse}})
+async def readyz(request: Request):
+    """Readiness: 200 once the model is loaded and a warm-up inference has run."""
+    if request.app.state.pipeline is None:
+        failure = request.app.state.load_error
+        reason = failure or "loading the model"
+        return error_response(503, "not_ready", [{"field": "", "reason": reason}])
+    return {"status": "ready"}
+
+
+@router.get("/metrics")
+async def metrics_endpoint(metrics: Metrics) -> Response:
+    """Prometheus metrics of this worker."""
+    return Response(generate_latest(metrics.registry), media_type=CONTENT_TYPE_LATEST)

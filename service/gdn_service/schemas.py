@@ -1,0 +1,135 @@
+"""API v1 request and response models: one source for the service, the SDK and openapi.yaml.
+
+Frames: `points` are in the camera frame; `camera_pose` is `T_base_camera` (it maps camera-frame
+points into the robot's base frame); returned poses are `T_base_hand` of the `panda_hand` link of
+pybullet_data's `franka_panda/panda.urdf` (+z approach, fingers along ±y, grasp centre at
+z = 0.105 m). Units: metres, radians unless a name says `_deg`.
+"""
+
+from __future__ import annotations
+
+from typing import Literal
+
+from pydantic import BaseModel, ConfigDict, Field
+
+Matrix4 = list[list[float]]
+
+
+class _Strict(BaseModel):
+    # An unknown (e.g. misspelt) field is an error, not silently ignored.
+    model_config = ConfigDict(extra="forbid")
+
+
+class SamplerOptions(_Strict):
+    method: Literal["ddim", "ddpm"] = Field("ddim", description="DDIM (fast) or ancestral DDPM.")
+    steps: int | None = Field(
+        None,
+        ge=1,
+        le=1000,
+        description="DDIM: denoising steps (default 10). DDPM always runs the model's N steps; "
+        "a value other than N is an error.",
+    )
+    temperature: float = Field(
+        0.75, ge=0.0, le=1.0, description="DDPM low-temperature α scaling the step covariance."
+    )
+    eta: float = Field(0.0, ge=0.0, le=1.0, description="DDIM η (0: deterministic).")
+
+
+class GuidanceOptions(_Strict):
+    enabled: bool = Field(True, description="Collision-cost guidance against the cloud.")
+    steps_at_zero: int = Field(3, ge=0, le=20, description="K extra denoising steps at i = 0.")
+    inner_steps: int = Field(2, ge=1, le=20, description="M gradient steps per denoising step.")
+    max_translation: float = Field(
+        0.03, gt=0.0, le=0.2, description="Largest translation of one guidance step (m)."
+    )
+    max_rotation_deg: float = Field(
+        5.0, gt=0.0, le=45.0, description="Largest rotation of one guidance step (degrees)."
+    )
+    margin: float = Field(
+        0.005, ge=0.0, le=0.05, description="Safety margin of the sphere cost (m)."
+    )
+
+
+class TableOptions(_Strict):
+    filter: bool = Field(True, description="Reject grasps whose gripper reaches the table.")
+    height: float | None = Field(
+        None,
+        description="z of the table plane in the base frame (m); null: the lowest base-frame z "
+        "of the points (the object rests on the table).",
+    )
+    margin: float = Field(
+        0.005, ge=0.0, le=0.1, description="Clearance the gripper spheres keep above it (m)."
+    )
+
+
+class GraspRequest(_Strict):
+    points: list[list[float]] | None = Field(
+        None, description="Camera-frame points [[x, y, z], …] in metres (64 to 200 000)."
+    )
+    points_b64: str | None = Field(
+        None,
+        description="Instead of points: base64 of little-endian float32, n × 3 row-major.",
+    )
+    camera_pose: Matrix4 | None = Field(
+        None,
+        description="T_base_camera, 4 × 4 row-major rigid transform; default identity (the "
+        "points are then already in the base frame).",
+    )
+    num_grasps: int = Field(100, ge=1, description="Candidates sampled (max: the service's).")
+    top_k: int = Field(10, ge=1, description="How many ranked grasps to return (≤ num_grasps).")
+    # Checks across fields (one cloud, top_k ≤ num_grasps) are gdn_service.validate's, so the
+    # error names the field.
+    sampler: SamplerOptions = Field(default_factory=SamplerOptions)
+    guidance: GuidanceOptions = Field(default_factory=GuidanceOptions)
+    table: TableOptions = Field(default_factory=TableOptions)
+    seed: int | None = Field(
+        None, ge=0, lt=2**63, description="Same request + seed + model ⇒ the same grasps."
+    )
+
+
+class Grasp(BaseModel):
+    pose: Matrix4 = Field(description="T_base_hand, 4 × 4 row-major, panda_hand link frame.")
+    position: list[float] = Field(description="[x, y, z] of the panda_hand origin, base frame.")
+    quaternion: list[float] = Field(description="[x, y, z, w] orientation, base frame.")
+    width: float = Field(description="Opening to approach with (m).")
+    score: float = Field(ge=0.0, le=1.0, description="Ranking score, higher is better.")
+    rank: int = Field(ge=1, description="1 for the best grasp.")
+
+
+class Counts(BaseModel):
+    sampled: int
+    rejected_table: int
+    rejected_collision: int
+    returned: int
+
+
+class ModelInfo(BaseModel):
+    name: str
+    version: str
+    sha256: str
+
+
+class Timings(BaseModel):
+    preprocess: float
+    encode: float
+    denoise: float
+    guidance: float
+    filter: float
+    total: float
+
+
+class GraspResponse(BaseModel):
+    grasps: list[Grasp]
+    counts: Counts
+    model: ModelInfo
+    timings_ms: Timings
+
+
+class ErrorDetail(BaseModel):
+    field: str = Field(description="Dotted path of the offending field, e.g. 'camera_pose'.")
+    reason: str
+
+
+class ErrorResponse(BaseModel):
+    error: str = Field(description="What kind of error: invalid_request, too_large, busy, …")
+    details: list[ErrorDetail] = Field(default_factory=list)

@@ -1,0 +1,43 @@
+"""Service configuration from environment variables (prefix `GDN_`), e.g. `GDN_MODEL_DIR`.
+
+Every limit the service enforces is here, explicit and configurable; `GET /v1/model` echoes them.
+"""
+
+from __future__ import annotations
+
+from functools import lru_cache
+from pathlib import Path
+
+from pydantic import Field
+from pydantic_settings import BaseSettings, SettingsConfigDict
+
+# The shipped model, relative to the repository root (or wherever GDN_MODEL_DIR points).
+DEFAULT_MODEL_DIR = Path(__file__).resolve().parents[2] / "models" / "gdn-default"
+
+
+class ServiceSettings(BaseSettings):
+    """Environment: GDN_MODEL_DIR, GDN_THREADS, GDN_MAX_POINTS, … (field names, upper-cased)."""
+
+    model_config = SettingsConfigDict(env_prefix="GDN_", extra="ignore")
+
+    model_dir: Path = Field(DEFAULT_MODEL_DIR, description="Folder of the exported ONNX model.")
+    threads: int = Field(1, ge=1, le=64, description="onnxruntime intra-op threads per worker.")
+    min_points: int = Field(64, ge=16, description="Fewest points a request may send.")
+    max_points: int = Field(200_000, ge=1024, description="Most points a request may send.")
+    max_grasps: int = Field(1000, ge=1, description="Largest num_grasps a request may ask.")
+    max_body_bytes: int = Field(32 * 1024 * 1024, ge=1024, description="Larger bodies get 413.")
+    max_concurrency: int = Field(
+        2, ge=1, description="Requests computed at once per worker; more get 503 + Retry-After."
+    )
+    retry_after_s: int = Field(1, ge=1, description="Retry-After of a 503 when saturated.")
+    pose_tolerance: float = Field(
+        1e-4, gt=0, description="Max |RᵀR − I| and |det R − 1| of a camera_pose."
+    )
+    remove_outliers: bool = Field(
+        True, description="Statistical outlier removal before downsampling (k = 16, 2.5 σ)."
+    )
+
+
+@lru_cache
+def get_settings() -> ServiceSettings:
+    return ServiceSettings()

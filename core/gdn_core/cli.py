@@ -8,6 +8,7 @@ import json
 import typer
 
 from gdn_data.cli import app as data_app
+from gdn_service import cli as service_cli
 from gdn_train import cli as train_cli
 
 app = typer.Typer(help="Grasp Diffusion Network: data, training, export, serving and picking.")
@@ -17,6 +18,8 @@ app.add_typer(data_app, name="data")
 app.command("train")(train_cli.train)
 app.command("export")(train_cli.export)
 app.command("eval")(train_cli.evaluate)
+app.command("serve")(service_cli.serve)
+app.command("openapi")(service_cli.openapi)
 
 
 @app.command()

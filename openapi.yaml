@@ -1,0 +1,430 @@
+openapi: 3.1.0
+info:
+  title: GDN grasp service
+  description: 6-DoF Franka Panda grasps from one partial point cloud (Grasp Diffusion
+    Network). Poses are T_base_hand of pybullet_data's panda.urdf `panda_hand` link.
+  version: 1.0.0
+paths:
+  /v1/grasps:
+    post:
+      summary: Post Grasps
+      description: Ranked grasps (T_base_hand) for one partial point cloud and the
+        camera's pose.
+      operationId: post_grasps_v1_grasps_post
+      requestBody:
+        content:
+          application/json:
+            schema:
+              $ref: '#/components/schemas/GraspRequest'
+        required: true
+      responses:
+        '200':
+          description: Successful Response
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/GraspResponse'
+        '413':
+          description: Body over the size limit.
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorResponse'
+        '422':
+          description: A field is invalid; details name it.
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorResponse'
+        '503':
+          description: Not ready, or busy (see Retry-After).
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorResponse'
+  /v1/model:
+    get:
+      summary: Get Model
+      description: The served model's metadata and the service's limits.
+      operationId: get_model_v1_model_get
+      responses:
+        '200':
+          description: Successful Response
+          content:
+            application/json:
+              schema:
+                additionalProperties: true
+                type: object
+                title: Response Get Model V1 Model Get
+  /healthz:
+    get:
+      summary: Healthz
+      description: 'Liveness: the process answers.'
+      operationId: healthz_healthz_get
+      responses:
+        '200':
+          description: Successful Response
+          content:
+            application/json:
+              schema:
+                additionalProperties:
+                  type: string
+                type: object
+                title: Response Healthz Healthz Get
+  /readyz:
+    get:
+      summary: Readyz
+      description: 'Readiness: 200 once the model is loaded and a warm-up inference
+        has run.'
+      operationId: readyz_readyz_get
+      responses:
+        '200':
+          description: Successful Response
+          content:
+            application/json:
+              schema: {}
+        '503':
+          description: Service Unavailable
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorResponse'
+  /metrics:
+    get:
+      summary: Metrics Endpoint
+      description: Prometheus metrics of this worker.
+      operationId: metrics_endpoint_metrics_get
+      responses:
+        '200':
+          description: Successful Response
+          content:
+            application/json:
+              schema: {}
+components:
+  schemas:
+    Counts:
+      properties:
+        sampled:
+          type: integer
+          title: Sampled
+        rejected_table:
+          type: integer
+          title: Rejected Table
+        rejected_collision:
+          type: integer
+          title: Rejected Collision
+        returned:
+          type: integer
+          title: Returned
+      type: object
+      required:
+      - sampled
+      - rejected_table
+      - rejected_collision
+      - returned
+      title: Counts
+    ErrorDetail:
+      properties:
+        field:
+          type: string
+          title: Field
+          description: Dotted path of the offending field, e.g. 'camera_pose'.
+        reason:
+          type: string
+          title: Reason
+      type: object
+      required:
+      - field
+      - reason
+      title: ErrorDetail
+    ErrorResponse:
+      properties:
+        error:
+          type: string
+          title: Error
+          description: 'What kind of error: invalid_request, too_large, busy, …'
+        details:
+          items:
+            $ref: '#/components/schemas/ErrorDetail'
+          type: array
+          title: Details
+      type: object
+      required:
+      - error
+      title: ErrorResponse
+    Grasp:
+      properties:
+        pose:
+          items:
+            items:
+              type: number
+            type: array
+          type: array
+          title: Pose
+          description: T_base_hand, 4 × 4 row-major, panda_hand link frame.
+        position:
+          items:
+            type: number
+          type: array
+          title: Position
+          description: '[x, y, z] of the panda_hand origin, base frame.'
+        quaternion:
+          items:
+            type: number
+          type: array
+          title: Quaternion
+          description: '[x, y, z, w] orientation, base frame.'
+        width:
+          type: number
+          title: Width
+          description: Opening to approach with (m).
+        score:
+          type: number
+          maximum: 1.0
+          minimum: 0.0
+          title: Score
+          description: Ranking score, higher is better.
+        rank:
+          type: integer
+          minimum: 1.0
+          title: Rank
+          description: 1 for the best grasp.
+      type: object
+      required:
+      - pose
+      - position
+      - quaternion
+      - width
+      - score
+      - rank
+      title: Grasp
+    GraspRequest:
+      properties:
+        points:
+          anyOf:
+          - items:
+              items:
+                type: number
+              type: array
+            type: array
+          - type: 'null'
+          title: Points
+          description: Camera-frame points [[x, y, z], …] in metres (64 to 200 000).
+        points_b64:
+          anyOf:
+          - type: string
+          - type: 'null'
+          title: Points B64
+          description: 'Instead of points: base64 of little-endian float32, n × 3
+            row-major.'
+        camera_pose:
+          anyOf:
+          - items:
+              items:
+                type: number
+              type: array
+            type: array
+          - type: 'null'
+          title: Camera Pose
+          description: T_base_camera, 4 × 4 row-major rigid transform; default identity
+            (the points are then already in the base frame).
+        num_grasps:
+          type: integer
+          minimum: 1.0
+          title: Num Grasps
+          description: 'Candidates sampled (max: the service''s).'
+          default: 100
+        top_k:
+          type: integer
+          minimum: 1.0
+          title: Top K
+          description: How many ranked grasps to return (≤ num_grasps).
+          default: 10
+        sampler:
+          $ref: '#/components/schemas/SamplerOptions'
+        guidance:
+          $ref: '#/components/schemas/GuidanceOptions'
+        table:
+          $ref: '#/components/schemas/TableOptions'
+        seed:
+          anyOf:
+          - type: integer
+            exclusiveMaximum: 9.223372036854776e+18
+            minimum: 0.0
+          - type: 'null'
+          title: Seed
+          description: Same request + seed + model ⇒ the same grasps.
+      additionalProperties: false
+      type: object
+      title: GraspRequest
+    GraspResponse:
+      properties:
+        grasps:
+          items:
+            $ref: '#/components/schemas/Grasp'
+          type: array
+          title: Grasps
+        counts:
+          $ref: '#/components/schemas/Counts'
+        model:
+          $ref: '#/components/schemas/ModelInfo'
+        timings_ms:
+          $ref: '#/components/schemas/Timings'
+      type: object
+      required:
+      - grasps
+      - counts
+      - model
+      - timings_ms
+      title: GraspResponse
+    GuidanceOptions:
+      properties:
+        enabled:
+          type: boolean
+          title: Enabled
+          description: Collision-cost guidance against the cloud.
+          default: true
+        steps_at_zero:
+          type: integer
+          maximum: 20.0
+          minimum: 0.0
+          title: Steps At Zero
+          description: K extra denoising steps at i = 0.
+          default: 3
+        inner_steps:
+          type: integer
+          maximum: 20.0
+          minimum: 1.0
+          title: Inner Steps
+          description: M gradient steps per denoising step.
+          default: 2
+        max_translation:
+          type: number
+          maximum: 0.2
+          exclusiveMinimum: 0.0
+          title: Max Translation
+          description: Largest translation of one guidance step (m).
+          default: 0.03
+        max_rotation_deg:
+          type: number
+          maximum: 45.0
+          exclusiveMinimum: 0.0
+          title: Max Rotation Deg
+          description: Largest rotation of one guidance step (degrees).
+          default: 5.0
+        margin:
+          type: number
+          maximum: 0.05
+          minimum: 0.0
+          title: Margin
+          description: Safety margin of the sphere cost (m).
+          default: 0.005
+      additionalProperties: false
+      type: object
+      title: GuidanceOptions
+    ModelInfo:
+      properties:
+        name:
+          type: string
+          title: Name
+        version:
+          type: string
+          title: Version
+        sha256:
+          type: string
+          title: Sha256
+      type: object
+      required:
+      - name
+      - version
+      - sha256
+      title: ModelInfo
+    SamplerOptions:
+      properties:
+        method:
+          type: string
+          enum:
+          - ddim
+          - ddpm
+          title: Method
+          description: DDIM (fast) or ancestral DDPM.
+          default: ddim
+        steps:
+          anyOf:
+          - type: integer
+            maximum: 1000.0
+            minimum: 1.0
+          - type: 'null'
+          title: Steps
+          description: 'DDIM: denoising steps (default 10). DDPM always runs the model''s
+            N steps; a value other than N is an error.'
+        temperature:
+          type: number
+          maximum: 1.0
+          minimum: 0.0
+          title: Temperature
+          description: DDPM low-temperature α scaling the step covariance.
+          default: 0.75
+        eta:
+          type: number
+          maximum: 1.0
+          minimum: 0.0
+          title: Eta
+          description: 'DDIM η (0: deterministic).'
+          default: 0.0
+      additionalProperties: false
+      type: object
+      title: SamplerOptions
+    TableOptions:
+      properties:
+        filter:
+          type: boolean
+          title: Filter
+          description: Reject grasps whose gripper reaches the table.
+          default: true
+        height:
+          anyOf:
+          - type: number
+          - type: 'null'
+          title: Height
+          description: 'z of the table plane in the base frame (m); null: the lowest
+            base-frame z of the points (the object rests on the table).'
+        margin:
+          type: number
+          maximum: 0.1
+          minimum: 0.0
+          title: Margin
+          description: Clearance the gripper spheres keep above it (m).
+          default: 0.005
+      additionalProperties: false
+      type: object
+      title: TableOptions
+    Timings:
+      properties:
+        preprocess:
+          type: number
+          title: Preprocess
+        encode:
+          type: number
+          title: Encode
+        denoise:
+          type: number
+          title: Denoise
+        guidance:
+          type: number
+          title: Guidance
+        filter:
+          type: number
+          title: Filter
+        total:
+          type: number
+          title: Total
+      type: object
+      required:
+      - preprocess
+      - encode
+      - denoise
+      - guidance
+      - filter
+      - total
+      title: Timings

@@ -1,0 +1,44 @@
+"""`gdn serve` and `gdn openapi`."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import typer
+
+OPENAPI_PATH = Path(__file__).resolve().parents[2] / "openapi.yaml"
+
+
+def serve(
+    host: str = typer.Option("127.0.0.1", help="Interface to bind (0.0.0.0 in a container)."),
+    port: int = typer.Option(8000),
+    workers: int = typer.Option(1, min=1, help="Worker processes, each with its own model."),
+    model: Path | None = typer.Option(None, help="Model folder (default: GDN_MODEL_DIR)."),
+) -> None:
+    """Serve API v1 with uvicorn. Limits and threads come from GDN_* environment variables."""
+    import uvicorn
+
+    if model is not None:
+        os.environ["GDN_MODEL_DIR"] = str(model.resolve())
+    uvicorn.run(
+        "gdn_service.main:app", factory=True, host=host, port=port, workers=workers,
+        log_level="info",
+    )
+
+
+def openapi_text() -> str:
+    """The app's OpenAPI schema as YAML (what openapi.yaml must hold)."""
+    import yaml
+
+    from gdn_service.main import create_app
+    from gdn_service.settings import ServiceSettings
+
+    schema = create_app(ServiceSettings()).openapi()
+    return yaml.safe_dump(schema, sort_keys=False, allow_unicode=True)
+
+
+def openapi(out: Path = typer.Option(OPENAPI_PATH, help="Where to write it.")) -> None:
+    """Regenerate openapi.yaml from the app (a test fails when the file drifts)."""
+    out.write_text(openapi_text())
+    typer.echo(f"wrote {out}")

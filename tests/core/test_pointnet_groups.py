@@ -4,7 +4,7 @@ preprocessed clouds, the two-level indexing, rigid invariance and the argument c
 import numpy as np
 import pytest
 
-from gdn_core.pointcloud import preprocess_points
+from gdn_core.pointcloud import farthest_point_sampling, preprocess_points
 from gdn_core.pointnet_groups import (
     GroupingLevel,
     ball_query,
@@ -109,11 +109,9 @@ def test_level_two_indexes_the_level_one_centroids():
     assert n1.max() < len(cloud) and c2.max() < len(c1) and n2.max() < len(c1)
     np.testing.assert_array_equal(n1, _naive_ball_query(cloud, level1, 0.03, 16))
     np.testing.assert_array_equal(n2, _naive_ball_query(level1, level1[c2], 0.06, 16))
-    # level 2's centroids are a farthest-point sample of level 1's: spread, not clustered
-    d = np.linalg.norm(level1[c2][:, None] - level1[c2][None], axis=-1)
-    spacing = d[~np.eye(len(c2), dtype=bool)].min()
-    d_all = np.linalg.norm(level1[:, None] - level1[None], axis=-1)
-    assert spacing > 3 * np.median(np.sort(d_all, axis=1)[:, 1])
+    # each level samples its own input: level 2 the level-1 centroids, level 1 the cloud
+    np.testing.assert_array_equal(c1, farthest_point_sampling(cloud, 128))
+    np.testing.assert_array_equal(c2, farthest_point_sampling(level1, 32))
 
 
 def test_groups_are_invariant_to_a_rigid_transform_of_the_cloud():

@@ -18,10 +18,10 @@ from typing import Any
 
 import pytest
 
+from gdn_train.config import MODEL_KINDS  # torch-free, unlike the rest of gdn_train
+
 REPO = Path(__file__).resolve().parents[1]
 CI_CONFIG = REPO / "configs" / "ci.toml"
-KINDS = ("gdn", "euclidean", "cvae")
-TINY_STEPS = 12
 
 
 def _reusable_small_dataset(config_dict: dict[str, Any]) -> Path | None:
@@ -35,11 +35,20 @@ def _reusable_small_dataset(config_dict: dict[str, Any]) -> Path | None:
     return root
 
 
+def _is_complete(root: Path) -> bool:
+    """Whether every object of the dataset's manifest has its finished shard."""
+    from gdn_data.loader import shard_paths
+
+    manifest = root / "manifest.json"
+    return manifest.is_file() and len(shard_paths(root)) == len(
+        json.loads(manifest.read_text())["objects"]
+    )
+
+
 @pytest.fixture(scope="session")
 def small_dataset(tmp_path_factory) -> Path:
     """A complete --small dataset (22 objects, 2 views each) in a session temp folder."""
     from gdn_data import generate
-    from gdn_data.loader import shard_paths
 
     config = generate.PRESETS["small"]
     root = tmp_path_factory.mktemp("data") / "small"
@@ -47,30 +56,33 @@ def small_dataset(tmp_path_factory) -> Path:
     if existing is not None:
         # a copy: a concurrent `gdn data generate --small` may still be writing the original
         shutil.copytree(existing, root, ignore=shutil.ignore_patterns(".*"))
-    num_objects = 2 * 11  # two per category and two random objects
-    missing = existing is None or len(shard_paths(root)) < num_objects
-    # generate_dataset resumes: it only builds the shards the copy lacks
-    generate.generate_dataset(config, root, workers=2 if missing else 1)
-    assert len(shard_paths(root)) == num_objects
+    # generate_dataset resumes: it builds only the shards a copy lacks (one process: none)
+    generate.generate_dataset(config, root, workers=1 if _is_complete(root) else 2)
+    assert _is_complete(root)
     return root
 
 
-def tiny_config(data: Path, out: Path, kind: str = "gdn", **train: Any):
-    """configs/ci.toml with data and out replaced, one torch thread, and the given overrides.
-
-    One thread: on a shared 2-core machine torch's default of 2 threads made a training step
-    ~50× slower (0.03 s → 1.4 s) while another process kept both cores busy.
-    """
+def _tiny_config(data: Path, out: Path, kind: str = "gdn", **train: Any):
     from gdn_train.config import load_config
 
     cfg = load_config(CI_CONFIG)
     return dataclasses.replace(
         cfg,
         model=dataclasses.replace(cfg.model, kind=kind),
-        train=dataclasses.replace(
-            cfg.train, data=str(data), out=str(out), threads=1, **train
-        ),
+        train=dataclasses.replace(cfg.train, data=str(data), out=str(out), threads=1, **train),
     )
+
+
+@pytest.fixture(scope="session")
+def tiny_config():
+    """`tiny_config(data, out, kind="gdn", **train)`: configs/ci.toml with data and out
+    replaced, one torch thread, and the given [train] overrides.
+
+    One thread (torch.set_num_threads, for the rest of the session): on a shared 2-core machine
+    torch's default of 2 threads made a training step ~50× slower (0.03 s → 1.4 s) while
+    another process kept both cores busy.
+    """
+    return _tiny_config
 
 
 @pytest.fixture(scope="session")
@@ -80,12 +92,12 @@ def tiny_runs(small_dataset, tmp_path_factory) -> dict[str, Path]:
 
     base = tmp_path_factory.mktemp("runs")
     runs = {}
-    for kind in KINDS:
-        cfg = tiny_config(
+    for kind in MODEL_KINDS:
+        cfg = _tiny_config(
             small_dataset,
             base / kind,
             kind,
-            steps=TINY_STEPS,
+            steps=12,
             checkpoint_every=6,
             log_every=3,
         )
@@ -96,12 +108,55 @@ def tiny_runs(small_dataset, tmp_path_factory) -> dict[str, Path]:
 @pytest.fixture(scope="session")
 def exported_models(tiny_runs, small_dataset, tmp_path_factory) -> dict[str, Path]:
     """kind → folder of the ONNX export of that kind's tiny run."""
-    from gdn_train.export import dataset_record, export_model
+    from gdn_train.export import export_model
 
     base = tmp_path_factory.mktemp("models")
-    record = dataset_record(small_dataset)
     models = {}
     for kind, run in tiny_runs.items():
         models[kind] = base / kind
-        export_model(run, models[kind], record)
+        export_model(run, models[kind])
     return models
+
+
+OVERFIT_OBJECT = "mug_000"  # a train object of the --small dataset
+OVERFIT_STEPS = 150
+
+
+@pytest.fixture(scope="session")
+def one_object_dataset(small_dataset, tmp_path_factory) -> Path:
+    """The --small dataset cut down to one training object (its manifest, one shard)."""
+    root = tmp_path_factory.mktemp("data") / "one"
+    (root / "objects").mkdir(parents=True)
+    shutil.copy(small_dataset / "manifest.json", root)
+    shutil.copy(small_dataset / "objects" / f"{OVERFIT_OBJECT}.npz", root / "objects")
+    return root
+
+
+@pytest.fixture(scope="session")
+def overfit_run(one_object_dataset, tmp_path_factory):
+    """`overfit_run(kind)` → run folder of 150 steps on the one object (trained once per kind).
+
+    A model that has seen its object for 150 steps puts grasps around it (the 12-step tiny
+    runs scatter them over the whole ±0.3 m box), which the guidance test needs.
+    """
+    from gdn_train.train import train
+
+    base = tmp_path_factory.mktemp("overfit")
+    runs: dict[str, Path] = {}
+
+    def get(kind: str) -> Path:
+        if kind not in runs:
+            cfg = _tiny_config(
+                one_object_dataset,
+                base / kind,
+                kind,
+                steps=OVERFIT_STEPS,
+                checkpoint_every=OVERFIT_STEPS,
+                log_every=10,
+                objects_per_batch=4,
+                grasps_per_object=16,
+            )
+            runs[kind] = train(cfg, "cpu", progress=False)
+        return runs[kind]
+
+    return get

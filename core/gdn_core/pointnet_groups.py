@@ -7,9 +7,9 @@ same `GroupingLevel`s, which the model's metadata records.
 
 Level l picks `num_centroids` of level l − 1's centroids (level 0: the cloud's points) by
 farthest point sampling, then, for each centroid, the first `num_neighbours` of level l − 1's
-points within `radius` (in point order; short neighbourhoods repeat their first member, which is
-the centroid itself or its nearest point, as in PointNet++'s CUDA ball query). A global level
-over the last centroids follows in the network and needs no indices.
+points within `radius` (in point order; short neighbourhoods repeat their first member: the first
+point within radius, or the nearest point when none is; as PointNet++'s CUDA ball query). A
+global level over the last centroids follows in the network and needs no indices.
 
 `gdn_core.pointcloud.preprocess_points` returns clouds in farthest-point order from index 0, and
 the prefix of an FPS order is the FPS of that prefix, so on such clouds every level's centroids

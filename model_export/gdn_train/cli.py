@@ -29,10 +29,9 @@ def export(
     out: Path = typer.Option(DEFAULT_MODEL, help="Folder for the ONNX graphs."),
 ) -> None:
     """Export a run's EMA weights to ONNX (encoder + denoiser/decoder) with their metadata."""
-    from gdn_train.export import dataset_record, export_model, load_trained
+    from gdn_train.export import export_model
 
-    cfg, _, _ = load_trained(run)
-    metadata = export_model(run, out, dataset_record(Path(cfg.train.data)))
+    metadata = export_model(run, out)
     typer.echo(f"exported {metadata['model_kind']} model to {out}")
 
 

@@ -148,12 +148,15 @@ def _export_graph(
     program.save(str(path))
 
 
-def export_model(run_dir: Path, out_dir: Path, dataset: dict[str, Any]) -> dict[str, Any]:
-    """Export a run's EMA model to out_dir/{encoder,denoiser|decoder}.onnx; returns the metadata."""
+def export_model(run_dir: Path, out_dir: Path) -> dict[str, Any]:
+    """Export a run's EMA model to out_dir/{encoder,denoiser|decoder}.onnx; returns the metadata.
+
+    The dataset record (hash included) is the one the run computed when it started training.
+    """
     import onnx
 
     cfg, model, ckpt = load_trained(run_dir)
-    metadata = build_metadata(cfg, ckpt, dataset)
+    metadata = build_metadata(cfg, ckpt, ckpt["dataset"])
     text = metadata_to_json(metadata)
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -161,10 +164,10 @@ def export_model(run_dir: Path, out_dir: Path, dataset: dict[str, Any]) -> dict[
     inputs = example_inputs(cfg)
     generator: nn.Module = (
         CVAEDecoder(model.generator) if cfg.model.kind == "cvae" else model.generator
-    )
+    ).eval()
     with torch.no_grad():
         _export_graph(
-            _EncoderGraph(model),
+            _EncoderGraph(model).eval(),
             inputs["encoder"],
             specs["encoder"],
             out_dir / specs["encoder"]["file"],
@@ -189,18 +192,3 @@ def export_model(run_dir: Path, out_dir: Path, dataset: dict[str, Any]) -> dict[
             stray.unlink()
     (out_dir / "metadata.json").write_text(json.dumps(metadata, indent=1, sort_keys=True))
     return metadata
-
-
-def dataset_record(root: Path) -> dict[str, Any]:
-    """What a model records about its training data: path, name, hash, object counts."""
-    from gdn_data.generate import dataset_hash
-
-    manifest = json.loads((Path(root) / "manifest.json").read_text())
-    splits = [o["split"] for o in manifest["objects"]]
-    return {
-        "path": str(root),
-        "name": manifest["config"]["name"],
-        "hash": dataset_hash(Path(root)),
-        "num_train_objects": splits.count("train"),
-        "num_test_objects": splits.count("test"),
-    }

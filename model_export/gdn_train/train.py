@@ -23,6 +23,7 @@ import os
 import time
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import torch
@@ -31,7 +32,7 @@ from tqdm import tqdm
 
 from gdn_core.pointnet_groups import pointnet_groups
 from gdn_core.schedule import cosine_schedule
-from gdn_data.loader import GraspBatch, GraspBatchSampler, ObjectRecord, load_records
+from gdn_data.loader import GraspBatch, GraspBatchSampler, ObjectRecord, load_records, shard_paths
 from gdn_train import diffusion as tdiff
 from gdn_train.config import Config, ModelConfig
 from gdn_train.network import PointNetEncoder, build_generator
@@ -226,7 +227,8 @@ def train(cfg: Config, device_name: str = "auto", progress: bool = True) -> Path
     out = Path(tc.out)
     out.mkdir(parents=True, exist_ok=True)
 
-    # 1. data
+    # 1. data, and the record of it the exported model will carry
+    dataset = dataset_record(Path(tc.data))
     train_records = load_records(Path(tc.data), split="train")
     if not train_records:
         raise ValueError(f"{tc.data} has no training objects")
@@ -247,6 +249,13 @@ def train(cfg: Config, device_name: str = "auto", progress: bool = True) -> Path
         ckpt = torch.load(ckpt_path, map_location=device, weights_only=False)
         if _resume_key(ckpt["config"]) != _resume_key(cfg.to_dict()):
             raise ValueError(f"{ckpt_path} was trained with another config; use another out")
+        if ckpt["world_size"] != world:
+            raise ValueError(
+                f"{ckpt_path} was trained on {ckpt['world_size']} processes, this run has {world}"
+                " (the per-rank random streams would not continue)"
+            )
+        if ckpt["dataset"]["hash"] != dataset["hash"]:
+            raise ValueError(f"{tc.data} changed since {ckpt_path} was written")
         model.load_state_dict(ckpt["model"])
         ema.module.load_state_dict(ckpt["ema"])
         optimiser.load_state_dict(ckpt["optimiser"])
@@ -282,6 +291,7 @@ def train(cfg: Config, device_name: str = "auto", progress: bool = True) -> Path
                 "history": history,
                 "device": str(device),
                 "world_size": world,
+                "dataset": dataset,
                 "torch_version": torch.__version__,
             },
             tmp,
@@ -325,9 +335,28 @@ def train(cfg: Config, device_name: str = "auto", progress: bool = True) -> Path
     return out
 
 
+def dataset_record(root: Path) -> dict[str, Any]:
+    """What a model records about its training data: path, name, hash, object counts (of the
+    catalogue, and of the shards present: a run may start before generation has finished)."""
+    from gdn_data.generate import dataset_hash
+
+    manifest = json.loads((Path(root) / "manifest.json").read_text())
+    splits = [o["split"] for o in manifest["objects"]]
+    return {
+        "path": str(root),
+        "name": manifest["config"]["name"],
+        "hash": dataset_hash(Path(root)),
+        "num_train_objects": splits.count("train"),
+        "num_test_objects": splits.count("test"),
+        "num_objects_present": len(shard_paths(Path(root))),
+    }
+
+
 def _resume_key(config: dict) -> dict:
     """The part of a config a resumed run must share: all but how long to train."""
-    train = {k: v for k, v in config["train"].items() if k not in ("steps", "max_minutes")}
+    # how long to train and how often to log or save: free to change between runs
+    free = ("steps", "max_minutes", "threads", "checkpoint_every", "log_every")
+    train = {k: v for k, v in config["train"].items() if k not in free}
     return {"model": config["model"], "train": train}
 
 

@@ -22,7 +22,11 @@ def serve(
     if model is not None:
         os.environ["GDN_MODEL_DIR"] = str(model.resolve())
     uvicorn.run(
-        "gdn_service.main:app", factory=True, host=host, port=port, workers=workers,
+        "gdn_service.main:app",
+        factory=True,
+        host=host,
+        port=port,
+        workers=workers,
         log_level="info",
     )
 

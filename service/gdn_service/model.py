@@ -89,7 +89,7 @@ class GraspModel:
             raise ValueError("a CVAE has no denoiser; use decode()")
         if z_p.ndim != 2 or len(z_p) != 1:
             raise ValueError(f"z_p must be one cloud's (1, D), got {z_p.shape}")
-        feeds = [grasp.astype(np.float32), np.array([step], dtype=np.int64), z_p]
+        feeds = [grasp.astype(np.float32), np.array([step], dtype=np.int64), z_p.astype(np.float32)]
         out = self.generator.run(None, dict(zip(self._generator_inputs, feeds, strict=True)))
         return out[0].astype(np.float64)
 

@@ -102,6 +102,8 @@ def sample_grasps(
         raise ValueError(f"num_grasps must be ≥ 1, got {num_grasps}")
     if settings.guidance is not None and model.kind != "gdn":
         raise ValueError(f"collision guidance needs a GDN model, this one is {model.kind!r}")
+    if model.kind == "euclidean" and settings.method == "ddim" and settings.eta != 0.0:
+        raise ValueError("GDN-Euclidean samples DDIM deterministically: eta must be 0")
     start = time.perf_counter()
     spent = {"guidance": 0.0}
     # 1. encode once; the generator broadcasts the (1, D) context over the grasps
@@ -166,13 +168,11 @@ def _sample_gdn(
             guide,
             settings.clip_t0,
         )
-    # K extra steps at i = 0: the start predicted at i = 1, guided again
-    if g is not None and guide is not None:
-        for _ in range(g.extra_steps):
-            eps = diffusion.clip_start_translation(
-                t, eps_fn(t, R, 1), 1, schedule, settings.clip_t0
-            )
-            t, R = diffusion.predict_start(t, R, eps, 1, schedule)
+    # K extra steps at i = 0: the start predicted at i = 1, guided again (if M > 0)
+    for _ in range(g.extra_steps if g is not None else 0):
+        eps = diffusion.clip_start_translation(t, eps_fn(t, R, 1), 1, schedule, settings.clip_t0)
+        t, R = diffusion.predict_start(t, R, eps, 1, schedule)
+        if guide is not None:
             t, R = guide(t, R, 0, 0.0)
     return t, R
 

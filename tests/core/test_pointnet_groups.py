@@ -13,9 +13,9 @@ from gdn_core.pointnet_groups import (
 )
 from gdn_core.so3 import random_rotmat
 
-# the configs/ci.toml levels and the shipped model's (gdn_train.config.ModelConfig defaults)
+# the configs/ci.toml levels, and larger ones (more centroids, neighbourhoods often short)
 CI_LEVELS = [GroupingLevel(128, 0.03, 16), GroupingLevel(32, 0.06, 16)]
-DEFAULT_LEVELS = [GroupingLevel(256, 0.02, 32), GroupingLevel(64, 0.05, 32)]
+LARGE_LEVELS = [GroupingLevel(256, 0.02, 32), GroupingLevel(64, 0.05, 32)]
 
 
 def _naive_ball_query(points: np.ndarray, centroids: np.ndarray, radius: float, k: int):
@@ -84,7 +84,7 @@ def test_ball_query_with_fewer_points_than_k_pads_to_k():
     np.testing.assert_array_equal(idx, [[0, 1, 0, 0, 0], [2, 2, 2, 2, 2]])
 
 
-@pytest.mark.parametrize("levels", [CI_LEVELS, DEFAULT_LEVELS], ids=["ci", "default"])
+@pytest.mark.parametrize("levels", [CI_LEVELS, LARGE_LEVELS], ids=["ci", "large"])
 def test_centroids_of_a_preprocessed_cloud_are_its_prefix(levels):
     """The documented property: preprocess_points returns FPS order, so each level's FPS picks
     the first S points (of the cloud, then of the level-1 centroids)."""
@@ -117,11 +117,11 @@ def test_level_two_indexes_the_level_one_centroids():
 def test_groups_are_invariant_to_a_rigid_transform_of_the_cloud():
     rng = np.random.default_rng(6)
     cloud = preprocess_points(_object_like_cloud(rng), 1024)
-    want = pointnet_groups(cloud, DEFAULT_LEVELS)
+    want = pointnet_groups(cloud, LARGE_LEVELS)
     for R in random_rotmat(3, rng):
         moved = cloud @ R.T + rng.uniform(-1.0, 1.0, 3)
         for (c, n), (c_want, n_want) in zip(
-            pointnet_groups(moved, DEFAULT_LEVELS), want, strict=True
+            pointnet_groups(moved, LARGE_LEVELS), want, strict=True
         ):
             np.testing.assert_array_equal(c, c_want)
             np.testing.assert_array_equal(n, n_want)

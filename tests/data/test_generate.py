@@ -14,13 +14,6 @@ from gdn_data import generate, loader, objects, physics
 
 
 @pytest.fixture(scope="session")
-def small_dataset(tmp_path_factory):
-    root = tmp_path_factory.mktemp("data") / "small"
-    generate.generate_dataset(generate.PRESETS["small"], root, workers=2)
-    return root
-
-
-@pytest.fixture(scope="session")
 def records(small_dataset):
     return loader.load_records(small_dataset)
 

@@ -1,0 +1,608 @@
+"""The table-top pick scene of the executor: a table, a Panda, one object, a tray and a camera.
+
+Frames (as `gdn_core.frames`): `base` is the Panda's base link (`panda_link0`), placed at the
+world origin with the identity orientation, so base = world and every pose here is a `T_base_*`.
+The robot is mounted on the table: the table top is the plane z = `TABLE_TOP_Z` = 0 of the base
+frame. The camera frame is OpenCV's optical frame (x right, y down, z forward); pixels and
+intrinsics follow `gdn_data.views` (pixel (u, v) is column u, row v, centre at (u, v); depth is
+z along the optical axis, 0 where nothing was hit).
+
+Layout (metres, base frame)::
+
+    table       box top at z = 0, x in [-0.25, 0.95], y in [-0.8, 0.8], lateral friction 1.0
+    robot       pybullet_data franka_panda/panda.urdf, fixed base at the origin, arm at HOME_Q
+    object      a gdn_data catalogue object, dropped from 3 mm in one of its six axis-aligned
+                orientations (its natural pose, +z up, with `upright=True`) and a random yaw at
+                x ~ U(0.50, 0.60), y ~ U(-0.10, 0.10), then settled by the physics
+    tray        pybullet_data tray/traybox.urdf scaled by TRAY_SCALE, centred at TRAY_XY
+    camera      `CameraConfig`, by default 0.65 m in front of the object, looking down at it at 40°
+
+Object physics are the floating-hand test's (`gdn_data.physics.ProtocolParams`): mass from the
+mesh volume at its density, lateral friction 0.5 (Bullet multiplies it by the table's 1.0 and the
+fingers' 1.0), inertia of the mesh itself at that mass, collision shape the catalogue's convex
+pieces (`gdn_data.objects.load_convex_parts`). Stepping is at 240 Hz with 30 solver iterations
+and deterministic overlapping pairs, so a seed gives the same scene bit for bit.
+"""
+
+from __future__ import annotations
+
+import tempfile
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from types import TracebackType
+
+import numpy as np
+import trimesh
+
+from gdn_core.frames import invert_rigid, transform_points
+from gdn_data.objects import ObjectSpec, load_convex_parts, load_mesh
+from gdn_data.physics import ProtocolParams, object_mass
+from gdn_data.views import Intrinsics, depth_to_points, look_at
+
+TABLE_TOP_Z = 0.0
+_TABLE_X = (-0.25, 0.95)
+_TABLE_Y = (-0.8, 0.8)
+_TABLE_THICKNESS = 0.05
+_TABLE_FRICTION = 1.0
+
+# The Panda's "ready" pose: hand 0.31 m in front of the base, 0.59 m up, pointing down.
+HOME_Q = (0.0, -np.pi / 4, 0.0, -3 * np.pi / 4, 0.0, np.pi / 2, np.pi / 4)
+ARM_JOINTS = tuple(f"panda_joint{i}" for i in range(1, 8))
+FINGER_JOINTS = ("panda_finger_joint1", "panda_finger_joint2")
+HAND_LINK = "panda_hand"
+FINGER_OPEN = 0.04  # m, each finger's upper joint limit
+
+TRAY_SCALE = 0.7  # the 0.6 m tray becomes 0.42 m across with a rim 9 cm high
+TRAY_XY = (0.30, -0.52)
+
+_OBJECT_X = (0.50, 0.60)
+_OBJECT_Y = (-0.10, 0.10)
+_DROP_HEIGHT = 0.003
+_DROP_TILT = np.deg2rad(10.0)
+_SETTLE_TIME = 3.0  # s, the longest an object may take to come to rest after the drop
+_RESETTLE_TIME = 2.0  # s, the same after sliding it back to its spot
+# At rest: slower than this (m/s, rad/s) at _REST_CHECKS checks in a row, _REST_CHECK_EVERY apart.
+_REST_SPEED = 0.005
+_REST_SPIN = 0.05
+_REST_CHECKS = 5
+_REST_CHECK_EVERY = 12
+# Rolling and spinning friction of the table (m): without them a rounded object lying on its
+# side (a shampoo bottle, a cap on its crown) rocks on its contact points for ever.
+_TABLE_ROLLING_FRICTION = 0.002
+
+# The object's six axis-aligned orientations: which of its axes points up.
+_FACE_UP = (
+    np.eye(3),
+    np.diag([1.0, -1.0, -1.0]),
+    np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]]),
+    np.array([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, -1.0, 0.0]]),
+    np.array([[0.0, 0.0, 1.0], [0.0, 1.0, 0.0], [-1.0, 0.0, 0.0]]),
+    np.array([[0.0, 0.0, -1.0], [0.0, 1.0, 0.0], [1.0, 0.0, 0.0]]),
+)
+
+
+@dataclass(frozen=True)
+class CameraConfig:
+    """A pinhole RGB-D camera at `eye` looking at `target`, roll-free about world `up`."""
+
+    eye: tuple[float, float, float] = (1.05, 0.0, 0.45)
+    target: tuple[float, float, float] = (0.55, 0.0, 0.03)
+    up: tuple[float, float, float] = (0.0, 0.0, 1.0)
+    width: int = 640
+    height: int = 480
+    fov_y_deg: float = 45.0
+    near: float = 0.05
+    far: float = 3.0
+
+    @property
+    def T_base_camera(self) -> np.ndarray:
+        """(4, 4) the camera's optical frame (OpenCV) in the base frame."""
+        return look_at(np.array(self.eye), np.array(self.target), np.array(self.up))
+
+    @property
+    def intrinsics(self) -> Intrinsics:
+        return Intrinsics.from_fov(self.fov_y_deg, self.width, self.height)
+
+
+# A view of the whole work space (the object, the arm and the tray) for pictures of a trial.
+OVERVIEW_CAMERA = CameraConfig(
+    eye=(1.45, -1.2, 1.1), target=(0.3, -0.15, 0.22), width=480, height=360
+)
+
+
+@dataclass(frozen=True)
+class Observation:
+    """What `PickScene.observe` sees.
+
+    points_camera: (n, 3) the object's pixels back-projected, camera frame (OpenCV), row-major.
+    T_base_camera: (4, 4). intrinsics: the image's pinhole model.
+    rgb: (H, W, 3) uint8. depth: (H, W) float32 metres along the optical axis, 0 = no return.
+    segmentation: (H, W) int32 PyBullet body id per pixel, -1 for background.
+    """
+
+    points_camera: np.ndarray
+    T_base_camera: np.ndarray
+    intrinsics: Intrinsics
+    rgb: np.ndarray
+    depth: np.ndarray
+    segmentation: np.ndarray
+
+
+def pose_to_matrix(position: Sequence[float], quaternion: Sequence[float]) -> np.ndarray:
+    """PyBullet position and (x, y, z, w) quaternion to a (4, 4) pose."""
+    import pybullet as p
+
+    T = np.eye(4)
+    T[:3, :3] = np.reshape(p.getMatrixFromQuaternion(quaternion), (3, 3))
+    T[:3, 3] = position
+    return T
+
+
+def matrix_to_quaternion(R: np.ndarray) -> list[float]:
+    """(3, 3) rotation to a PyBullet (x, y, z, w) quaternion."""
+    from scipy.spatial.transform import Rotation
+
+    return Rotation.from_matrix(R).as_quat().tolist()
+
+
+def _gl_matrices(camera: CameraConfig) -> tuple[list[float], list[float]]:
+    """PyBullet's column-major view and projection matrices of `camera`."""
+    import pybullet as p
+
+    # OpenGL's camera looks down its -z with y up: the OpenCV frame turned by π about x.
+    T_base_gl = camera.T_base_camera @ np.diag([1.0, -1.0, -1.0, 1.0])
+    view = invert_rigid(T_base_gl).flatten(order="F").tolist()
+    projection = p.computeProjectionMatrixFOV(
+        camera.fov_y_deg, camera.width / camera.height, camera.near, camera.far
+    )
+    return view, list(projection)
+
+
+class PickScene:
+    """A PyBullet world with the table, the Panda, one settled object and the tray.
+
+    Use it as a context manager (each scene owns a PyBullet client)::
+
+        with PickScene(spec, seed=0) as scene:
+            observation = scene.observe()
+
+    `seed` draws the object's orientation, yaw and position; the same seed gives the same scene.
+    `upright=True` keeps the object in its natural resting pose (only yaw and position drawn).
+    """
+
+    def __init__(
+        self,
+        object_spec: ObjectSpec,
+        seed: int,
+        camera: CameraConfig | None = None,
+        gui: bool = False,
+        upright: bool = False,
+        params: ProtocolParams | None = None,
+    ) -> None:
+        self.object_spec = object_spec
+        self.seed = int(seed)
+        self.camera = camera if camera is not None else CameraConfig()
+        self.gui = gui
+        self.upright = upright
+        self.params = params if params is not None else ProtocolParams()
+        self.object_mesh: trimesh.Trimesh = load_mesh(object_spec)
+        self._client: int | None = None
+        self._tmp: tempfile.TemporaryDirectory[str] | None = None
+        self.robot = self.table = self.tray = self.object = -1
+        self.arm_joints: tuple[int, ...] = ()
+        self.finger_joints: tuple[int, ...] = ()
+        self.hand_link = -1
+        self.link_names: dict[int, str] = {}
+        self.arm_limits = np.zeros((2, 7))
+        self.arm_forces = np.zeros(7)
+        self.finger_force = 0.0
+        self.finger_speed = 0.0
+        self._T_object_com = np.eye(4)
+        self._settled_state = -1
+        self.settle_steps = 0
+        self.steps_taken = 0
+        self._recording: tuple[CameraConfig, int] | None = None
+        self._frames: list[np.ndarray] = []
+
+    # -- lifetime ---------------------------------------------------------------------------
+
+    def __enter__(self) -> PickScene:
+        import pybullet as p
+
+        self._tmp = tempfile.TemporaryDirectory(prefix="gdn_pick_")
+        self._client = p.connect(p.GUI if self.gui else p.DIRECT)
+        try:
+            self._build()
+        except BaseException:
+            self.__exit__(None, None, None)
+            raise
+        return self
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        import pybullet as p
+
+        if self._client is not None:
+            p.disconnect(self._client)
+            self._client = None
+        if self._tmp is not None:
+            self._tmp.cleanup()
+            self._tmp = None
+
+    @property
+    def client(self) -> int:
+        """The PyBullet client id."""
+        if self._client is None:
+            raise RuntimeError("PickScene is not open: use it as a context manager")
+        return self._client
+
+    def _build(self) -> None:
+        import pybullet as p
+        import pybullet_data
+
+        cid = self.client
+        pp = self.params
+        data = Path(pybullet_data.getDataPath())
+        p.setPhysicsEngineParameter(
+            fixedTimeStep=pp.time_step,
+            numSolverIterations=pp.solver_iterations,
+            deterministicOverlappingPairs=1,
+            physicsClientId=cid,
+        )
+        p.setGravity(0.0, 0.0, -pp.gravity, physicsClientId=cid)
+        self._load_table()
+        self.robot = p.loadURDF(
+            str(data / "franka_panda" / "panda.urdf"),
+            [0.0, 0.0, 0.0],
+            useFixedBase=True,
+            physicsClientId=cid,
+        )
+        self._index_robot()
+        self.tray = p.loadURDF(
+            str(data / "tray" / "traybox.urdf"),
+            [TRAY_XY[0], TRAY_XY[1], 0.0],
+            globalScaling=TRAY_SCALE,
+            useFixedBase=True,
+            physicsClientId=cid,
+        )
+        # Stand the tray's lowest point on the table (its collision floor hangs below its origin).
+        drop = p.getAABB(self.tray, -1, physicsClientId=cid)[0][2] - TABLE_TOP_Z
+        p.resetBasePositionAndOrientation(
+            self.tray, [TRAY_XY[0], TRAY_XY[1], -drop], [0, 0, 0, 1], physicsClientId=cid
+        )
+        self._load_object()
+        self.set_arm(np.array(HOME_Q), FINGER_OPEN)
+        self.hold_arm(np.array(HOME_Q), FINGER_OPEN)
+        self._drop_object(np.random.default_rng(self.seed))
+        self._settled_state = p.saveState(physicsClientId=cid)
+
+    def _load_table(self) -> None:
+        import pybullet as p
+
+        cid = self.client
+        half = [
+            0.5 * (_TABLE_X[1] - _TABLE_X[0]),
+            0.5 * (_TABLE_Y[1] - _TABLE_Y[0]),
+            0.5 * _TABLE_THICKNESS,
+        ]
+        centre = [
+            0.5 * (_TABLE_X[0] + _TABLE_X[1]),
+            0.5 * (_TABLE_Y[0] + _TABLE_Y[1]),
+            TABLE_TOP_Z - half[2],
+        ]
+        shape = p.createCollisionShape(p.GEOM_BOX, halfExtents=half, physicsClientId=cid)
+        visual = p.createVisualShape(
+            p.GEOM_BOX, halfExtents=half, rgbaColor=[0.62, 0.47, 0.33, 1.0], physicsClientId=cid
+        )
+        self.table = p.createMultiBody(0.0, shape, visual, centre, physicsClientId=cid)
+        p.changeDynamics(
+            self.table,
+            -1,
+            lateralFriction=_TABLE_FRICTION,
+            rollingFriction=_TABLE_ROLLING_FRICTION,
+            spinningFriction=_TABLE_ROLLING_FRICTION,
+            physicsClientId=cid,
+        )
+
+    def _index_robot(self) -> None:
+        import pybullet as p
+
+        cid = self.client
+        joints: dict[str, int] = {}
+        for j in range(p.getNumJoints(self.robot, physicsClientId=cid)):
+            info = p.getJointInfo(self.robot, j, physicsClientId=cid)
+            joints[info[1].decode()] = j
+            self.link_names[j] = info[12].decode()
+        self.link_names[-1] = "panda_link0"
+        self.arm_joints = tuple(joints[name] for name in ARM_JOINTS)
+        self.finger_joints = tuple(joints[name] for name in FINGER_JOINTS)
+        self.hand_link = next(j for j, name in self.link_names.items() if name == HAND_LINK)
+        infos = [p.getJointInfo(self.robot, j, physicsClientId=cid) for j in self.arm_joints]
+        self.arm_limits = np.array([[i[8] for i in infos], [i[9] for i in infos]])
+        self.arm_forces = np.array([i[10] for i in infos])
+        finger = p.getJointInfo(self.robot, self.finger_joints[0], physicsClientId=cid)
+        self.finger_force, self.finger_speed = float(finger[10]), float(finger[11])
+
+    def _load_object(self) -> None:
+        import pybullet as p
+
+        cid = self.client
+        pp = self.params
+        assert self._tmp is not None
+        mesh = self.object_mesh
+        folder = Path(self._tmp.name)
+        # One OBJ object per convex piece: PyBullet makes a compound of their hulls.
+        parts = load_convex_parts(self.object_spec)
+        (folder / "parts.obj").write_text(
+            trimesh.exchange.obj.export_obj(trimesh.Scene(parts), include_normals=False)
+        )
+        (folder / "visual.obj").write_text(trimesh.exchange.obj.export_obj(mesh))
+        shape = p.createCollisionShape(
+            p.GEOM_MESH, fileName=str(folder / "parts.obj"), physicsClientId=cid
+        )
+        visual = p.createVisualShape(
+            p.GEOM_MESH,
+            fileName=str(folder / "visual.obj"),
+            rgbaColor=[0.15, 0.45, 0.85, 1.0],
+            physicsClientId=cid,
+        )
+        mass = object_mass(mesh, pp)
+        # Mass properties from the mesh: Bullet would take a compound's inertia from its box.
+        solid = mesh if mesh.is_volume else mesh.convex_hull
+        inertia = np.asarray(solid.moment_inertia) * (mass / float(solid.mass))
+        principal, axes = np.linalg.eigh(inertia)
+        if np.linalg.det(axes) < 0:
+            axes[:, 0] *= -1.0
+        self._T_object_com[:3, :3] = axes
+        self._T_object_com[:3, 3] = solid.center_mass
+        self.object = p.createMultiBody(
+            baseMass=mass,
+            baseCollisionShapeIndex=shape,
+            baseVisualShapeIndex=visual,
+            baseInertialFramePosition=self._T_object_com[:3, 3].tolist(),
+            baseInertialFrameOrientation=matrix_to_quaternion(axes),
+            physicsClientId=cid,
+        )
+        p.changeDynamics(
+            self.object,
+            -1,
+            lateralFriction=pp.friction,
+            localInertiaDiagonal=np.maximum(principal, 1e-9).tolist(),
+            physicsClientId=cid,
+        )
+
+    def _drop_object(self, rng: np.random.Generator) -> None:
+        """Drop the object onto the table and let it come to rest, then slide it (at rest, same
+        orientation) to the drawn spot and let it settle again: a toppling object may have
+        rolled or slid away."""
+        from scipy.spatial.transform import Rotation
+
+        face = 0 if self.upright else int(rng.integers(len(_FACE_UP)))
+        yaw = rng.uniform(0.0, 2.0 * np.pi)
+        xy = np.array([rng.uniform(*_OBJECT_X), rng.uniform(*_OBJECT_Y)])
+        R = Rotation.from_euler("z", yaw).as_matrix() @ _FACE_UP[face]
+        if not self.upright:
+            # A tilt about a random horizontal axis topples the orientations that balance on an
+            # edge or a narrow end (a hammer on its head, scissors on a blade) and would stand
+            # only because the drop is perfect.
+            heading = rng.uniform(0.0, 2.0 * np.pi)
+            axis = np.array([np.cos(heading), np.sin(heading), 0.0])
+            R = Rotation.from_rotvec(_DROP_TILT * axis).as_matrix() @ R
+        T = np.eye(4)
+        T[:3, :3] = R
+        lowest = (np.asarray(self.object_mesh.vertices) @ R.T)[:, 2].min()
+        T[:3, 3] = [xy[0], xy[1], TABLE_TOP_Z + _DROP_HEIGHT - lowest]
+        self.set_object_pose(T)
+        self.settle_steps = self.settle(_SETTLE_TIME)
+        T = self.T_base_object()
+        T[:2, 3] = xy
+        self.set_object_pose(T)
+        self.settle_steps += self.settle(_RESETTLE_TIME)
+
+    def settle(self, max_time: float) -> int:
+        """Step until the object is at rest (slower than 5 mm/s and 0.05 rad/s at 5 checks
+        0.05 s apart) or `max_time` s have passed; returns the steps taken."""
+        import pybullet as p
+
+        at_rest = 0
+        steps = 0
+        while steps < self.params.steps(max_time) and at_rest < _REST_CHECKS:
+            self.step(_REST_CHECK_EVERY)
+            steps += _REST_CHECK_EVERY
+            linear, angular = p.getBaseVelocity(self.object, physicsClientId=self.client)
+            slow = np.linalg.norm(linear) < _REST_SPEED and np.linalg.norm(angular) < _REST_SPIN
+            at_rest = at_rest + 1 if slow else 0
+        return steps
+
+    # -- state --------------------------------------------------------------------------------
+
+    def reset(self) -> None:
+        """Back to the settled scene: object at rest where it landed, arm at home, fingers open."""
+        import pybullet as p
+
+        p.restoreState(self._settled_state, physicsClientId=self.client)
+        # restoreState restores the bodies, not the motors' targets.
+        self.hold_arm(np.array(HOME_Q), FINGER_OPEN)
+        self.steps_taken = 0
+
+    def step(self, n: int = 1) -> None:
+        """Step the simulation n times (1/240 s each), rendering frames while recording."""
+        import pybullet as p
+
+        for _ in range(n):
+            p.stepSimulation(physicsClientId=self.client)
+            self.steps_taken += 1
+            if self._recording is not None and self.steps_taken % self._recording[1] == 0:
+                self._frames.append(self.render(self._recording[0])[0])
+
+    def start_recording(self, camera: CameraConfig, every: int) -> None:
+        """Render camera's RGB every `every` steps from now on (every = 0: do not record)."""
+        if every < 0:
+            raise ValueError(f"every must be ≥ 0, got {every}")
+        self._recording = (camera, every) if every else None
+        self._frames = []
+
+    def stop_recording(self) -> list[np.ndarray]:
+        """Stop recording; the frames (H, W, 3) uint8 recorded since start_recording."""
+        frames, self._frames, self._recording = self._frames, [], None
+        return frames
+
+    def T_base_object(self) -> np.ndarray:
+        """(4, 4) the object's mesh frame (that of `object_mesh`) in the base frame, now."""
+        import pybullet as p
+
+        com = p.getBasePositionAndOrientation(self.object, physicsClientId=self.client)
+        return pose_to_matrix(*com) @ invert_rigid(self._T_object_com)
+
+    def set_object_pose(self, T_base_object: np.ndarray) -> None:
+        """Teleport the object (mesh frame) to T_base_object (4, 4), at rest."""
+        import pybullet as p
+
+        T_com = np.asarray(T_base_object, dtype=float) @ self._T_object_com
+        p.resetBasePositionAndOrientation(
+            self.object,
+            T_com[:3, 3].tolist(),
+            matrix_to_quaternion(T_com[:3, :3]),
+            physicsClientId=self.client,
+        )
+        p.resetBaseVelocity(self.object, [0, 0, 0], [0, 0, 0], physicsClientId=self.client)
+
+    def object_points_base(self) -> np.ndarray:
+        """(V, 3) the object mesh's vertices in the base frame, now."""
+        return transform_points(self.T_base_object(), np.asarray(self.object_mesh.vertices))
+
+    def object_com(self) -> np.ndarray:
+        """(3,) the object's centre of mass in the base frame, now."""
+        import pybullet as p
+
+        position = p.getBasePositionAndOrientation(self.object, physicsClientId=self.client)[0]
+        return np.asarray(position)
+
+    def tray_bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """((3,), (3,)) the tray's lower and upper collision-box corners, from the simulation."""
+        import pybullet as p
+
+        low, high = p.getAABB(self.tray, -1, physicsClientId=self.client)
+        return np.asarray(low), np.asarray(high)
+
+    # -- robot ----------------------------------------------------------------------------------
+
+    def set_arm(self, q: np.ndarray, finger: float | None = FINGER_OPEN) -> None:
+        """Teleport the arm to joint angles q (7,) and each finger to `finger` m (None: leave
+        the fingers), at rest."""
+        import pybullet as p
+
+        cid = self.client
+        for j, angle in zip(self.arm_joints, np.asarray(q, dtype=float), strict=True):
+            p.resetJointState(self.robot, j, float(angle), 0.0, physicsClientId=cid)
+        if finger is None:
+            return
+        for j in self.finger_joints:
+            p.resetJointState(self.robot, j, finger, 0.0, physicsClientId=cid)
+
+    def arm_q(self) -> np.ndarray:
+        """(7,) the arm's joint angles now."""
+        import pybullet as p
+
+        states = p.getJointStates(self.robot, self.arm_joints, physicsClientId=self.client)
+        return np.array([s[0] for s in states])
+
+    def finger_q(self) -> np.ndarray:
+        """(2,) the fingers' joint positions now (m; each from 0, closed, to FINGER_OPEN)."""
+        import pybullet as p
+
+        states = p.getJointStates(self.robot, self.finger_joints, physicsClientId=self.client)
+        return np.array([s[0] for s in states])
+
+    def finger_velocities(self) -> np.ndarray:
+        """(2,) the fingers' joint speeds now (m/s)."""
+        import pybullet as p
+
+        states = p.getJointStates(self.robot, self.finger_joints, physicsClientId=self.client)
+        return np.array([s[1] for s in states])
+
+    def hold_arm(
+        self, q: np.ndarray, finger: float | None = None, velocity: np.ndarray | None = None
+    ) -> None:
+        """Command the arm's position motors to q (7,) (moving at `velocity` (7,) rad/s, default
+        at rest) under the URDF's effort limits, and the fingers (when `finger` is given) to
+        `finger` m under their effort and speed limits."""
+        import pybullet as p
+
+        cid = self.client
+        p.setJointMotorControlArray(
+            self.robot,
+            self.arm_joints,
+            p.POSITION_CONTROL,
+            targetPositions=np.asarray(q, dtype=float).tolist(),
+            targetVelocities=(np.zeros(7) if velocity is None else velocity).tolist(),
+            forces=self.arm_forces.tolist(),
+            physicsClientId=cid,
+        )
+        if finger is None:
+            return
+        for j in self.finger_joints:
+            p.setJointMotorControl2(
+                self.robot,
+                j,
+                p.POSITION_CONTROL,
+                targetPosition=finger,
+                force=self.finger_force,
+                maxVelocity=self.finger_speed,
+                physicsClientId=cid,
+            )
+
+    def T_base_hand(self) -> np.ndarray:
+        """(4, 4) the panda_hand link frame now (forward kinematics of the current joints)."""
+        import pybullet as p
+
+        state = p.getLinkState(
+            self.robot, self.hand_link, computeForwardKinematics=True, physicsClientId=self.client
+        )
+        return pose_to_matrix(state[4], state[5])
+
+    # -- sensing ------------------------------------------------------------------------------
+
+    def render(self, camera: CameraConfig | None = None) -> tuple[np.ndarray, ...]:
+        """rgb (H, W, 3) uint8, depth (H, W) float32 m (0 = no return), segmentation (H, W)
+        int32 body ids (-1 = background) of the scene now, through `camera` (default the
+        scene's)."""
+        import pybullet as p
+
+        camera = camera if camera is not None else self.camera
+        view, projection = _gl_matrices(camera)
+        width, height, rgba, buffer, seg = p.getCameraImage(
+            camera.width,
+            camera.height,
+            view,
+            projection,
+            renderer=p.ER_BULLET_HARDWARE_OPENGL if self.gui else p.ER_TINY_RENDERER,
+            physicsClientId=self.client,
+        )
+        rgb = np.asarray(rgba, dtype=np.uint8).reshape(height, width, 4)[..., :3]
+        seg = np.asarray(seg, dtype=np.int32).reshape(height, width)
+        buffer = np.asarray(buffer, dtype=np.float64).reshape(height, width)
+        # OpenGL's depth buffer is non-linear in z: invert the perspective projection.
+        near, far = camera.near, camera.far
+        depth = far * near / (far - (far - near) * buffer)
+        depth[(seg < 0) | (buffer >= 1.0)] = 0.0
+        return rgb, depth.astype(np.float32), seg
+
+    def observe(self) -> Observation:
+        """Render the scene camera; back-project the object's pixels to camera-frame points."""
+        rgb, depth, seg = self.render()
+        object_depth = np.where(seg == self.object, depth, 0.0)
+        points = depth_to_points(object_depth, self.camera.intrinsics).astype(np.float64)
+        return Observation(
+            points_camera=points,
+            T_base_camera=self.camera.T_base_camera,
+            intrinsics=self.camera.intrinsics,
+            rgb=rgb,
+            depth=depth,
+            segmentation=seg,
+        )

@@ -1,0 +1,220 @@
+"""The training loop: what a run writes, exact resume, learning, and DDP under torchrun."""
+
+import dataclasses
+import json
+import math
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from gdn_train import train as train_module
+from gdn_train.config import MODEL_KINDS
+from gdn_train.export import load_trained
+from gdn_train.train import CHECKPOINT, EMA, train
+
+
+def _checkpoint(run: Path) -> dict:
+    return torch.load(run / CHECKPOINT, map_location="cpu", weights_only=False)
+
+
+def _assert_same_state(a: dict, b: dict) -> None:
+    """Model, EMA and Adam state bit for bit, and the same step and loss history."""
+    assert a["step"] == b["step"]
+    for key in ("model", "ema"):
+        assert a[key].keys() == b[key].keys()
+        for name in a[key]:
+            assert torch.equal(a[key][name], b[key][name]), f"{key}.{name}"
+    for p, q in zip(
+        a["optimiser"]["state"].values(), b["optimiser"]["state"].values(), strict=True
+    ):
+        for name in ("exp_avg", "exp_avg_sq", "step"):
+            assert torch.equal(p[name], q[name]), name
+    assert a["history"] == b["history"]
+
+
+# ---------------------------------------------------------------- a run's outputs
+
+
+@pytest.mark.parametrize("kind", MODEL_KINDS)
+def test_a_tiny_run_writes_checkpoint_plot_and_finite_losses(tiny_runs, kind):
+    run = tiny_runs[kind]
+    assert (run / "loss.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    ckpt = _checkpoint(run)
+    tc = ckpt["config"]["train"]
+    assert (tc["steps"], tc["checkpoint_every"], tc["log_every"]) == (12, 6, 3)
+    assert ckpt["step"] == 12 and ckpt["world_size"] == 1 and ckpt["device"] == "cpu"
+    assert ckpt["config"]["model"]["kind"] == kind
+    history = ckpt["history"]
+    # a log entry every 3 steps; the held-out loss (test split, EMA) at each checkpoint
+    assert [h[0] for h in history] == [3, 6, 9, 12]
+    assert all(math.isfinite(h[1]) and h[1] > 0 for h in history)
+    held = {h[0]: h[2] for h in history}
+    assert held[3] is None and held[9] is None
+    assert math.isfinite(held[6]) and math.isfinite(held[12])
+    assert json.loads((run / "history.json").read_text()) == [list(h) for h in history]
+    # what is exported is the EMA, which lags the trained weights
+    _, model, _ = load_trained(run)
+    for name, value in model.state_dict().items():
+        assert torch.equal(value, ckpt["ema"][name])
+    differs = [not torch.equal(ckpt["ema"][k], ckpt["model"][k]) for k in ckpt["model"]]
+    assert sum(differs) > 0.9 * len(differs)
+
+
+# ---------------------------------------------------------------- resume
+
+
+class _InterruptedError(Exception):
+    pass
+
+
+@pytest.mark.parametrize("kind", ["gdn", "cvae"])
+def test_an_interrupted_run_resumes_bit_for_bit(small_dataset, tmp_path, tiny_config, kind):
+    """8 steps in one go vs 4 steps, a crash in step 5, and a rerun of the same config."""
+    settings = dict(steps=8, checkpoint_every=4, log_every=2, objects_per_batch=4)
+    straight = train(
+        tiny_config(small_dataset, tmp_path / "straight", kind, grasps_per_object=8, **settings),
+        "cpu",
+        progress=False,
+    )
+    cfg = tiny_config(small_dataset, tmp_path / "resumed", kind, grasps_per_object=8, **settings)
+    update = EMA.update
+
+    def crash_in_step_5(self, module, step):
+        if step == 4:  # after step 5's optimiser step, before its checkpoint could be written
+            raise _InterruptedError
+        update(self, module, step)
+
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(EMA, "update", crash_in_step_5)
+        with pytest.raises(_InterruptedError):
+            train(cfg, "cpu", progress=False)
+    assert _checkpoint(Path(cfg.train.out))["step"] == 4
+    steps_run = []
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(EMA, "update", lambda self, m, s: (steps_run.append(s), update(self, m, s)))
+        train(cfg, "cpu", progress=False)
+    assert steps_run == [4, 5, 6, 7]  # it went on from the checkpoint, not from scratch
+    _assert_same_state(_checkpoint(Path(cfg.train.out)), _checkpoint(straight))
+
+
+def test_raising_steps_extends_a_finished_run(small_dataset, tmp_path, tiny_config):
+    """A user trains longer by raising train.steps: 4 steps, then 8 in the same out, ends
+    where 8 steps in one go do."""
+    settings = dict(checkpoint_every=4, log_every=2, objects_per_batch=4, grasps_per_object=8)
+    straight = train(
+        tiny_config(small_dataset, tmp_path / "straight", steps=8, **settings), "cpu", False
+    )
+    out = tmp_path / "extended"
+    train(tiny_config(small_dataset, out, steps=4, **settings), "cpu", False)
+    train(tiny_config(small_dataset, out, steps=8, **settings), "cpu", False)
+    _assert_same_state(_checkpoint(out), _checkpoint(straight))
+
+
+def test_resume_refuses_another_model_or_optimiser(small_dataset, tmp_path, tiny_config):
+    cfg = tiny_config(small_dataset, tmp_path / "run", steps=2, checkpoint_every=2, log_every=1)
+    train(cfg, "cpu", progress=False)
+    wider = dataclasses.replace(cfg, model=dataclasses.replace(cfg.model, hidden=32))
+    faster = dataclasses.replace(cfg, train=dataclasses.replace(cfg.train, learning_rate=1e-2))
+    for other in (wider, faster):
+        with pytest.raises(ValueError, match="another config"):
+            train(other, "cpu", progress=False)
+
+
+# ---------------------------------------------------------------- learning
+
+
+@pytest.mark.parametrize("kind", MODEL_KINDS)
+def test_the_loss_goes_down_on_one_object(overfit_run, kind):
+    """150 steps of Adam 3e-4 on one object's grasps. Measured (this data): GDN 8.3 → 4.8,
+    GDN-Euclidean 9.4 → 2.9, CVAE 2.5 → 0.55 (first two vs last three log intervals)."""
+    history = _checkpoint(overfit_run(kind))["history"]
+    assert len(history) == 15 and all(math.isfinite(h[1]) for h in history)
+    first, last = np.mean([h[1] for h in history[:2]]), np.mean([h[1] for h in history[-3:]])
+    print(f"{kind}: loss {first:.3f} → {last:.3f}")
+    assert last < 0.75 * first
+
+
+# ---------------------------------------------------------------- DDP
+
+
+def test_torchrun_with_two_cpu_processes(small_dataset, tmp_path, tiny_config):
+    """`torchrun --standalone --nproc_per_node 2 -m gdn_train.train CONFIG cpu` (gloo)."""
+    import torch.distributed as dist
+
+    if not dist.is_available() or not dist.is_gloo_available():
+        pytest.skip("torch.distributed with gloo is not available")
+    cfg = tiny_config(
+        small_dataset,
+        tmp_path / "ddp",
+        steps=4,
+        checkpoint_every=2,
+        log_every=2,
+        objects_per_batch=4,
+        grasps_per_object=8,
+    )
+    config = tmp_path / "ddp.toml"
+    config.write_text(_to_toml(cfg.to_dict()))
+    env = dict(os.environ, OMP_NUM_THREADS="1")
+    # `python -m torch.distributed.run` is the torchrun script, from this interpreter
+    command = [sys.executable, "-m", "torch.distributed.run", "--standalone"]
+    command += ["--nproc_per_node", "2", "-m", "gdn_train.train", str(config), "cpu"]
+    result = subprocess.run(command, capture_output=True, text=True, timeout=180, env=env)
+    assert result.returncode == 0, result.stderr[-3000:]
+    ckpt = _checkpoint(Path(cfg.train.out))
+    assert ckpt["world_size"] == 2 and ckpt["step"] == 4
+    assert all(math.isfinite(h[1]) for h in ckpt["history"])
+    # one RNG state per rank, and the ranks drew different batches
+    assert len(ckpt["numpy_rng"]) == 2 and len(ckpt["torch_rng"]) == 2
+    assert ckpt["numpy_rng"][0] != ckpt["numpy_rng"][1]
+    assert not torch.equal(ckpt["torch_rng"][0], ckpt["torch_rng"][1])
+    assert (Path(cfg.train.out) / "loss.png").is_file()
+
+
+def _to_toml(config: dict) -> str:
+    """The [model] and [train] tables of a config dict as TOML (None values left out)."""
+
+    def value(v) -> str:
+        if isinstance(v, bool):
+            return "true" if v else "false"
+        if isinstance(v, list | tuple):
+            return "[" + ", ".join(value(x) for x in v) + "]"
+        return json.dumps(v)
+
+    lines = []
+    for table, entries in config.items():
+        lines.append(f"[{table}]")
+        lines += [f"{k} = {value(v)}" for k, v in entries.items() if v is not None]
+    return "\n".join(lines) + "\n"
+
+
+def test_to_toml_round_trips_through_the_loader(tmp_path, tiny_config):
+    from gdn_train.config import load_config
+
+    cfg = tiny_config(tmp_path / "data", tmp_path / "out")
+    path = tmp_path / "c.toml"
+    path.write_text(_to_toml(cfg.to_dict()))
+    assert load_config(path) == cfg
+
+
+def test_gdn_train_command(small_dataset, tmp_path, tiny_config):
+    from typer.testing import CliRunner
+
+    from gdn_core.cli import app
+
+    cfg = tiny_config(small_dataset, tmp_path / "cli", "cvae", steps=2, checkpoint_every=2)
+    config = tmp_path / "cli.toml"
+    config.write_text(_to_toml(cfg.to_dict()))
+    result = CliRunner().invoke(app, ["train", str(config), "--device", "cpu"])
+    assert result.exit_code == 0, result.output
+    assert _checkpoint(Path(cfg.train.out))["step"] == 2
+
+
+def test_main_rejects_a_wrong_command_line(monkeypatch):
+    monkeypatch.setattr(sys, "argv", ["gdn_train.train"])
+    with pytest.raises(SystemExit, match="usage"):
+        train_module.main()

@@ -2,26 +2,29 @@
 
 A grasp is a pose `T_base_hand` (4, 4) of the `panda_hand` link in the base (= world) frame:
 +z approach, fingers along ±y, grasp centre at z = GRASP_CENTRE_Z. The hand is symmetric under a
-turn of π about its approach axis, so the executor tries a grasp and its turned twin and keeps
-the one whose plan stays nearer the arm's home pose (`details["turned"]` says which).
+turn of π about its approach axis, so the executor also plans the turned twin: the twin whose
+pre-grasp configuration is nearer home is planned first, the other if that fails
+(`details["turned"]` says which one ran).
 
-`plan_grasp` (kinematics only; the object does not move):
+`plan_grasp` (kinematics only: the arm is set, never stepped, and the object does not move):
 
 1. pre-grasp: the grasp backed off `pregrasp_distance` (10 cm) along -approach;
-2. inverse kinematics of pre-grasp, of waypoints every 1 cm along the straight approach to the
-   grasp, of a lift `lift_height` (50 cm) straight up in waypoints every 2.5 cm, and of the hand
-   over the tray at the lifted height with the grasp's orientation. PyBullet's damped least
-   squares IK with the URDF's joint limits and a null-space pull to the previous configuration
-   (home for the pre-grasp), refined from its own answer until the hand is within
-   `ik_position_tol` and `ik_angle_tol` of the target; no solution: NO_IK;
-3. collision checks at each configuration, fingers open: any robot link (its base aside, which
-   stands on the table) penetrating the table or the tray by more than `penetration_tol`, or
-   the object before the grasp closes (the floating-hand test's tolerance): ARM_COLLISION. The
-   home → pre-grasp and lifted → over-tray moves are straight joint-space paths (no motion
-   planner), checked at waypoints every 0.1 rad of the largest joint move.
+2. inverse kinematics (`solve_ik`: damped least squares on PyBullet's Jacobian, clipped to the
+   URDF's joint limits, null-space pull to the previous configuration) of the pre-grasp (from
+   home, home facing the target, then six fixed seeds), then of waypoints every 1 cm of the
+   straight approach, each seeding the next; no solution: NO_IK;
+3. collision checks at the approach's configurations, fingers open: a robot link (its base
+   aside, which is bolted to the table) penetrating the table, the tray or the object by more
+   than `penetration_tol` (the floating-hand test's 1 mm): ARM_COLLISION. The home → pre-grasp
+   move is a straight joint-space path checked every 0.1 rad of its largest joint, or failing
+   that one through the pre-grasp raised 20 cm (there is no motion planner beyond that);
+4. IK of a straight lift of `lift_height` (50 cm; truncated where the arm runs out of reach, and
+   NO_IK under `min_lift_height`), then of the grasp centre over the tray's centre (the grasp's
+   orientation turned about the vertical with the base joint, lower if needed as long as the
+   object clears the rim), each path checked against the table and the tray.
 
 `execute_plan` then drives the arm's position motors (URDF effort limits) along the planned
-joint paths with cosine time-scaling at 240 Hz: move to pre-grasp, approach, close the fingers
+joint paths, cosine time-scaled, at 240 Hz: move to pre-grasp, approach, close the fingers
 (position control to 0 under the URDF's 20 N and 0.2 m/s), lift, carry over the tray, open,
 and let the object settle. Outcomes:
 
@@ -61,6 +64,7 @@ from gdn_client.scene import (
 )
 from gdn_core.frames import invert_rigid
 from gdn_core.gripper import GRASP_CENTRE_Z, OPEN_WIDTH, control_points
+from gdn_data.physics import ProtocolParams
 from gdn_data.views import points_to_pixels
 
 
@@ -81,7 +85,8 @@ SKIPPED = (Outcome.NO_IK, Outcome.ARM_COLLISION)
 
 @dataclass(frozen=True)
 class ExecutorParams:
-    """Every parameter of planning and execution (SI units, angles in radians)."""
+    """Every parameter of planning and execution (SI units, angles in radians); the grasp's own
+    tolerances are the floating-hand test's (`gdn_data.physics.ProtocolParams`)."""
 
     pregrasp_distance: float = 0.10
     lift_height: float = 0.50
@@ -99,18 +104,18 @@ class ExecutorParams:
     ik_null_gain: float = 0.05
     ik_max_step: float = 0.3  # rad, the largest joint change of one IK iteration
     ik_patience: int = 20  # iterations without a 1 % smaller error that end an IK run
-    penetration_tol: float = 0.001
+    penetration_tol: float = ProtocolParams.penetration_tol
     joint_speed: float = 0.8  # rad/s, mean speed of the largest joint on joint-space moves
     approach_time: float = 0.8
     lift_time: float = 1.5
     settle_arm_time: float = 0.25  # s, longest wait for the arm to reach a segment's end
     settle_arm_tol: float = 0.002  # rad, every joint this near its target ends the wait
     close_time: float = 0.3
-    stall_speed: float = 0.005  # m/s, both fingers slower than this twice in a row: closed
-    empty_gap: float = 0.001  # m, a finger gap below this closed on nothing
+    stall_speed: float = ProtocolParams.stall_speed  # both fingers slower twice: closed
+    empty_gap: float = ProtocolParams.empty_gap  # m, a finger gap below this closed on nothing
     open_time: float = 0.3
     drop_settle_time: float = 2.0
-    slip_distance: float = 0.05
+    slip_distance: float = ProtocolParams.drop_distance
     check_every: int = 12  # steps between slip checks
 
 

@@ -1,0 +1,103 @@
+"""`gdn eval` end to end on the --small dataset with the tiny exported models: the pipeline the
+shipped model's table comes from cannot rot. Success is re-simulated, not assumed."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+from gdn_service.sampling import GuidanceSettings, SamplerSettings
+from gdn_train.evaluate import GROUND_TRUTH, EvalConfig, Method, run_evaluation, write_report
+
+
+@pytest.fixture(scope="module")
+def report(small_dataset, exported_models):
+    gdn = str(exported_models["gdn"])
+    cfg = EvalConfig(
+        data=str(small_dataset),
+        views=1,
+        grasps=6,
+        objects_per_category=1,
+        workers=1,
+        methods=(
+            Method(GROUND_TRUTH),
+            Method("ddim", gdn, SamplerSettings()),
+            Method("ddpm", gdn, SamplerSettings("ddpm", temperature=0.75)),
+            Method("guided", gdn, SamplerSettings(guidance=GuidanceSettings(2, 1))),
+            Method("euclidean", str(exported_models["euclidean"]), SamplerSettings()),
+            Method("cvae", str(exported_models["cvae"]), SamplerSettings()),
+        ),
+    )
+    return run_evaluation(cfg, progress=False)
+
+
+def test_every_method_is_scored_on_every_test_object(report, small_dataset):
+    manifest = json.loads((small_dataset / "manifest.json").read_text())
+    test_objects = {o["object_id"] for o in manifest["objects"] if o["split"] == "test"}
+    names = [m["method"] for m in report["methods"]]
+    assert names == [GROUND_TRUTH, "ddim", "ddpm", "guided", "euclidean", "cvae"]
+    for m in report["methods"]:
+        assert m["views"] == len(test_objects)  # one per category, one view each
+        assert set(m["success_by_category"]) == {o.split("_")[0] for o in test_objects}
+    assert {r["object_id"] for r in report["rows"]} == test_objects
+
+
+def test_ground_truth_beats_untrained_models(report):
+    by_name = {m["method"]: m for m in report["methods"]}
+    gt = by_name[GROUND_TRUTH]
+    # the dataset's successful grasps, re-simulated with another seed, mostly hold again
+    assert gt["success"]["mean"] >= 0.8
+    assert gt["collision"]["mean"] <= 0.05
+    for name in ("ddim", "ddpm", "guided", "euclidean", "cvae"):
+        # 12 training steps: the grasps are nowhere near the objects' grasp distribution
+        assert by_name[name]["emd"]["mean"] > gt["emd"]["mean"], name
+        assert by_name[name]["success"]["mean"] < gt["success"]["mean"], name
+
+
+def test_the_report_files(report, tmp_path):
+    table = write_report(report, tmp_path / "eval", tmp_path / "all.json")
+    text = table.read_text()
+    assert "| ground truth |" in text and "Success by category" in text
+    for png in ("success.png", "emd.png"):
+        assert (tmp_path / "eval" / png).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    saved = json.loads((tmp_path / "all.json").read_text())
+    assert len(saved["rows"]) == len(report["rows"])
+    assert saved["config"]["methods"][3]["settings"]["guidance"]["inner_steps"] == 2
+
+
+def test_gdn_eval_command(small_dataset, exported_models, tmp_path):
+    out = tmp_path / "cli"
+    result = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "gdn_core.cli",
+            "eval",
+            "--model",
+            str(exported_models["gdn"]),
+            "--data",
+            str(small_dataset),
+            "--views",
+            "1",
+            "--grasps",
+            "3",
+            "--objects-per-category",
+            "1",
+            "--no-guidance-grid",
+            "--workers",
+            "1",
+            "--out",
+            str(out),
+            "--json",
+            str(tmp_path / "r.json"),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert result.returncode == 0, result.stderr[-2000:]
+    assert "GDN DDIM(10) + guidance K=3 M=2" in (out / "results.md").read_text()
+    assert json.loads((tmp_path / "r.json").read_text())["methods"][0]["method"] == GROUND_TRUTH

@@ -464,14 +464,16 @@ def _plan_from(
 def plan_grasp(
     scene: PickScene, T_base_hand: np.ndarray, params: ExecutorParams | None = None
 ) -> GraspPlan | PickResult:
-    """The plan of a grasp T_base_hand (4, 4), or a PickResult (NO_IK or ARM_COLLISION) saying
-    why there is none. Moves only the arm, kinematically, and puts it back at home.
+    """The plan of a grasp T_base_hand (4, 4) in the settled scene (the scene is reset first), or
+    a PickResult (NO_IK or ARM_COLLISION) saying why there is none. Moves only the arm,
+    kinematically, and puts it back at home.
 
     Of the grasp and its π-turned twin, the one whose pre-grasp configuration is nearer home
     (L1 over the joints: less wrist travel) is planned first, the other if that one fails.
     """
     params = params if params is not None else ExecutorParams()
     T = _check_grasp(T_base_hand)
+    scene.reset()  # plan against the settled scene, where every execution starts
     twins = []
     for turned in (False, True):
         pose = T @ np.diag([-1.0, -1.0, 1.0, 1.0]) if turned else T  # π about the approach

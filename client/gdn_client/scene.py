@@ -594,7 +594,10 @@ class PickScene:
         return rgb, depth.astype(np.float32), seg
 
     def observe(self) -> Observation:
-        """Render the scene camera; back-project the object's pixels to camera-frame points."""
+        """Render the scene camera; back-project the object's pixels to camera-frame points.
+
+        Sees the scene as it is now: after an execution, `reset()` first to see the settled one.
+        """
         rgb, depth, seg = self.render()
         object_depth = np.where(seg == self.object, depth, 0.0)
         points = depth_to_points(object_depth, self.camera.intrinsics).astype(np.float64)

@@ -33,7 +33,8 @@ def _load(app: FastAPI, settings: ServiceSettings) -> None:
     try:
         t0 = time.perf_counter()
         pipeline = GraspPipeline(settings)
-        pipeline.run(warm_up_request())
+        for _ in range(settings.warmup_runs):
+            pipeline.run(warm_up_request())
         app.state.startup_s = time.perf_counter() - t0
         app.state.pipeline = pipeline
     except Exception as exc:  # the reason is served by /readyz

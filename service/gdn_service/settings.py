@@ -33,6 +33,9 @@ class ServiceSettings(BaseSettings):
     pose_tolerance: float = Field(
         1e-4, gt=0, description="Max |RᵀR − I| and |det R − 1| of a camera_pose."
     )
+    warmup_runs: int = Field(
+        1, ge=1, le=1000, description="Inferences run at start-up before /readyz says ready."
+    )
     remove_outliers: bool = Field(
         True, description="Statistical outlier removal before downsampling (k = 16, 2.5 σ)."
     )

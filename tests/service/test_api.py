@@ -1,0 +1,311 @@
+"""API v1 over real HTTP: a uvicorn server on loopback serving an exported model."""
+
+from __future__ import annotations
+
+import base64
+import json
+import os
+import socket
+import subprocess
+import sys
+import time
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+
+import httpx
+import numpy as np
+import pytest
+
+from gdn_core.frames import invert_rigid
+from gdn_data.loader import load_records
+
+REPO = Path(__file__).resolve().parents[2]
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+class Server:
+    """`uvicorn --factory gdn_service.main:app` in a subprocess, with GDN_* settings."""
+
+    def __init__(self, model_dir: Path, **env: str):
+        self.port = _free_port()
+        self.url = f"http://127.0.0.1:{self.port}"
+        environ = {**os.environ, "GDN_MODEL_DIR": str(model_dir), **env}
+        self.proc = subprocess.Popen(
+            [
+                sys.executable,
+                "-m",
+                "uvicorn",
+                "--factory",
+                "gdn_service.main:app",
+                "--host",
+                "127.0.0.1",
+                "--port",
+                str(self.port),
+                "--log-level",
+                "warning",
+            ],
+            env=environ,
+            cwd=REPO,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+        )
+
+    def wait_listening(self, timeout: float = 30.0) -> None:
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            if self.proc.poll() is not None:
+                raise RuntimeError(self.proc.stdout.read().decode()[-2000:])
+            try:
+                httpx.get(self.url + "/healthz", timeout=1.0)
+                return
+            except httpx.TransportError:
+                time.sleep(0.05)
+        raise TimeoutError("server did not listen")
+
+    def wait_ready(self, timeout: float = 60.0) -> list[int]:
+        """Poll /readyz until 200; returns every status seen."""
+        seen = []
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            seen.append(httpx.get(self.url + "/readyz", timeout=5.0).status_code)
+            if seen[-1] == 200:
+                return seen
+            time.sleep(0.05)
+        raise TimeoutError(f"not ready: {seen[-5:]}")
+
+    def stop(self) -> None:
+        self.proc.terminate()
+        try:
+            self.proc.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+
+
+@pytest.fixture(scope="module")
+def view(small_dataset):
+    """A stored test view: camera-frame points (1024, 3) and its T_world_camera."""
+    record = load_records(small_dataset, split="test")[0]
+    return record.view_points[0].astype(np.float64), record.view_T_world_camera[0]
+
+
+@pytest.fixture(scope="module")
+def server(exported_models):
+    # warm-up long enough that the first /readyz polls see 503
+    srv = Server(exported_models["gdn"], GDN_WARMUP_RUNS="15", GDN_MAX_BODY_BYTES="2000000")
+    try:
+        srv.wait_listening()
+        srv.readiness = srv.wait_ready()
+        yield srv
+    finally:
+        srv.stop()
+
+
+def _post(server, body: dict, timeout: float = 60.0) -> httpx.Response:
+    return httpx.post(server.url + "/v1/grasps", json=body, timeout=timeout)
+
+
+def _is_rigid(T: np.ndarray) -> bool:
+    R = T[:3, :3]
+    return np.allclose(R.T @ R, np.eye(3), atol=1e-6) and np.isclose(np.linalg.det(R), 1.0)
+
+
+def test_readiness_goes_from_503_to_200(server):
+    assert server.readiness[0] == 503 and server.readiness[-1] == 200
+
+
+def test_grasps_are_rigid_sorted_and_counted(server, view):
+    points, T = view
+    r = _post(
+        server,
+        {
+            "points": points.tolist(),
+            "camera_pose": T.tolist(),
+            "num_grasps": 40,
+            "top_k": 40,
+            "seed": 3,
+        },
+    )
+    assert r.status_code == 200, r.text
+    body = r.json()
+    c = body["counts"]
+    assert c["sampled"] == 40
+    assert c["sampled"] - c["rejected_table"] - c["rejected_collision"] >= c["returned"]
+    assert c["returned"] == len(body["grasps"])
+    scores = [g["score"] for g in body["grasps"]]
+    assert scores == sorted(scores, reverse=True)
+    assert [g["rank"] for g in body["grasps"]] == list(range(1, len(scores) + 1))
+    for g in body["grasps"]:
+        pose = np.array(g["pose"])
+        assert _is_rigid(pose) and np.allclose(pose[:3, 3], g["position"])
+        assert 0.0 <= g["score"] <= 1.0
+    assert set(body["timings_ms"]) == {
+        "preprocess",
+        "encode",
+        "denoise",
+        "guidance",
+        "filter",
+        "total",
+    }
+
+
+def test_the_camera_pose_moves_every_grasp_rigidly(server, view):
+    points, T = view
+    rng = np.random.default_rng(0)
+    axis = rng.normal(size=3)
+    from gdn_core.so3 import rotvec_to_rotmat
+
+    T2 = np.eye(4)
+    T2[:3, :3] = rotvec_to_rotmat(0.7 * axis / np.linalg.norm(axis))
+    T2[:3, 3] = [0.3, -0.2, 0.5]
+    common = {
+        "points": points.tolist(),
+        "num_grasps": 30,
+        "top_k": 30,
+        "seed": 11,
+        "table": {"filter": False},
+    }
+    a = _post(server, {**common, "camera_pose": T.tolist()}).json()["grasps"]
+    b = _post(server, {**common, "camera_pose": T2.tolist()}).json()["grasps"]
+    assert len(a) == len(b) > 0
+    moved = T2 @ invert_rigid(T)
+    for ga, gb in zip(a, b, strict=True):
+        assert np.allclose(moved @ np.array(ga["pose"]), np.array(gb["pose"]), atol=1e-6)
+
+
+def test_same_seed_same_grasps_and_b64_equals_json(server, view):
+    points, T = view
+    p32 = points.astype("<f4")
+    common = {"camera_pose": T.tolist(), "num_grasps": 20, "seed": 5}
+    a = _post(server, {**common, "points": p32.astype(np.float64).tolist()}).json()
+    b = _post(server, {**common, "points_b64": base64.b64encode(p32.tobytes()).decode()}).json()
+    assert a["grasps"] == b["grasps"]
+
+
+BAD = [
+    ({"points": [[0.0, 0.0, float("nan")]] * 100}, "points", "NaN"),
+    ({"points": [[0.1, 0.2, 0.3]] * 100}, "points", "identical"),
+    ({"points": [[0.01 * k, 0.0, 0.5] for k in range(100)]}, "points", "collinear"),
+    ({"points": [[0.0, 0.0, 0.5], [0.1, 0.0, 0.5]]}, "points", "fewer than"),
+    ({"points": [[0.0, 0.0]] * 100}, "points", "[x, y, z]"),
+    ({"points_b64": "not base64!"}, "points_b64", "base64"),
+    ({"points_b64": base64.b64encode(b"\0" * 13).decode()}, "points_b64", "12 B"),
+    ({}, "points", "exactly one"),
+    (
+        {"camera_pose": [[1, 0, 0, 0], [0, 2, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]]},
+        "camera_pose",
+        "orthonormal",
+    ),
+    ({"camera_pose": [[1, 0, 0], [0, 1, 0], [0, 0, 1]]}, "camera_pose", "4 × 4"),
+    ({"num_grasps": 10, "top_k": 11}, "top_k", "exceeds"),
+    ({"num_grasps": 5000}, "num_grasps", "maximum"),
+    ({"sampler": {"method": "euler"}}, "sampler.method", "ddim"),
+    ({"sampler": {"method": "ddpm", "steps": 7}}, "sampler.steps", "DDPM"),
+    ({"guidance": {"max_rotation_deg": -1}}, "guidance.max_rotation_deg", "greater"),
+    ({"extra_field": 1}, "extra_field", "Extra"),
+]
+
+
+@pytest.mark.parametrize(("patch", "field", "words"), BAD)
+def test_bad_input_is_a_4xx_naming_the_field(server, view, patch, field, words):
+    body = {"points": view[0].tolist(), **patch}
+    if "points_b64" in patch or patch == {}:
+        body.pop("points")
+    r = httpx.post(
+        server.url + "/v1/grasps",
+        content=json.dumps(body),
+        headers={"content-type": "application/json"},
+        timeout=30,
+    )
+    assert r.status_code == 422, r.text
+    details = r.json()["details"]
+    assert any(d["field"] == field and words in d["reason"] for d in details), details
+
+
+def test_malformed_json_and_oversized_bodies(server):
+    r = httpx.post(
+        server.url + "/v1/grasps",
+        content=b"{not json",
+        headers={"content-type": "application/json"},
+        timeout=10,
+    )
+    assert r.status_code == 422 and r.json()["error"] == "invalid_request"
+    big = b'{"points": [' + b"[0.1, 0.2, 0.3]," * 200_000 + b"[0, 0, 0]]}"
+    r = httpx.post(
+        server.url + "/v1/grasps",
+        content=big,
+        headers={"content-type": "application/json"},
+        timeout=30,
+    )
+    assert r.status_code == 413 and r.json()["error"] == "too_large"
+
+
+def test_everything_filtered_is_200_with_counts(server, view):
+    points = view[0]
+    # a table 10 m above everything: every grasp reaches it
+    r = _post(
+        server, {"points": points.tolist(), "num_grasps": 10, "seed": 1, "table": {"height": 10.0}}
+    )
+    assert r.status_code == 200
+    assert r.json()["grasps"] == [] and r.json()["counts"]["rejected_table"] == 10
+
+
+def test_model_and_metrics_endpoints(server):
+    model = httpx.get(server.url + "/v1/model").json()
+    assert model["metadata"]["model_kind"] == "gdn" and len(model["model"]["sha256"]) == 64
+    assert model["limits"]["max_points"] == 200_000
+    text = httpx.get(server.url + "/metrics").text
+    assert 'gdn_requests_total{route="/v1/grasps",status="200"}' in text
+    assert "gdn_stage_seconds_bucket" in text and "gdn_in_flight" in text
+
+
+def test_saturation_answers_503_with_retry_after(exported_models, view):
+    srv = Server(exported_models["gdn"], GDN_MAX_CONCURRENCY="1")
+    try:
+        srv.wait_listening()
+        srv.wait_ready()
+        body = {
+            "points": view[0].tolist(),
+            "num_grasps": 200,
+            "sampler": {"method": "ddpm"},
+            "seed": 0,
+        }
+        with ThreadPoolExecutor(6) as pool:
+            responses = list(pool.map(lambda _: _post(srv, body), range(6)))
+        codes = sorted(r.status_code for r in responses)
+        assert 200 in codes and 503 in codes, codes
+        busy = next(r for r in responses if r.status_code == 503)
+        assert busy.headers["Retry-After"] == "1" and busy.json()["error"] == "busy"
+    finally:
+        srv.stop()
+
+
+def test_the_service_never_imports_torch(exported_models, view):
+    code = (
+        "import sys, json\n"
+        "from fastapi.testclient import TestClient\n"
+        "from gdn_service.main import create_app\n"
+        "from gdn_service.settings import ServiceSettings\n"
+        f"app = create_app(ServiceSettings(model_dir={str(exported_models['gdn'])!r}))\n"
+        "import time\n"
+        "with TestClient(app) as c:\n"
+        "    while c.get('/readyz').status_code != 200: time.sleep(0.05)\n"
+        f"    r = c.post('/v1/grasps', json={{'points': {view[0][:200].tolist()!r}, 'seed': 0}})\n"
+        "    assert r.status_code == 200, r.text\n"
+        "heavy = [m for m in ('torch', 'pybullet', 'trimesh') if m in sys.modules]\n"
+        "assert not heavy, heavy\n"
+    )
+    result = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, timeout=120
+    )
+    assert result.returncode == 0, result.stderr[-2000:]
+
+
+def test_openapi_yaml_matches_the_app():
+    from gdn_service.cli import OPENAPI_PATH, openapi_text
+
+    assert OPENAPI_PATH.read_text() == openapi_text(), "openapi.yaml drifted: run `gdn openapi`"

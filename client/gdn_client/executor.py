@@ -375,6 +375,7 @@ def _over_tray(
     hang = grasp_centre[2] - float(scene.object_points_base()[:, 2].min())
     lifted = T_lifted[2, 3] + GRASP_CENTRE_Z * T_lifted[2, 2]
     floor = high[2] + params.drop_clearance + max(hang, 0.0)
+    # (just the floor when the lift ended below it: then the hand goes up over the tray)
     heights = np.r_[np.arange(lifted, floor, -params.drop_height_step), floor]
     turn = np.arctan2(centre[1], centre[0]) - np.arctan2(grasp_centre[1], grasp_centre[0])
     for yaw in (turn, 0.0):
@@ -382,7 +383,7 @@ def _over_tray(
         R = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]) @ T_lifted[:3, :3]
         q_start = q_lifted.copy()
         q_start[0] = np.clip(q_start[0] + yaw, *scene.arm_limits[:, 0])
-        for height in heights[heights >= floor]:
+        for height in heights:
             T = np.eye(4)
             T[:3, :3] = R
             T[:3, 3] = np.r_[centre, height] - GRASP_CENTRE_Z * R[:, 2]
@@ -589,7 +590,7 @@ def execute_plan(
     scene.reset()
     scene.start_recording(camera, record_every)
     start_com = scene.object_com()
-    details: dict[str, Any] = {"turned": plan.turned}
+    details: dict[str, Any] = {"turned": plan.turned, "lift_height": plan.lift_height}
 
     def result(outcome: Outcome) -> PickResult:
         details["steps"] = scene.steps_taken

@@ -9,11 +9,13 @@ z along the optical axis, 0 where nothing was hit).
 
 Layout (metres, base frame)::
 
-    table       box top at z = 0, x in [-0.25, 0.95], y in [-0.8, 0.8], lateral friction 1.0
+    table       box top at z = 0, x in [-0.25, 0.95], y in [-0.8, 0.8], lateral friction 1.0,
+                rolling and spinning friction 2 mm
     robot       pybullet_data franka_panda/panda.urdf, fixed base at the origin, arm at HOME_Q
     object      a gdn_data catalogue object, dropped from 3 mm in one of its six axis-aligned
-                orientations (its natural pose, +z up, with `upright=True`) and a random yaw at
-                x ~ U(0.50, 0.60), y ~ U(-0.10, 0.10), then settled by the physics
+                orientations tilted by 10° about a random horizontal axis (with `upright=True`:
+                its natural pose, +z up, untilted) and a random yaw, at x ~ U(0.50, 0.60),
+                y ~ U(-0.10, 0.10); once at rest, slid back to that spot and settled again
     tray        pybullet_data tray/traybox.urdf scaled by TRAY_SCALE, centred at TRAY_XY
     camera      `CameraConfig`, by default 0.65 m in front of the object, looking down at it at 40°
 

@@ -7,6 +7,7 @@ import json
 
 import typer
 
+from gdn_client import cli as client_cli
 from gdn_data.cli import app as data_app
 from gdn_service import cli as service_cli
 from gdn_train import cli as train_cli
@@ -20,6 +21,7 @@ app.command("export")(train_cli.export)
 app.command("eval")(train_cli.evaluate)
 app.command("serve")(service_cli.serve)
 app.command("openapi")(service_cli.openapi)
+app.command("pick")(client_cli.pick)
 
 
 @app.command()

@@ -1,0 +1,187 @@
+"""`gdn pick`: the product's main job — pick objects with grasps from the service, in PyBullet.
+
+Per trial: a table-top scene with one test-split object in a random stable pose (`PickScene`),
+one RGB-D observation, one request through the SDK (the object's cloud and `T_base_camera`),
+then `executor.pick` down the ranked list. The service is started with the shipped model (a
+uvicorn subprocess on loopback) unless a URL is given.
+"""
+
+from __future__ import annotations
+
+import os
+import socket
+import subprocess
+import sys
+import time
+from collections.abc import Iterator
+from contextlib import contextmanager
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from tqdm import tqdm
+
+from gdn_client.sdk import GraspClient
+from gdn_data.objects import CATEGORIES as CAT10  # the ten procedural categories
+
+
+@dataclass(frozen=True)
+class PickConfig:
+    categories: tuple[str, ...] = CAT10
+    poses: int = 5  # trials per category (scene seeds 0 … poses − 1)
+    seed: int = 0
+    num_grasps: int = 100
+    top_k: int = 20  # the ranked list the robot goes down
+    max_attempts: int = 20
+    sampler: str = "ddim"
+    guidance: bool = True
+    out: str = "artifacts/pick"
+    gui: bool = False
+    gif: bool = True  # a GIF of the first successful pick
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@contextmanager
+def local_service(model_dir: Path | None = None, timeout: float = 60.0) -> Iterator[str]:
+    """A uvicorn subprocess serving the model on a free loopback port; yields its URL."""
+    port = _free_port()
+    env = dict(os.environ)
+    if model_dir is not None:
+        env["GDN_MODEL_DIR"] = str(Path(model_dir).resolve())
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "uvicorn", "--factory", "gdn_service.main:app",
+         "--host", "127.0.0.1", "--port", str(port), "--log-level", "warning"],
+        env=env,
+    )  # fmt: skip
+    url = f"http://127.0.0.1:{port}"
+    try:
+        with GraspClient(url) as client:
+            deadline = time.monotonic() + timeout
+            while not client.ready():
+                if proc.poll() is not None:
+                    raise RuntimeError(f"the service exited with {proc.returncode}")
+                if time.monotonic() > deadline:
+                    raise TimeoutError(f"the service was not ready within {timeout} s")
+                time.sleep(0.1)
+        yield url
+    finally:
+        proc.terminate()
+        try:
+            proc.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+
+
+def test_objects(categories: tuple[str, ...]) -> dict[str, list[Any]]:
+    """The default dataset's test-split object specs of each category (no dataset needed:
+    the catalogue and its split are deterministic)."""
+    from gdn_data import objects
+    from gdn_data.generate import PRESETS
+
+    cfg = PRESETS["default"]
+    specs = objects.build_object_catalogue(cfg.per_category, 0, cfg.seed)
+    split = objects.split_train_test(specs, cfg.test_fraction, cfg.seed)
+    out: dict[str, list[Any]] = {c: [] for c in categories}
+    for spec in specs:
+        if spec.category in out and split[spec.object_id] == "test":
+            out[spec.category].append(spec)
+    return out
+
+
+def run_trial(client: GraspClient, spec: Any, seed: int, cfg: PickConfig, out: Path) -> dict:
+    """One pick: observe, request, execute down the list; a PNG of the trial."""
+    from gdn_client.executor import pick, render_trial_png
+    from gdn_client.scene import TABLE_TOP_Z, PickScene
+
+    with PickScene(spec, seed=seed, gui=cfg.gui) as scene:
+        obs = scene.observe()
+        t0 = time.perf_counter()
+        result = client.grasps(
+            obs.points_camera,
+            obs.T_base_camera,
+            num_grasps=cfg.num_grasps,
+            top_k=cfg.top_k,
+            seed=seed,
+            sampler={"method": cfg.sampler},
+            guidance={"enabled": cfg.guidance},
+            table={"height": TABLE_TOP_Z},
+        )
+        latency_ms = 1000.0 * (time.perf_counter() - t0)
+        report = pick(scene, result.poses, cfg.max_attempts) if len(result.poses) else None
+        executed = None if report is None else report.executed
+        png = out / f"{spec.object_id}_pose{seed}.png"
+        if executed is not None:
+            render_trial_png(scene, obs, result.poses[executed], png)
+        outcome = report.outcome.value if report is not None and report.outcome else "no_grasp"
+        return {
+            "object_id": spec.object_id,
+            "category": spec.category,
+            "pose_seed": seed,
+            "points": len(obs.points_camera),
+            "returned": len(result.poses),
+            "attempts": 0 if report is None else len(report.attempts),
+            "looked_at": [a.result.outcome.value for a in report.attempts] if report else [],
+            "outcome": outcome,
+            "success": outcome == "success",
+            "latency_ms": latency_ms,
+            "server_ms": result.response.timings_ms.total,
+            "png": str(png) if executed is not None else None,
+            "executed_rank": None if executed is None else executed + 1,
+            "grasp": None if executed is None else result.poses[executed].tolist(),
+        }
+
+
+def record_pick_gif(spec: Any, seed: int, T_base_hand: np.ndarray, path: Path) -> None:
+    """Re-run one (deterministic) pick with frames recorded, as a GIF."""
+    from gdn_client.executor import execute, record_gif
+    from gdn_client.scene import PickScene
+
+    with PickScene(spec, seed=seed) as scene:
+        result = execute(scene, T_base_hand, record_every=24)
+    record_gif(result.frames, path)
+
+
+def run_picks(cfg: PickConfig, url: str) -> dict[str, Any]:
+    """Every trial of cfg against the service at url; the report (trials, rates, timings)."""
+    out = Path(cfg.out)
+    out.mkdir(parents=True, exist_ok=True)
+    by_category = test_objects(cfg.categories)
+    jobs = []
+    for category in cfg.categories:
+        specs = by_category[category]
+        if not specs:
+            raise ValueError(f"no test-split object of category {category!r}")
+        for k in range(cfg.poses):
+            # a different test object per pose when the category has several
+            jobs.append((specs[k % len(specs)], cfg.seed + k))
+    trials = []
+    t0 = time.perf_counter()
+    with GraspClient(url, timeout=60.0) as client:
+        for spec, seed in tqdm(jobs, desc="picks", unit="trial"):
+            trials.append(run_trial(client, spec, seed, cfg, out))
+    gif = None
+    first = next((t for t in trials if t["success"]), None)
+    if cfg.gif and first is not None:
+        spec = next(s for s, seed in jobs if s.object_id == first["object_id"])
+        gif = out / "pick.gif"
+        record_pick_gif(spec, first["pose_seed"], np.array(first["grasp"]), gif)
+    outcomes: dict[str, int] = {}
+    for t in trials:
+        outcomes[t["outcome"]] = outcomes.get(t["outcome"], 0) + 1
+    return {
+        "config": asdict(cfg),
+        "url": url,
+        "trials": trials,
+        "success_rate": float(np.mean([t["success"] for t in trials])) if trials else 0.0,
+        "outcomes": outcomes,
+        "mean_attempts": float(np.mean([t["attempts"] for t in trials])) if trials else 0.0,
+        "mean_latency_ms": float(np.mean([t["latency_ms"] for t in trials])) if trials else 0.0,
+        "gif": None if gif is None else str(gif),
+        "wall_time_s": time.perf_counter() - t0,
+    }

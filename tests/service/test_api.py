@@ -4,13 +4,9 @@ from __future__ import annotations
 
 import base64
 import json
-import os
-import socket
 import subprocess
 import sys
-import time
 from concurrent.futures import ThreadPoolExecutor
-from pathlib import Path
 
 import httpx
 import numpy as np
@@ -18,72 +14,6 @@ import pytest
 
 from gdn_core.frames import invert_rigid
 from gdn_data.loader import load_records
-
-REPO = Path(__file__).resolve().parents[2]
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-class Server:
-    """`uvicorn --factory gdn_service.main:app` in a subprocess, with GDN_* settings."""
-
-    def __init__(self, model_dir: Path, **env: str):
-        self.port = _free_port()
-        self.url = f"http://127.0.0.1:{self.port}"
-        environ = {**os.environ, "GDN_MODEL_DIR": str(model_dir), **env}
-        self.proc = subprocess.Popen(
-            [
-                sys.executable,
-                "-m",
-                "uvicorn",
-                "--factory",
-                "gdn_service.main:app",
-                "--host",
-                "127.0.0.1",
-                "--port",
-                str(self.port),
-                "--log-level",
-                "warning",
-            ],
-            env=environ,
-            cwd=REPO,
-            stdout=subprocess.PIPE,
-            stderr=subprocess.STDOUT,
-        )
-
-    def wait_listening(self, timeout: float = 30.0) -> None:
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            if self.proc.poll() is not None:
-                raise RuntimeError(self.proc.stdout.read().decode()[-2000:])
-            try:
-                httpx.get(self.url + "/healthz", timeout=1.0)
-                return
-            except httpx.TransportError:
-                time.sleep(0.05)
-        raise TimeoutError("server did not listen")
-
-    def wait_ready(self, timeout: float = 60.0) -> list[int]:
-        """Poll /readyz until 200; returns every status seen."""
-        seen = []
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            seen.append(httpx.get(self.url + "/readyz", timeout=5.0).status_code)
-            if seen[-1] == 200:
-                return seen
-            time.sleep(0.05)
-        raise TimeoutError(f"not ready: {seen[-5:]}")
-
-    def stop(self) -> None:
-        self.proc.terminate()
-        try:
-            self.proc.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            self.proc.kill()
 
 
 @pytest.fixture(scope="module")
@@ -94,9 +24,9 @@ def view(small_dataset):
 
 
 @pytest.fixture(scope="module")
-def server(exported_models):
+def server(exported_models, start_server):
     # warm-up long enough that the first /readyz polls see 503
-    srv = Server(exported_models["gdn"], GDN_WARMUP_RUNS="15", GDN_MAX_BODY_BYTES="2000000")
+    srv = start_server(exported_models["gdn"], GDN_WARMUP_RUNS="15", GDN_MAX_BODY_BYTES="2000000")
     try:
         srv.wait_listening()
         srv.readiness = srv.wait_ready()
@@ -263,8 +193,8 @@ def test_model_and_metrics_endpoints(server):
     assert "gdn_stage_seconds_bucket" in text and "gdn_in_flight" in text
 
 
-def test_saturation_answers_503_with_retry_after(exported_models, view):
-    srv = Server(exported_models["gdn"], GDN_MAX_CONCURRENCY="1")
+def test_saturation_answers_503_with_retry_after(exported_models, view, start_server):
+    srv = start_server(exported_models["gdn"], GDN_MAX_CONCURRENCY="1")
     try:
         srv.wait_listening()
         srv.wait_ready()

@@ -50,6 +50,8 @@ MAX_TRANSLATION = 0.03
 MAX_ROTATION = math.radians(5.0)
 # Grasps are processed in chunks so the dense sphere × point arrays stay below this many entries.
 _MAX_PAIRS = 8_000_000
+# Cells of the occupancy grid that skips spheres far from the cloud (beyond: no grid).
+_MAX_GRID_CELLS = 2_000_000
 # Pairs are preselected in float32 (half the memory traffic of the dense sphere × point pass) with
 # a slack on d² − thr² that bounds its rounding (inputs, |x|², |c|² and the 5-term product are
 # each off by a few ε₃₂ relative to |x|² + |c|² + thr²); the candidates are then recomputed exactly.
@@ -95,6 +97,57 @@ def _sphere_cloud_terms(
     Returns:
         cost (M,) and, if with_gradient, ∂C/∂x_m (M, 3), else None.
     """
+    m = len(centres)
+    near = _near_cloud(centres, cloud, float(thresholds.max()))
+    if not near.all():
+        # Spheres far from every point add nothing: evaluate only those near the cloud.
+        cost = np.zeros(m)
+        grad = np.zeros((m, 3)) if with_gradient else None
+        if near.any():
+            c, g = _sphere_cloud_terms_dense(centres[near], cloud, thresholds[near], with_gradient)
+            cost[near] = c
+            if grad is not None:
+                grad[near] = g
+        return cost, grad
+    return _sphere_cloud_terms_dense(centres, cloud, thresholds, with_gradient)
+
+
+def _near_cloud(centres: np.ndarray, cloud: np.ndarray, reach: float) -> np.ndarray:
+    """(M,) False for spheres certainly farther than reach from every point (conservative).
+
+    The cloud's occupancy on a grid of cell size reach, dilated by one cell: a point within
+    reach of a centre lies in the centre's cell or a neighbour of it.
+    """
+    if reach <= 0.0:
+        return np.zeros(len(centres), dtype=bool)
+    lo = cloud.min(axis=0)
+    cells = np.floor((cloud - lo) / reach).astype(np.int64) + 1  # one empty cell of padding
+    dims = cells.max(axis=0) + 2
+    if np.prod(dims) > _MAX_GRID_CELLS:  # a huge sparse extent: skip the grid
+        return np.ones(len(centres), dtype=bool)
+    occupied = np.zeros(dims, dtype=bool)
+    occupied[cells[:, 0], cells[:, 1], cells[:, 2]] = True
+    grown = occupied.copy()
+    for axis in range(3):  # separable 3 × 3 × 3 dilation
+        shifted = grown.copy()
+        lead = [slice(None)] * 3
+        trail = [slice(None)] * 3
+        lead[axis], trail[axis] = slice(1, None), slice(None, -1)
+        shifted[tuple(lead)] |= grown[tuple(trail)]
+        shifted[tuple(trail)] |= grown[tuple(lead)]
+        grown = shifted
+    q = np.floor((centres - lo) / reach).astype(np.int64) + 1
+    inside = np.all((q >= 0) & (q < dims), axis=1)
+    near = np.zeros(len(centres), dtype=bool)
+    qi = q[inside]
+    near[inside] = grown[qi[:, 0], qi[:, 1], qi[:, 2]]
+    return near
+
+
+def _sphere_cloud_terms_dense(
+    centres: np.ndarray, cloud: np.ndarray, thresholds: np.ndarray, with_gradient: bool
+) -> tuple[np.ndarray, np.ndarray | None]:
+    """`_sphere_cloud_terms` over every sphere × point pair (one float32 matrix product)."""
     m, n = len(centres), len(cloud)
     x2 = np.einsum("ij,ij->i", centres, centres)
     c2 = np.einsum("ij,ij->i", cloud, cloud)
@@ -312,3 +365,35 @@ def guide_poses(
             T, cloud_frame, step_size, cloud_radius, margin, width, max_translation, max_rotation
         )
     return T
+
+
+def sphere_clearance(
+    T_frame_hand: np.ndarray,
+    cloud_frame: np.ndarray,
+    cap: float,
+    width: float | np.ndarray = OPEN_WIDTH,
+) -> np.ndarray:
+    """The smallest gap between a gripper sphere's surface and a point, capped at cap.
+
+    Args:
+        T_frame_hand: (B, 4, 4). cloud_frame: (N, 3). cap: metres > 0. width: as collision_cost.
+    Returns:
+        (B,) in [−max radius, cap]: negative where a point lies inside a sphere.
+    """
+    T = _check_poses(T_frame_hand)
+    cloud = _check_cloud(cloud_frame)
+    cap = _check_scalar(cap, "cap", positive=True)
+    centre = cloud.mean(axis=0)
+    cloud = cloud - centre
+    x = (sphere_centres(T, width) - centre).reshape(-1, 3)  # (B·S, 3)
+    radii = np.tile(sphere_radii(), len(T))
+    gap = np.full(len(x), cap)
+    near = _near_cloud(x, cloud, float(radii.max()) + cap)
+    rows = np.flatnonzero(near)
+    c2 = np.einsum("ij,ij->i", cloud, cloud)
+    step = max(1, _MAX_PAIRS // len(cloud))
+    for start in range(0, len(rows), step):
+        r = rows[start : start + step]
+        d2 = np.einsum("ij,ij->i", x[r], x[r])[:, None] - 2.0 * x[r] @ cloud.T + c2[None]
+        gap[r] = np.minimum(cap, np.sqrt(np.maximum(d2.min(axis=1), 0.0)) - radii[r])
+    return gap.reshape(len(T), -1).min(axis=1)

@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from gdn_core import frames, gripper
+from gdn_core import frames, gripper, guidance
 
 SUPPORT_POINTS = 10.0
 CLEARANCE_SCALE = 0.01
@@ -35,10 +35,6 @@ def score_grasps(T_model_hand: np.ndarray, points_model: np.ndarray) -> np.ndarr
     support = 1.0 - np.exp(-count / SUPPORT_POINTS)
     mean_y = np.where(count > 0, (p_hand[..., 1] * inside).sum(axis=1) / np.maximum(count, 1), 0)
     centring = np.clip(1.0 - np.abs(mean_y) / (0.5 * gripper.OPEN_WIDTH), 0.0, 1.0)
-    centres = gripper.sphere_centres(T_model_hand, gripper.OPEN_WIDTH)  # (n, S, 3)
-    gap = np.full(n, np.inf)
-    for k in range(centres.shape[1]):  # S spheres, each against every point: (n, P)
-        d = np.linalg.norm(points_model[None] - centres[:, k, None, :], axis=-1)
-        gap = np.minimum(gap, d.min(axis=1) - gripper.sphere_radii()[k])
+    gap = guidance.sphere_clearance(T_model_hand, points_model, CLEARANCE_SCALE)
     clearance = 0.5 + 0.5 * np.clip(gap / CLEARANCE_SCALE, 0.0, 1.0)
     return support * centring * clearance

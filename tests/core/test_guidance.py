@@ -340,3 +340,34 @@ def test_joint_step_rejects_bad_shapes():
         apply_joint_step(np.eye(4)[None].repeat(2, 0), np.zeros((3, 6)))
     with pytest.raises(ValueError):
         euler_xyz_to_rotmat(np.zeros(2))
+
+
+def test_the_grid_prefilter_never_drops_a_sphere_near_the_cloud():
+    from gdn_core.guidance import _near_cloud
+
+    rng = np.random.default_rng(4)
+    cloud = rng.uniform(-0.1, 0.1, (500, 3)) * [1.0, 1.0, 0.05]  # a thin slab
+    centres = rng.uniform(-0.2, 0.2, (4000, 3))
+    reach = 0.026
+    d = np.linalg.norm(centres[:, None] - cloud[None], axis=-1).min(axis=1)
+    near = _near_cloud(centres, cloud, reach)
+    assert near[d <= reach].all()  # conservative: everything within reach is kept
+    assert not near[d > 3.5 * reach].any()  # beyond the dilated cells (2√3 reach): dropped
+    assert 0.05 < near.mean() < 0.5
+
+
+def test_sphere_clearance_equals_a_brute_force_minimum():
+    from gdn_core.gripper import OPEN_WIDTH, sphere_centres, sphere_radii
+    from gdn_core.guidance import sphere_clearance
+
+    rng = np.random.default_rng(8)
+    cloud = rng.uniform(-0.04, 0.04, (300, 3))
+    T = np.tile(np.eye(4), (25, 1, 1))
+    T[:, :3, 3] = rng.uniform(-0.15, 0.15, (25, 3)) + np.array([0.0, 0.0, -0.1])
+    cap = 0.01
+    got = sphere_clearance(T, cloud, cap)
+    x = sphere_centres(T, OPEN_WIDTH)  # (B, S, 3)
+    d = np.linalg.norm(x[:, :, None] - cloud[None, None], axis=-1).min(axis=2) - sphere_radii()
+    expected = np.minimum(d.min(axis=1), cap)
+    assert np.allclose(got, expected, atol=1e-9)
+    assert (got < 0).any() and (got == cap).any()  # both regimes are exercised

@@ -121,6 +121,7 @@ def evaluate_object(entry: dict[str, Any], cfg: EvalConfig) -> list[dict[str, An
     """Per-view rows (object, view, method, success, collision, EMD, sampling time)."""
     from gdn_data import objects, physics
     from gdn_data.generate import object_seed
+    from gdn_service import filters, ranking
     from gdn_service.sampling import sample_grasps
     from gdn_train.metrics import grasp_emd, open_gripper_collisions, sample_equal_size
 
@@ -160,8 +161,18 @@ def evaluate_object(entry: dict[str, Any], cfg: EvalConfig) -> list[dict[str, An
                 sample_s = time.perf_counter() - t0
                 ok = sim.evaluate(T_obj_hand, seed=int(rng.integers(2**31)))
                 collides = open_gripper_collisions(mesh, T_obj_hand, rng)
+                # the service's post-processing on the same grasps: its collision filter
+                # against the observed cloud, then its ranking of the survivors
+                T_model_hand = frames.invert_rigid(T_obj_model) @ T_obj_hand
+                kept = np.flatnonzero(filters.clear_of_cloud(T_model_hand, points_model))
+                order = kept[np.argsort(-ranking.score_grasps(T_model_hand[kept], points_model))]
+                nan = float("nan")
                 rows.append(
                     {
+                        "kept": len(kept) / len(ok),
+                        "kept_success": float(ok[kept].mean()) if len(kept) else nan,
+                        "top1_success": float(ok[order[0]]) if len(kept) else nan,
+                        "top10_success": float(ok[order[:10]].mean()) if len(kept) else nan,
                         "object_id": spec.object_id,
                         "category": spec.category,
                         "view": int(v),
@@ -244,6 +255,10 @@ def summarise_rows(rows: list[dict[str, Any]], methods: list[str]) -> dict[str, 
                 "success": summarise([r["success"] for r in rs]),
                 "emd": summarise([r["emd"] for r in rs]),
                 "collision": summarise([r["collision"] for r in rs]),
+                **{
+                    key: summarise([r[key] for r in rs])
+                    for key in ("kept", "kept_success", "top1_success", "top10_success")
+                },
                 "sample_ms": 1000.0 * float(np.mean([r["sample_s"] for r in rs])) if rs else None,
                 "success_by_category": {c: float(np.mean(v)) for c, v in sorted(cats.items())},
             }
@@ -279,11 +294,27 @@ def write_report(report: dict[str, Any], out_dir: Path, json_path: Path | None =
         ("sample_ms", "sampling ms / view", ".0f"),
         ("views", "views", "d"),
     ]
+    rank_rows = [
+        {"method": m["method"], **{k: m[k]["mean"] for k in ("kept", "kept_success",
+                                                            "top1_success", "top10_success")},
+         "success": m["success"]["mean"]}
+        for m in report["methods"]
+    ]  # fmt: skip
+    rank_columns = [
+        ("method", "method", ""),
+        ("success", "all sampled", ".1%"),
+        ("kept", "kept by the collision filter", ".1%"),
+        ("kept_success", "kept: success", ".1%"),
+        ("top10_success", "ranked top-10", ".1%"),
+        ("top1_success", "ranked top-1", ".1%"),
+    ]
     categories = sorted({c for m in report["methods"] for c in m["success_by_category"]})
     cat_rows = [{"method": m["method"], **m["success_by_category"]} for m in report["methods"]]
     cat_columns = [("method", "method", ""), *((c, c, ".0%") for c in categories)]
     text = (
         markdown_table(table_rows, columns)
+        + "\n\nThe service's collision filter and ranking on the same grasps (success rates):\n\n"
+        + markdown_table(rank_rows, rank_columns)
         + "\n\nSuccess by category:\n\n"
         + markdown_table(cat_rows, cat_columns)
         + "\n"

@@ -43,6 +43,10 @@ def test_every_method_is_scored_on_every_test_object(report, small_dataset):
         assert m["views"] == len(test_objects)  # one per category, one view each
         assert set(m["success_by_category"]) == {o.split("_")[0] for o in test_objects}
     assert {r["object_id"] for r in report["rows"]} == test_objects
+    for r in report["rows"]:
+        assert 0.0 <= r["kept"] <= 1.0
+        if r["kept"] > 0:  # the ranked subsets are subsets of the scored grasps
+            assert 0.0 <= r["top1_success"] <= 1.0 and 0.0 <= r["top10_success"] <= 1.0
 
 
 def test_ground_truth_beats_untrained_models(report):
@@ -61,6 +65,7 @@ def test_the_report_files(report, tmp_path):
     table = write_report(report, tmp_path / "eval", tmp_path / "all.json")
     text = table.read_text()
     assert "| ground truth |" in text and "Success by category" in text
+    assert "ranked top-1" in text and "kept by the collision filter" in text
     for png in ("success.png", "emd.png"):
         assert (tmp_path / "eval" / png).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     saved = json.loads((tmp_path / "all.json").read_text())

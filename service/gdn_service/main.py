@@ -7,13 +7,14 @@ import time
 from contextlib import asynccontextmanager
 
 import numpy as np
-from fastapi import FastAPI, Request
+from fastapi import FastAPI, HTTPException, Request
 from fastapi.exceptions import RequestValidationError
+from fastapi.responses import JSONResponse
 
 from gdn_service.body_limit import BodySizeLimit
 from gdn_service.metrics import ServiceMetrics
 from gdn_service.pipeline import GraspPipeline
-from gdn_service.routes import error_response, router
+from gdn_service.routes import error_response, router, v1
 from gdn_service.schemas import GraspRequest
 from gdn_service.settings import ServiceSettings, get_settings
 
@@ -64,6 +65,8 @@ def create_app(settings: ServiceSettings | None = None) -> FastAPI:
     app.state.load_error = None
     app.state.in_flight = 0
     app.state.metrics = ServiceMetrics()
+    app.state.api_keys = settings.api_key_list()
+    app.include_router(v1)
     app.include_router(router)
     app.add_middleware(BodySizeLimit, max_bytes=settings.max_body_bytes)
 
@@ -77,6 +80,13 @@ def create_app(settings: ServiceSettings | None = None) -> FastAPI:
             for e in exc.errors()
         ]
         return error_response(422, "invalid_request", details)
+
+    @app.exception_handler(HTTPException)
+    async def http_error(request: Request, exc: HTTPException):
+        # our own errors carry an ErrorResponse body; others get one
+        body = exc.detail if isinstance(exc.detail, dict) else {"error": str(exc.detail)}
+        body.setdefault("details", [])
+        return JSONResponse(status_code=exc.status_code, content=body, headers=exc.headers)
 
     @app.middleware("http")
     async def count_requests(request: Request, call_next):

@@ -2,10 +2,11 @@
 
 from __future__ import annotations
 
+import hmac
 from typing import Annotated, Any
 
 import anyio
-from fastapi import APIRouter, Depends, Request
+from fastapi import APIRouter, Depends, HTTPException, Request
 from fastapi.responses import JSONResponse, Response
 from prometheus_client import CONTENT_TYPE_LATEST, generate_latest
 
@@ -14,12 +15,36 @@ from gdn_service.pipeline import GraspPipeline
 from gdn_service.schemas import ErrorResponse, GraspRequest, GraspResponse
 from gdn_service.validate import InputError
 
-router = APIRouter()
-
 
 def error_response(status: int, error: str, details: list[dict[str, str]], headers=None):
     body = ErrorResponse(error=error, details=details).model_dump()
     return JSONResponse(status_code=status, content=body, headers=headers)
+
+
+def require_api_key(request: Request) -> None:
+    """401 unless the bearer token is one of the configured keys (when any are configured).
+
+    Keys are compared in constant time and never logged or echoed.
+    """
+    keys = request.app.state.api_keys
+    if not keys:
+        return
+    scheme, _, token = request.headers.get("authorization", "").partition(" ")
+    token_bytes = token.strip().encode()
+    matched = False
+    for key in keys:  # every key is compared: the time does not depend on which one matched
+        matched |= hmac.compare_digest(token_bytes, key.encode())
+    if scheme.lower() != "bearer" or not matched:
+        raise HTTPException(
+            status_code=401,
+            detail={"error": "unauthorized", "details": []},
+            headers={"WWW-Authenticate": "Bearer"},
+        )
+
+
+router = APIRouter()
+# /v1/* needs an API key when keys are configured; health and metrics stay open.
+v1 = APIRouter(dependencies=[Depends(require_api_key)])
 
 
 def get_pipeline(request: Request) -> GraspPipeline | None:
@@ -34,13 +59,14 @@ Pipeline = Annotated[GraspPipeline | None, Depends(get_pipeline)]
 Metrics = Annotated[ServiceMetrics, Depends(get_metrics)]
 
 _ERRORS: dict[int | str, dict[str, Any]] = {
+    401: {"model": ErrorResponse, "description": "Missing or wrong API key (when configured)."},
     413: {"model": ErrorResponse, "description": "Body over the size limit."},
     422: {"model": ErrorResponse, "description": "A field is invalid; details name it."},
     503: {"model": ErrorResponse, "description": "Not ready, or busy (see Retry-After)."},
 }
 
 
-@router.post("/v1/grasps", response_model=GraspResponse, responses=_ERRORS)
+@v1.post("/v1/grasps", response_model=GraspResponse, responses=_ERRORS)
 async def post_grasps(body: GraspRequest, request: Request, pipeline: Pipeline, metrics: Metrics):
     """Ranked grasps (T_base_hand) for one partial point cloud and the camera's pose."""
     state = request.app.state
@@ -69,12 +95,12 @@ async def post_grasps(body: GraspRequest, request: Request, pipeline: Pipeline, 
     return response
 
 
-@router.get("/v1/model")
+@v1.get("/v1/model")
 async def get_model(request: Request, pipeline: Pipeline) -> dict[str, Any]:
     """The served model's metadata and the service's limits."""
     if pipeline is None:
         return error_response(503, "not_ready", [], {"Retry-After": "1"})
-    limits = request.app.state.settings.model_dump(mode="json")
+    limits = request.app.state.settings.model_dump(mode="json", exclude={"api_keys"})
     return {
         "model": pipeline.model_info.model_dump(),
         "metadata": pipeline.model.metadata,

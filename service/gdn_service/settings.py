@@ -33,12 +33,21 @@ class ServiceSettings(BaseSettings):
     pose_tolerance: float = Field(
         1e-4, gt=0, description="Max |RᵀR − I| and |det R − 1| of a camera_pose."
     )
+    api_keys: str = Field(
+        "",
+        description="Comma-separated API keys; when set, /v1/* needs `Authorization: Bearer "
+        "<key>` (health and metrics stay open). Empty: no authentication.",
+        repr=False,
+    )
     warmup_runs: int = Field(
         1, ge=1, le=1000, description="Inferences run at start-up before /readyz says ready."
     )
     remove_outliers: bool = Field(
         True, description="Statistical outlier removal before downsampling (k = 16, 2.5 σ)."
     )
+
+    def api_key_list(self) -> list[str]:
+        return [k.strip() for k in self.api_keys.split(",") if k.strip()]
 
 
 @lru_cache

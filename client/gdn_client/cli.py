@@ -34,6 +34,13 @@ def pick(
         poses=poses, seed=seed, sampler=sampler, guidance=guidance, out=str(out), gui=gui,
     )  # fmt: skip
     if url is None:
+        from gdn_service.settings import ServiceSettings
+
+        folder = model if model is not None else ServiceSettings().model_dir
+        if not (Path(folder) / "encoder.onnx").is_file():
+            raise typer.BadParameter(
+                f"no exported model in {folder}: train and export one (MODEL.md), or pass --url"
+            )
         with local_service(model) as local_url:
             report = run_picks(cfg, local_url)
     else:

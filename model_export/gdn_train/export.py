@@ -26,6 +26,7 @@ from gdn_core.model_metadata import FORMAT_VERSION, METADATA_KEY, metadata_to_js
 from gdn_core.schedule import cosine_schedule
 from gdn_train.config import Config, config_from_dict
 from gdn_train.network import CVAEDecoder
+from gdn_train.reference import write_torch_state
 from gdn_train.train import CHECKPOINT, GraspTrainer
 
 ENCODER_INPUTS = ["points", "centroids1", "neighbours1", "centroids2", "neighbours2"]
@@ -191,4 +192,6 @@ def export_model(run_dir: Path, out_dir: Path) -> dict[str, Any]:
         if stray.exists():
             stray.unlink()
     (out_dir / "metadata.json").write_text(json.dumps(metadata, indent=1, sort_keys=True))
+    # the same weights for the torch-eager reference of `gdn bench` (not read by the service)
+    write_torch_state(model, cfg.to_dict(), out_dir)
     return metadata

@@ -69,3 +69,20 @@ def evaluate(
     table = write_report(report, out, json_path)
     typer.echo(table.read_text())
     typer.echo(f"report in {out} ({report['wall_time_s']:.0f} s)")
+
+
+def bench(
+    model: Path = typer.Option(DEFAULT_MODEL, help="The GDN model folder (with torch_state.pt)."),
+    requests: int = typer.Option(200, min=10, help="Requests for the main latency figures."),
+    quick: bool = typer.Option(False, help="Small counts (a smoke run, not figures)."),
+    json_path: Path | None = typer.Option(None, "--json", help="Write every figure here."),
+    markdown: Path | None = typer.Option(
+        Path("BENCHMARKS.md"), help="Write the BENCHMARKS.md table here ('' to skip)."
+    ),
+) -> None:
+    """Latency, throughput, memory and start-up of the service over HTTP vs torch eager."""
+    from gdn_train.bench import benchmarks_markdown, run_bench, write_outputs
+
+    result = run_bench(model, requests, quick)
+    write_outputs(result, json_path, markdown if markdown and str(markdown) else None)
+    typer.echo(benchmarks_markdown(result))

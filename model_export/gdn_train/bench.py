@@ -1,0 +1,274 @@
+"""`gdn bench`: the service's speed and memory over real HTTP, against the torch-eager reference.
+
+Setup (issue 5): one uvicorn worker with one intra-op thread, a real 1024-point partial view of
+a test-split object, 100 grasps, DDIM(10) + guidance (K = 3, M = 2) + table filter. Measured in
+one run: end-to-end latency (p50/p99), DDPM(100) latency, the torch-eager reference's sampling
+time on the same cloud and settings, the per-stage breakdown the service reports, throughput with
+2 workers, RSS per worker, start-to-ready time, and how latency grows with num_grasps and with the
+cloud's size. Writes JSON and BENCHMARKS.md (with the machine and the date).
+"""
+
+from __future__ import annotations
+
+import datetime as dt
+import json
+import os
+import platform
+import socket
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+import httpx
+import numpy as np
+
+from gdn_service.sampling import GuidanceSettings, SamplerSettings
+
+BENCH_REQUEST = {
+    "num_grasps": 100,
+    "sampler": {"method": "ddim", "steps": 10},
+    "guidance": {"enabled": True, "steps_at_zero": 3, "inner_steps": 2},
+    "table": {"filter": True},
+}
+
+
+def bench_view(seed: int = 0) -> tuple[np.ndarray, np.ndarray, str]:
+    """A rendered partial view of a test-split mug: raw camera-frame points, T_world_camera."""
+    from gdn_data import objects, views
+    from gdn_data.generate import PRESETS
+
+    cfg = PRESETS["default"]
+    specs = objects.build_object_catalogue(cfg.per_category, 0, cfg.seed)
+    split = objects.split_train_test(specs, cfg.test_fraction, cfg.seed)
+    spec = next(s for s in specs if s.category == "mug" and split[s.object_id] == "test")
+    mesh = objects.load_mesh(spec)
+    (T, K), *_ = views.sample_camera_poses(1, np.random.default_rng(seed), width=400, height=400)
+    return views.render_view(mesh, T, K).points_camera, T, spec.object_id
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+class _Server:
+    def __init__(self, model_dir: Path, workers: int = 1):
+        self.port = _free_port()
+        self.url = f"http://127.0.0.1:{self.port}"
+        env = {**os.environ, "GDN_MODEL_DIR": str(model_dir), "GDN_THREADS": "1",
+               "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1",
+               "GDN_MAX_CONCURRENCY": "4"}  # fmt: skip
+        self.t0 = time.perf_counter()
+        self.proc = subprocess.Popen(
+            [sys.executable, "-m", "uvicorn", "--factory", "gdn_service.main:app", "--host",
+             "127.0.0.1", "--port", str(self.port), "--workers", str(workers),
+             "--log-level", "warning"],
+            env=env,
+        )  # fmt: skip
+        self.ready_s = self._wait_ready()
+
+    def _wait_ready(self, timeout: float = 120.0) -> float:
+        deadline = time.perf_counter() + timeout
+        while time.perf_counter() < deadline:
+            try:
+                if httpx.get(self.url + "/readyz", timeout=2).status_code == 200:
+                    return time.perf_counter() - self.t0
+            except httpx.TransportError:
+                pass
+            time.sleep(0.02)
+        raise TimeoutError("the service did not get ready")
+
+    def worker_rss_mb(self) -> list[float]:
+        """VmRSS of the serving processes (the workers, or the single process)."""
+        pids = [self.proc.pid]
+        children = Path(f"/proc/{self.proc.pid}/task/{self.proc.pid}/children")
+        if children.exists():
+            kids = [int(p) for p in children.read_text().split()]
+            # uvicorn --workers forks a process per worker (and a resource tracker)
+            pids = kids or pids
+        out = []
+        for pid in pids:
+            cmdline = Path(f"/proc/{pid}/cmdline").read_bytes()
+            if b"resource_tracker" in cmdline:  # multiprocessing's helper, not a worker
+                continue
+            for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+                if line.startswith("VmRSS:"):
+                    out.append(int(line.split()[1]) / 1024.0)
+        return out
+
+    def stop(self) -> None:
+        self.proc.terminate()
+        try:
+            self.proc.wait(timeout=15)
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+
+
+def _latencies(url: str, body: dict, n: int) -> tuple[np.ndarray, list[dict]]:
+    times, timings = [], []
+    with httpx.Client(base_url=url, timeout=60) as client:
+        for k in range(n):
+            t0 = time.perf_counter()
+            r = client.post("/v1/grasps", json={**body, "seed": k})
+            times.append(time.perf_counter() - t0)
+            if r.status_code != 200:
+                raise RuntimeError(f"bench request failed: {r.status_code} {r.text[:300]}")
+            timings.append(r.json()["timings_ms"])
+    return 1000.0 * np.array(times), timings
+
+
+def _summary(ms: np.ndarray) -> dict[str, float]:
+    q = {f"p{k}": float(np.percentile(ms, k)) for k in (50, 90, 99)}
+    return {**q, "mean": float(ms.mean()), "n": len(ms)}
+
+
+def _throughput(url: str, body: dict, clients: int, seconds: float) -> dict[str, Any]:
+    ok, errors, codes = [0], [0], {}
+    stop = time.perf_counter() + seconds
+    lock = threading.Lock()
+
+    def loop(k: int) -> None:
+        with httpx.Client(base_url=url, timeout=60) as client:
+            i = 0
+            while time.perf_counter() < stop:
+                r = client.post("/v1/grasps", json={**body, "seed": 1000 * k + i})
+                i += 1
+                with lock:
+                    codes[r.status_code] = codes.get(r.status_code, 0) + 1
+                    (ok if r.status_code == 200 else errors)[0] += 1
+
+    t0 = time.perf_counter()
+    threads = [threading.Thread(target=loop, args=(k,)) for k in range(clients)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    wall = time.perf_counter() - t0
+    return {"requests_per_s": ok[0] / wall, "ok": ok[0], "errors": errors[0],
+            "status_codes": {str(k): v for k, v in codes.items()}, "clients": clients,
+            "seconds": wall}  # fmt: skip
+
+
+def run_bench(model_dir: Path, requests: int = 200, quick: bool = False) -> dict[str, Any]:
+    """Every figure of the module docstring; `quick` shrinks the counts (for tests)."""
+    from gdn_core.frames import invert_rigid, model_frame_from_points, transform_points
+    from gdn_core.pointcloud import preprocess_points
+    from gdn_train.reference import TorchReference
+
+    points, T_world_camera, object_id = bench_view()
+    body = {**BENCH_REQUEST, "points": points.tolist(), "camera_pose": T_world_camera.tolist()}
+    n = 10 if quick else requests
+    out: dict[str, Any] = {"object": object_id, "raw_points": len(points)}
+    server = _Server(model_dir, workers=1)
+    try:
+        out["start_to_ready_s"] = server.ready_s
+        ms, timings = _latencies(server.url, body, n)
+        out["ddim10_guided"] = _summary(ms)
+        out["stages_ms"] = {k: float(np.mean([t[k] for t in timings])) for k in timings[0]}
+        ddpm = {**body, "sampler": {"method": "ddpm", "temperature": 0.75}}
+        out["ddpm100_guided"] = _summary(_latencies(server.url, ddpm, max(3, n // 10))[0])
+        out["by_num_grasps"] = {
+            str(g): _summary(_latencies(server.url, {**body, "num_grasps": g,
+                                                     "top_k": min(10, g)}, max(3, n // 20))[0])
+            for g in ((10, 100) if quick else (10, 100, 300, 1000))
+        }  # fmt: skip
+        rng = np.random.default_rng(0)
+        by_points = {}
+        for count in (1000, 5000) if quick else (1000, 10_000, 50_000, 200_000):
+            idx = rng.choice(len(points), count, replace=count > len(points))
+            cloud = points[idx] + rng.normal(0, 5e-4, (count, 3))
+            big = {**body, "points": cloud.tolist()}
+            by_points[str(count)] = _summary(_latencies(server.url, big, max(3, n // 20))[0])
+        out["by_points"] = by_points
+        out["rss_mb_1_worker"] = server.worker_rss_mb()
+    finally:
+        server.stop()
+    # the torch-eager reference: the same cloud, settings and grasp count, in process
+    reference = TorchReference(model_dir, threads=1)
+    cloud = preprocess_points(points, reference.cfg.model.num_points)
+    T_cm = model_frame_from_points(cloud)
+    cloud_model = transform_points(invert_rigid(T_cm), cloud)
+    settings = SamplerSettings(guidance=GuidanceSettings(inner_steps=2, extra_steps=3))
+    ref = []
+    for k in range(max(3, n // 10)):
+        t0 = time.perf_counter()
+        reference.sample(cloud_model, 100, settings, np.random.default_rng(k))
+        ref.append(time.perf_counter() - t0)
+    out["torch_reference_sampling"] = _summary(1000.0 * np.array(ref))
+    out["speedup_vs_reference"] = (
+        out["torch_reference_sampling"]["p50"] / out["ddim10_guided"]["p50"]
+    )
+    two = _Server(model_dir, workers=2)
+    try:
+        out["throughput_2_workers"] = _throughput(two.url, body, 4, 5.0 if quick else 30.0)
+        out["rss_mb_2_workers"] = two.worker_rss_mb()
+    finally:
+        two.stop()
+    out["machine"] = machine()
+    out["date"] = dt.date.today().isoformat()
+    return out
+
+
+def machine() -> str:
+    model = next(
+        (line.split(":", 1)[1].strip() for line in Path("/proc/cpuinfo").read_text().splitlines()
+         if line.startswith("model name")), platform.processor() or "unknown CPU",
+    )  # fmt: skip
+    return f"{model}, {os.cpu_count()} cores, {platform.system()} {platform.release()}"
+
+
+def benchmarks_markdown(r: dict[str, Any]) -> str:
+    """BENCHMARKS.md from a `run_bench` result, against the issue's targets."""
+    g, p = r["ddim10_guided"], r["ddpm100_guided"]
+    tp = r["throughput_2_workers"]
+    ref = r["torch_reference_sampling"]["p50"]
+    rss = ", ".join(f"{m:.0f} MB" for m in r["rss_mb_2_workers"])
+    rows = [
+        ("DDIM(10) + guidance K=3 M=2 + table, 100 grasps: p50", f"{g['p50']:.0f} ms", "≤ 50 ms"),
+        ("… p99", f"{g['p99']:.0f} ms", "≤ 80 ms"),
+        ("DDPM(100) + guidance: p50", f"{p['p50']:.0f} ms", "≤ 300 ms"),
+        ("torch-eager reference (sampling only): p50", f"{ref:.0f} ms", ""),
+        ("speed-up vs the reference", f"{r['speedup_vs_reference']:.1f}×", "≥ 3×"),
+        (
+            "throughput, 2 workers, 4 clients",
+            f"{tp['requests_per_s']:.1f} req/s, {tp['errors']} errors",
+            "≥ 30 req/s, 0 errors",
+        ),
+        ("RSS per worker", rss, "≤ 300 MB"),
+        ("start to ready", f"{r['start_to_ready_s']:.1f} s", "≤ 3 s"),
+    ]
+    lines = [
+        "# Benchmarks",
+        "",
+        f"`gdn bench` on {r['date']}, {r['machine']}. One uvicorn worker with one intra-op",
+        f"thread, over real HTTP on loopback; the cloud: a rendered view of {r['object']}",
+        f"({r['raw_points']} raw points → 1024).",
+        "",
+        "| figure | measured | target |",
+        "|---|---|---|",
+        *(f"| {a} | {b} | {c} |" for a, b, c in rows),
+        "",
+        "Per-stage mean (ms, as the service reports them): "
+        + ", ".join(f"{k} {v:.1f}" for k, v in r["stages_ms"].items()),
+        "",
+        "| num_grasps | p50 ms | p99 ms |",
+        "|---|---|---|",
+        *(f"| {k} | {v['p50']:.0f} | {v['p99']:.0f} |" for k, v in r["by_num_grasps"].items()),
+        "",
+        "| input points | p50 ms | p99 ms |",
+        "|---|---|---|",
+        *(f"| {k} | {v['p50']:.0f} | {v['p99']:.0f} |" for k, v in r["by_points"].items()),
+        "",
+    ]
+    return "\n".join(lines)
+
+
+def write_outputs(result: dict[str, Any], json_path: Path | None, md_path: Path | None) -> None:
+    if json_path is not None:
+        json_path.write_text(json.dumps(result, indent=1))
+    if md_path is not None:
+        md_path.write_text(benchmarks_markdown(result))

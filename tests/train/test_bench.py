@@ -1,0 +1,21 @@
+"""`gdn bench --quick` runs end to end (the figures are BENCHMARKS.md's, not a test's)."""
+
+from __future__ import annotations
+
+import json
+
+from gdn_train.bench import benchmarks_markdown, run_bench
+
+
+def test_quick_bench_measures_every_figure(exported_models, tmp_path):
+    result = run_bench(exported_models["gdn"], quick=True)
+    json.dumps(result)  # serialisable as written by --json
+    for key in ("ddim10_guided", "ddpm100_guided", "torch_reference_sampling"):
+        assert result[key]["p50"] > 0 and result[key]["p99"] >= result[key]["p50"]
+    assert result["throughput_2_workers"]["errors"] == 0
+    assert result["throughput_2_workers"]["ok"] > 0
+    assert len(result["rss_mb_2_workers"]) == 2  # one per worker, helpers excluded
+    assert all(50 < mb < 2000 for mb in result["rss_mb_2_workers"])
+    assert set(result["stages_ms"]) >= {"encode", "denoise", "guidance", "filter", "total"}
+    text = benchmarks_markdown(result)
+    assert "| speed-up vs the reference |" in text and result["date"] in text

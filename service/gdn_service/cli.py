@@ -11,9 +11,13 @@ OPENAPI_PATH = Path(__file__).resolve().parents[2] / "openapi.yaml"
 
 
 def serve(
-    host: str = typer.Option("127.0.0.1", help="Interface to bind (0.0.0.0 in a container)."),
-    port: int = typer.Option(8000),
-    workers: int = typer.Option(1, min=1, help="Worker processes, each with its own model."),
+    host: str = typer.Option(
+        "127.0.0.1", envvar="GDN_HOST", help="Interface to bind (0.0.0.0 in a container)."
+    ),
+    port: int = typer.Option(8000, envvar="GDN_PORT"),
+    workers: int = typer.Option(
+        1, min=1, envvar="GDN_WORKERS", help="Worker processes, each with its own model."
+    ),
     model: Path | None = typer.Option(None, help="Model folder (default: GDN_MODEL_DIR)."),
 ) -> None:
     """Serve API v1 with uvicorn. Limits and threads come from GDN_* environment variables."""
@@ -28,6 +32,8 @@ def serve(
         port=port,
         workers=workers,
         log_level="info",
+        # SIGTERM: stop accepting, let in-flight requests finish (bounded), then exit
+        timeout_graceful_shutdown=30,
     )
 
 

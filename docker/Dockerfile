@@ -1,0 +1,44 @@
+# The GDN grasp service: onnxruntime + NumPy behind FastAPI; no torch, no pybullet.
+# Build (Docker):   docker build -f docker/Dockerfile -t gdn:latest .
+# Build (here):     see docker/test-image.sh (podman, chroot isolation, local base image)
+ARG BASE=python:3.11-slim-bookworm
+
+# ---- build stage: a virtual environment with the service's dependencies only
+FROM ${BASE} AS build
+RUN python3 -m venv /opt/venv || (apt-get update && apt-get install -y --no-install-recommends \
+        python3-venv python3-pip && rm -rf /var/lib/apt/lists/* && python3 -m venv /opt/venv)
+ENV PATH=/opt/venv/bin:$PATH PIP_DISABLE_PIP_VERSION_CHECK=1 PIP_NO_CACHE_DIR=1
+WORKDIR /src
+COPY pyproject.toml README.md ./
+COPY core core
+COPY service service
+COPY model_export model_export
+COPY client client
+# The secret is the CA bundle of a TLS-intercepting proxy where there is one; harmless elsewhere.
+RUN --mount=type=secret,id=pipcert,required=false \
+    if [ -f /run/secrets/pipcert ]; then export PIP_CERT=/run/secrets/pipcert; fi; \
+    pip install --upgrade pip && pip install '.[service]'
+
+# ---- runtime stage: the venv, the shipped model, a non-root user
+FROM ${BASE} AS runtime
+RUN (command -v python3 >/dev/null || (apt-get update && apt-get install -y --no-install-recommends \
+        python3 && rm -rf /var/lib/apt/lists/*)) \
+    && useradd --system --uid 10001 --home-dir /srv gdn
+COPY --from=build /opt/venv /opt/venv
+COPY models/gdn-default /srv/models/gdn-default
+ENV PATH=/opt/venv/bin:$PATH \
+    PYTHONUNBUFFERED=1 \
+    GDN_MODEL_DIR=/srv/models/gdn-default \
+    GDN_HOST=0.0.0.0 \
+    GDN_PORT=8000 \
+    GDN_WORKERS=1 \
+    GDN_THREADS=1 \
+    OMP_NUM_THREADS=1 \
+    OPENBLAS_NUM_THREADS=1
+USER gdn
+WORKDIR /srv
+EXPOSE 8000
+HEALTHCHECK --interval=10s --timeout=3s --start-period=20s --retries=3 \
+    CMD ["python3", "-c", "import os, urllib.request; urllib.request.urlopen(f'http://127.0.0.1:{os.environ.get(\"GDN_PORT\", \"8000\")}/healthz', timeout=2)"]
+# exec form: the server is PID 1 and gets SIGTERM; host, port, workers, threads from GDN_*
+CMD ["gdn", "serve"]

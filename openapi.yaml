@@ -323,8 +323,9 @@ components:
           maximum: 0.05
           minimum: 0.0
           title: Margin
-          description: Safety margin of the sphere cost (m).
-          default: 0.005
+          description: Safety margin of the sphere cost (m); the gripper spheres are
+            already conservative (up to 4.6 mm into the closing region).
+          default: 0.0
       additionalProperties: false
       type: object
       title: GuidanceOptions

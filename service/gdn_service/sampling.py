@@ -33,8 +33,12 @@ class GuidanceSettings:
     step_size: float = 0.01  # λ in metres (or radians) per unit of gradient, before clipping
     max_translation: float = guidance.MAX_TRANSLATION
     max_rotation: float = guidance.MAX_ROTATION
-    cloud_radius: float = guidance.CLOUD_RADIUS
-    margin: float = guidance.MARGIN
+    # Points as bare points and no margin: the gripper's spheres already reach 4.6 mm into the
+    # closing region (fingers) and up to 16 mm past the hand, and on the --small dataset's views
+    # 56 % of the physics-successful grasps have cost > 0 at 5 mm + 5 mm, 33 % at 5 mm + 0 and
+    # 6 % at 0 + 0 (the service's collision filter): guidance should move only those.
+    cloud_radius: float = 0.0
+    margin: float = 0.0
 
     def __post_init__(self) -> None:
         if self.inner_steps < 0 or self.extra_steps < 0:

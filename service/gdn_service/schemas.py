@@ -46,7 +46,11 @@ class GuidanceOptions(_Strict):
         5.0, gt=0.0, le=45.0, description="Largest rotation of one guidance step (degrees)."
     )
     margin: float = Field(
-        0.005, ge=0.0, le=0.05, description="Safety margin of the sphere cost (m)."
+        0.0,
+        ge=0.0,
+        le=0.05,
+        description="Safety margin of the sphere cost (m); the gripper spheres are already "
+        "conservative (up to 4.6 mm into the closing region).",
     )
 
 

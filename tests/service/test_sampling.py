@@ -143,15 +143,19 @@ def grasping_model(overfit_run, one_object_dataset, tmp_path_factory):
     [("ddim", GuidanceSettings(inner_steps=1)), ("ddpm", GuidanceSettings(1, extra_steps=2))],
 )
 def test_guidance_lowers_the_collision_cost(grasping_model, method, guidance):
-    """Same seed with and without guidance, 64 grasps. Measured: DDIM 19 % of the grasps in
-    collision (mean cost 2.2 m) → 0 % (0.0); DDPM 16 % (0.4 m) → 0 %."""
+    """Same seed with and without guidance, 64 grasps, measured with guidance's own cost (bare
+    points, no margin): DDIM 14 % of the grasps in collision (mean cost 0.89 m) → 0 %; DDPM
+    11 % (0.12 m) → 0 %."""
     model, cloud = grasping_model
     plain = sample_grasps(model, cloud, 64, SamplerSettings(method), np.random.default_rng(5))
     guided_settings = SamplerSettings(method, guidance=guidance)
     timings: dict[str, float] = {}
     guided = sample_grasps(model, cloud, 64, guided_settings, np.random.default_rng(5), timings)
     _assert_rigid(guided, 64)
-    cost_plain, cost_guided = collision_cost(plain, cloud), collision_cost(guided, cloud)
+    # the cost guidance descends: its own cloud radius and margin
+    radius, margin = guidance.cloud_radius, guidance.margin
+    cost_plain = collision_cost(plain, cloud, radius, margin)
+    cost_guided = collision_cost(guided, cloud, radius, margin)
     hit_plain, hit_guided = np.mean(cost_plain > 0), np.mean(cost_guided > 0)
     print(
         f"{method}: in collision {hit_plain:.3f} → {hit_guided:.3f}, "

@@ -72,13 +72,20 @@ class _Server:
         self.ready_s = self._wait_ready()
 
     def _wait_ready(self, timeout: float = 120.0) -> float:
+        """Seconds to the first 200 of /readyz; returns once 20 in a row say ready (each on a
+        new connection, which the kernel hands to any worker: all of them are up)."""
         deadline = time.perf_counter() + timeout
+        first, streak = None, 0
         while time.perf_counter() < deadline:
             try:
-                if httpx.get(self.url + "/readyz", timeout=2).status_code == 200:
-                    return time.perf_counter() - self.t0
+                ok = httpx.get(self.url + "/readyz", timeout=2).status_code == 200
             except httpx.TransportError:
-                pass
+                ok = False
+            if ok and first is None:
+                first = time.perf_counter() - self.t0
+            streak = streak + 1 if ok else 0
+            if streak >= 20:
+                return first
             time.sleep(0.02)
         raise TimeoutError("the service did not get ready")
 

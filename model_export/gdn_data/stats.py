@@ -96,9 +96,13 @@ def relabel_agreement(
     specs = {o["object_id"]: objects.ObjectSpec.from_dict(o) for o in manifest["objects"]}
     rng = np.random.default_rng(seed)
     shards = shard_paths(root)
-    per_object = max(1, num_grasps // len(shards))
+    # ~10 candidates from each of ≥ num_grasps / 10 random objects: every object's physics
+    # (its convex pieces) is loaded once, and the sample still spans the categories
+    num_objects = min(len(shards), max(1, num_grasps // 10))
+    per_object = -(-num_grasps // num_objects)  # ceil: at least num_grasps in all
+    chosen = sorted(rng.choice(len(shards), size=num_objects, replace=False))
     agree, total = 0, 0
-    for path in shards:
+    for path in (shards[k] for k in chosen):
         with np.load(path) as z:
             grasps, labels = z["grasps"].astype(float), z["labels"]
         idx = rng.choice(len(grasps), size=min(per_object, len(grasps)), replace=False)
@@ -122,4 +126,4 @@ def relabel_agreement(
             relabel = sim.evaluate(T, seed=int(rng.integers(2**31)))
         agree += int(np.sum(relabel == labels[idx]))
         total += len(idx)
-    return {"grasps": total, "agreement": agree / max(total, 1)}
+    return {"grasps": total, "objects": num_objects, "agreement": agree / max(total, 1)}

@@ -118,3 +118,11 @@ def test_generation_resumes_and_is_deterministic(small_dataset, tmp_path):
     with np.load(victim) as z:
         np.testing.assert_array_equal(z["grasps"], grasps_before)
         np.testing.assert_array_equal(z["labels"], labels_before)
+
+
+def test_relabel_agreement_samples_at_least_the_asked_grasps(small_dataset):
+    from gdn_data.stats import relabel_agreement
+
+    result = relabel_agreement(small_dataset, num_grasps=45, seed=3)
+    assert result["objects"] == 4 and result["grasps"] >= 45  # ceil(45 / 4) = 12 each
+    assert result["agreement"] >= 0.9

@@ -43,7 +43,10 @@ class ServiceSettings(BaseSettings):
         1, ge=1, le=1000, description="Inferences run at start-up before /readyz says ready."
     )
     remove_outliers: bool = Field(
-        True, description="Statistical outlier removal before downsampling (k = 16, 2.5 σ)."
+        False,
+        description="Statistical outlier removal (k = 16, 2.5 σ) before downsampling, for noisy "
+        "sensors. Off by default: training's clouds had none, and on clean views it deletes the "
+        "sparse far ends of grazing surfaces (gdn_core.pointcloud).",
     )
 
     def api_key_list(self) -> list[str]:

@@ -21,8 +21,10 @@ RUN --mount=type=secret,id=pipcert,required=false \
 
 # ---- runtime stage: the venv, the shipped model, a non-root user
 FROM ${BASE} AS runtime
+# A base without Python (e.g. a debootstrap minbase) gets Debian's python3 (3.11 on bookworm);
+# apt-get clean: such a base keeps the downloaded .debs and package caches (~85 MB) otherwise.
 RUN (command -v python3 >/dev/null || (apt-get update && apt-get install -y --no-install-recommends \
-        python3 && rm -rf /var/lib/apt/lists/*)) \
+        python3 && apt-get clean && rm -rf /var/lib/apt/lists/*)) \
     && useradd --system --uid 10001 --home-dir /srv gdn
 COPY --from=build /opt/venv /opt/venv
 COPY models/gdn-default /srv/models/gdn-default

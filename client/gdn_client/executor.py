@@ -60,11 +60,10 @@ from gdn_client.scene import (
     CameraConfig,
     Observation,
     PickScene,
-    pose_to_matrix,
 )
 from gdn_core.frames import invert_rigid
 from gdn_core.gripper import GRASP_CENTRE_Z, OPEN_WIDTH, control_points
-from gdn_data.physics import ProtocolParams
+from gdn_data.physics import ProtocolParams, pose_to_matrix
 from gdn_data.views import points_to_pixels
 
 

@@ -29,7 +29,6 @@ and deterministic overlapping pairs, so a seed gives the same scene bit for bit.
 from __future__ import annotations
 
 import tempfile
-from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from types import TracebackType
@@ -39,7 +38,14 @@ import trimesh
 
 from gdn_core.frames import invert_rigid, transform_points
 from gdn_data.objects import ObjectSpec, load_convex_parts, load_mesh
-from gdn_data.physics import ProtocolParams, object_mass
+from gdn_data.physics import (
+    ProtocolParams,
+    matrices_to_quaternions,
+    object_inertial,
+    object_mass,
+    parts_to_obj,
+    pose_to_matrix,
+)
 from gdn_data.views import Intrinsics, depth_to_points, look_at
 
 TABLE_TOP_Z = 0.0
@@ -129,23 +135,6 @@ class Observation:
     rgb: np.ndarray
     depth: np.ndarray
     segmentation: np.ndarray
-
-
-def pose_to_matrix(position: Sequence[float], quaternion: Sequence[float]) -> np.ndarray:
-    """PyBullet position and (x, y, z, w) quaternion to a (4, 4) pose."""
-    import pybullet as p
-
-    T = np.eye(4)
-    T[:3, :3] = np.reshape(p.getMatrixFromQuaternion(quaternion), (3, 3))
-    T[:3, 3] = position
-    return T
-
-
-def matrix_to_quaternion(R: np.ndarray) -> list[float]:
-    """(3, 3) rotation to a PyBullet (x, y, z, w) quaternion."""
-    from scipy.spatial.transform import Rotation
-
-    return Rotation.from_matrix(R).as_quat().tolist()
 
 
 def _gl_matrices(camera: CameraConfig) -> tuple[list[float], list[float]]:
@@ -340,9 +329,7 @@ class PickScene:
         folder = Path(self._tmp.name)
         # One OBJ object per convex piece: PyBullet makes a compound of their hulls.
         parts = load_convex_parts(self.object_spec)
-        (folder / "parts.obj").write_text(
-            trimesh.exchange.obj.export_obj(trimesh.Scene(parts), include_normals=False)
-        )
+        (folder / "parts.obj").write_text(parts_to_obj(parts))
         (folder / "visual.obj").write_text(trimesh.exchange.obj.export_obj(mesh))
         shape = p.createCollisionShape(
             p.GEOM_MESH, fileName=str(folder / "parts.obj"), physicsClientId=cid
@@ -354,20 +341,14 @@ class PickScene:
             physicsClientId=cid,
         )
         mass = object_mass(mesh, pp)
-        # Mass properties from the mesh: Bullet would take a compound's inertia from its box.
-        solid = mesh if mesh.is_volume else mesh.convex_hull
-        inertia = np.asarray(solid.moment_inertia) * (mass / float(solid.mass))
-        principal, axes = np.linalg.eigh(inertia)
-        if np.linalg.det(axes) < 0:
-            axes[:, 0] *= -1.0
-        self._T_object_com[:3, :3] = axes
-        self._T_object_com[:3, 3] = solid.center_mass
+        self._T_object_com, principal = object_inertial(mesh, mass)
+        axes = self._T_object_com[:3, :3]
         self.object = p.createMultiBody(
             baseMass=mass,
             baseCollisionShapeIndex=shape,
             baseVisualShapeIndex=visual,
             baseInertialFramePosition=self._T_object_com[:3, 3].tolist(),
-            baseInertialFrameOrientation=matrix_to_quaternion(axes),
+            baseInertialFrameOrientation=matrices_to_quaternions(axes[None])[0],
             physicsClientId=cid,
         )
         p.changeDynamics(
@@ -469,7 +450,7 @@ class PickScene:
         p.resetBasePositionAndOrientation(
             self.object,
             T_com[:3, 3].tolist(),
-            matrix_to_quaternion(T_com[:3, :3]),
+            matrices_to_quaternions(T_com[None, :3, :3])[0],
             physicsClientId=self.client,
         )
         p.resetBaseVelocity(self.object, [0, 0, 0], [0, 0, 0], physicsClientId=self.client)

@@ -164,6 +164,24 @@ def object_mass(mesh: trimesh.Trimesh, params: ProtocolParams) -> float:
     return float(np.clip(params.density * volume, params.mass_min, params.mass_max))
 
 
+def object_inertial(mesh: trimesh.Trimesh, mass: float) -> tuple[np.ndarray, np.ndarray]:
+    """The object's inertial frame T_object_com (4, 4) — centre of mass, principal axes (a
+    right-handed frame) — and its principal moments (3,) at ``mass``.
+
+    Taken from the mesh (its convex hull if it encloses no volume): Bullet would take a
+    compound's inertia from its bounding box.
+    """
+    solid = mesh if mesh.is_volume else mesh.convex_hull
+    inertia = np.asarray(solid.moment_inertia) * (mass / float(solid.mass))
+    principal, axes = np.linalg.eigh(inertia)
+    if np.linalg.det(axes) < 0:
+        axes[:, 0] *= -1.0
+    T_object_com = np.eye(4)
+    T_object_com[:3, :3] = axes
+    T_object_com[:3, 3] = solid.center_mass
+    return T_object_com, principal
+
+
 @contextlib.contextmanager
 def _quiet_stdout() -> Iterator[None]:
     """Silence C-level stdout, where V-HACD prints its progress."""
@@ -236,7 +254,7 @@ def convex_parts(
     return parts
 
 
-def _parts_to_obj(parts: Sequence[trimesh.Trimesh]) -> str:
+def parts_to_obj(parts: Sequence[trimesh.Trimesh]) -> str:
     """Wavefront OBJ text with one named object per part."""
     lines: list[str] = []
     offset = 1  # OBJ indexes all vertices of the file from 1
@@ -248,14 +266,14 @@ def _parts_to_obj(parts: Sequence[trimesh.Trimesh]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def _matrices_to_quaternions(R: np.ndarray) -> list[list[float]]:
+def matrices_to_quaternions(R: np.ndarray) -> list[list[float]]:
     """Rotation matrices (K, 3, 3) to K PyBullet (x, y, z, w) quaternions."""
     from scipy.spatial.transform import Rotation
 
     return Rotation.from_matrix(R).as_quat().tolist()
 
 
-def _pose_to_matrix(position: Sequence[float], quaternion: Sequence[float]) -> np.ndarray:
+def pose_to_matrix(position: Sequence[float], quaternion: Sequence[float]) -> np.ndarray:
     """PyBullet position and (x, y, z, w) quaternion to a (4, 4) pose."""
     from scipy.spatial.transform import Rotation
 
@@ -398,7 +416,7 @@ class GraspPhysics:
         self._fingers = (names[_FINGER_JOINTS[0]], names[_FINGER_JOINTS[1]])
         # PyBullet poses a base by its inertial frame, not by its link frame.
         com_position, com_orientation = p.getDynamicsInfo(self._hand, -1, physicsClientId=cid)[3:5]
-        self._T_hand_com = _pose_to_matrix(com_position, com_orientation)
+        self._T_hand_com = pose_to_matrix(com_position, com_orientation)
         self._hold = p.createConstraint(
             parentBodyUniqueId=self._hand,
             parentLinkIndex=-1,
@@ -439,23 +457,16 @@ class GraspPhysics:
         # One OBJ with an object per part: PyBullet makes a compound of their convex hulls.
         obj_path = Path(self._tmp.name) / f"object_{self._n_loaded}.obj"
         self._n_loaded += 1
-        obj_path.write_text(_parts_to_obj(parts))
+        obj_path.write_text(parts_to_obj(parts))
         shape = p.createCollisionShape(p.GEOM_MESH, fileName=str(obj_path), physicsClientId=cid)
         obj_path.unlink()  # read once; a new name per object keeps PyBullet's mesh cache honest
-        # Mass properties from the mesh: Bullet would take a compound's inertia from its box.
-        solid = mesh if mesh.is_volume else mesh.convex_hull
-        inertia = np.asarray(solid.moment_inertia) * (mass / float(solid.mass))
-        principal, axes = np.linalg.eigh(inertia)
-        if np.linalg.det(axes) < 0:
-            axes[:, 0] *= -1.0
-        self._T_object_com = np.eye(4)
-        self._T_object_com[:3, :3] = axes
-        self._T_object_com[:3, 3] = solid.center_mass
+        self._T_object_com, principal = object_inertial(mesh, mass)
+        axes = self._T_object_com[:3, :3]
         self._object = p.createMultiBody(
             baseMass=mass,
             baseCollisionShapeIndex=shape,
             baseInertialFramePosition=self._T_object_com[:3, 3].tolist(),
-            baseInertialFrameOrientation=_matrices_to_quaternions(axes[None])[0],
+            baseInertialFrameOrientation=matrices_to_quaternions(axes[None])[0],
             physicsClientId=cid,
         )
         p.changeDynamics(
@@ -478,7 +489,7 @@ class GraspPhysics:
         park = np.eye(4)
         park[:3, 3] = _PARK_POSITION
         T_com = park @ self._T_hand_com
-        quaternion = _matrices_to_quaternions(T_com[None, :3, :3])[0]
+        quaternion = matrices_to_quaternions(T_com[None, :3, :3])[0]
         p.resetBasePositionAndOrientation(
             self._hand, T_com[:3, 3].tolist(), quaternion, physicsClientId=cid
         )
@@ -514,7 +525,7 @@ class GraspPhysics:
         if self._object < 0:
             raise RuntimeError("load_object() first")
         com = p.getBasePositionAndOrientation(self._object, physicsClientId=self.client)
-        return _pose_to_matrix(*com) @ np.linalg.inv(self._T_object_com)
+        return pose_to_matrix(*com) @ np.linalg.inv(self._T_object_com)
 
     def _touches_both_fingers(self) -> bool:
         import pybullet as p
@@ -579,7 +590,7 @@ class GraspPhysics:
         p.performCollisionDetection(physicsClientId=cid)
         p.setGravity(0, 0, 0, physicsClientId=cid)
         T_com = T @ self._T_hand_com
-        quaternion = _matrices_to_quaternions(T_com[None, :3, :3])[0]
+        quaternion = matrices_to_quaternions(T_com[None, :3, :3])[0]
         p.resetBasePositionAndOrientation(
             self._hand, T_com[:3, 3].tolist(), quaternion, physicsClientId=cid
         )
@@ -592,7 +603,7 @@ class GraspPhysics:
             return Outcome.EMPTY
 
         targets = lift_shake_trajectory(T, pp, np.random.default_rng(seed)) @ self._T_hand_com
-        quaternions = _matrices_to_quaternions(targets[:, :3, :3])
+        quaternions = matrices_to_quaternions(targets[:, :3, :3])
         p.setGravity(*(pp.gravity * T[:3, 2]).tolist(), physicsClientId=cid)
         # Where the grasped object's centre of mass sits in the hand's inertial frame.
         com_in_hand = np.linalg.inv(T_com) @ np.append(self._object_com(), 1.0)

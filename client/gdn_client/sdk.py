@@ -66,6 +66,17 @@ class RetryPolicy:
         if self.attempts < 1:
             raise ValueError(f"attempts must be ≥ 1, got {self.attempts}")
 
+    def next_delay(self, attempt: int, response: httpx.Response | None) -> float | None:
+        """Seconds to wait before retrying after `attempt` (0-based) ended with `response`
+        (None: a connection error); None when this attempt's outcome is final."""
+        if attempt == self.attempts - 1:
+            return None
+        if response is None:
+            return self.delay(attempt, None)
+        if response.status_code in RETRY_STATUS:
+            return self.delay(attempt, response.headers.get("Retry-After"))
+        return None
+
     def delay(self, attempt: int, retry_after: str | None) -> float:
         if retry_after is not None:
             try:
@@ -111,6 +122,17 @@ def _error(response: httpx.Response) -> GraspServiceError:
     return GraspServiceError(response.status_code, body, response.text[:500])
 
 
+def _checked(response: httpx.Response) -> httpx.Response:
+    if response.status_code >= 400:
+        raise _error(response)
+    return response
+
+
+def _body(points: np.ndarray, T_base_camera: np.ndarray | None, options: dict) -> dict:
+    request = build_request(points, T_base_camera, **options)
+    return request.model_dump(mode="json", exclude_none=True)
+
+
 def _headers(api_key: str | None) -> dict[str, str]:
     return {"Authorization": f"Bearer {api_key}"} if api_key else {}
 
@@ -139,29 +161,24 @@ class GraspClient:
 
     def _send(self, method: str, path: str, **kwargs: Any) -> httpx.Response:
         for attempt in range(self.retry.attempts):
-            last = attempt == self.retry.attempts - 1
             try:
                 response = self._http.request(method, path, **kwargs)
             except httpx.TransportError:
-                if last:
+                delay = self.retry.next_delay(attempt, None)
+                if delay is None:
                     raise
-                time.sleep(self.retry.delay(attempt, None))
-                continue
-            if response.status_code in RETRY_STATUS and not last:
-                time.sleep(self.retry.delay(attempt, response.headers.get("Retry-After")))
-                continue
-            if response.status_code >= 400:
-                raise _error(response)
-            return response
+            else:
+                delay = self.retry.next_delay(attempt, response)
+                if delay is None:
+                    return _checked(response)
+            time.sleep(delay)
         raise AssertionError("the retry loop returns or raises on its last attempt")
 
     def grasps(
         self, points: np.ndarray, T_base_camera: np.ndarray | None = None, **options: Any
     ) -> GraspResult:
         """Ranked grasps for an (n, 3) camera-frame cloud; options as `GraspRequest`'s fields."""
-        request = build_request(points, T_base_camera, **options)
-        body = request.model_dump(mode="json", exclude_none=True)
-        response = self._send("POST", "/v1/grasps", json=body)
+        response = self._send("POST", "/v1/grasps", json=_body(points, T_base_camera, options))
         return _result(GraspResponse.model_validate(response.json()))
 
     def model(self) -> dict[str, Any]:
@@ -200,27 +217,23 @@ class AsyncGraspClient:
 
     async def _send(self, method: str, path: str, **kwargs: Any) -> httpx.Response:
         for attempt in range(self.retry.attempts):
-            last = attempt == self.retry.attempts - 1
             try:
                 response = await self._http.request(method, path, **kwargs)
             except httpx.TransportError:
-                if last:
+                delay = self.retry.next_delay(attempt, None)
+                if delay is None:
                     raise
-                await asyncio.sleep(self.retry.delay(attempt, None))
-                continue
-            if response.status_code in RETRY_STATUS and not last:
-                await asyncio.sleep(self.retry.delay(attempt, response.headers.get("Retry-After")))
-                continue
-            if response.status_code >= 400:
-                raise _error(response)
-            return response
+            else:
+                delay = self.retry.next_delay(attempt, response)
+                if delay is None:
+                    return _checked(response)
+            await asyncio.sleep(delay)
         raise AssertionError("the retry loop returns or raises on its last attempt")
 
     async def grasps(
         self, points: np.ndarray, T_base_camera: np.ndarray | None = None, **options: Any
     ) -> GraspResult:
-        request = build_request(points, T_base_camera, **options)
-        body = request.model_dump(mode="json", exclude_none=True)
+        body = _body(points, T_base_camera, options)
         response = await self._send("POST", "/v1/grasps", json=body)
         return _result(GraspResponse.model_validate(response.json()))
 

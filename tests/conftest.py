@@ -12,16 +12,10 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import os
 import shutil
-import socket
-import subprocess
-import sys
-import time
 from pathlib import Path
 from typing import Any
 
-import httpx
 import pytest
 
 from gdn_train.config import MODEL_KINDS  # torch-free, unlike the rest of gdn_train
@@ -168,74 +162,12 @@ def overfit_run(one_object_dataset, tmp_path_factory):
     return get
 
 
-# A real server for the service and client tests
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-class Server:
-    """`uvicorn --factory gdn_service.main:app` in a subprocess, with GDN_* settings."""
-
-    def __init__(self, model_dir: Path, **env: str):
-        self.port = _free_port()
-        self.url = f"http://127.0.0.1:{self.port}"
-        environ = {**os.environ, "GDN_MODEL_DIR": str(model_dir), **env}
-        self.proc = subprocess.Popen(
-            [
-                sys.executable,
-                "-m",
-                "uvicorn",
-                "--factory",
-                "gdn_service.main:app",
-                "--host",
-                "127.0.0.1",
-                "--port",
-                str(self.port),
-                "--log-level",
-                "warning",
-            ],
-            env=environ,
-            cwd=REPO,
-            stdout=subprocess.PIPE,
-            stderr=subprocess.STDOUT,
-        )
-
-    def wait_listening(self, timeout: float = 30.0) -> None:
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            if self.proc.poll() is not None:
-                raise RuntimeError(self.proc.stdout.read().decode()[-2000:])
-            try:
-                httpx.get(self.url + "/healthz", timeout=1.0)
-                return
-            except httpx.TransportError:
-                time.sleep(0.05)
-        raise TimeoutError("server did not listen")
-
-    def wait_ready(self, timeout: float = 60.0) -> list[int]:
-        """Poll /readyz until 200; returns every status seen."""
-        seen = []
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            seen.append(httpx.get(self.url + "/readyz", timeout=5.0).status_code)
-            if seen[-1] == 200:
-                return seen
-            time.sleep(0.05)
-        raise TimeoutError(f"not ready: {seen[-5:]}")
-
-    def stop(self) -> None:
-        self.proc.terminate()
-        try:
-            self.proc.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            self.proc.kill()
-
-
 @pytest.fixture(scope="session")
 def start_server():
-    """`start_server(model_dir, GDN_X="…")` → a `Server` subprocess (stop it when done)."""
-    return Server
+    """`start_server(model_dir, GDN_X="…")` → a `LocalServer` subprocess (stop it when done)."""
+    from gdn_service.local import LocalServer
+
+    def start(model_dir: Path, **env: str) -> LocalServer:
+        return LocalServer(model_dir, env=env, capture=True, cwd=REPO)
+
+    return start

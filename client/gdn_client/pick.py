@@ -8,10 +8,6 @@ uvicorn subprocess on loopback) unless a URL is given.
 
 from __future__ import annotations
 
-import os
-import socket
-import subprocess
-import sys
 import time
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -41,41 +37,14 @@ class PickConfig:
     gif: bool = True  # a GIF of the first successful pick
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 @contextmanager
 def local_service(model_dir: Path | None = None, timeout: float = 60.0) -> Iterator[str]:
-    """A uvicorn subprocess serving the model on a free loopback port; yields its URL."""
-    port = _free_port()
-    env = dict(os.environ)
-    if model_dir is not None:
-        env["GDN_MODEL_DIR"] = str(Path(model_dir).resolve())
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "uvicorn", "--factory", "gdn_service.main:app",
-         "--host", "127.0.0.1", "--port", str(port), "--log-level", "warning"],
-        env=env,
-    )  # fmt: skip
-    url = f"http://127.0.0.1:{port}"
-    try:
-        with GraspClient(url) as client:
-            deadline = time.monotonic() + timeout
-            while not client.ready():
-                if proc.poll() is not None:
-                    raise RuntimeError(f"the service exited with {proc.returncode}")
-                if time.monotonic() > deadline:
-                    raise TimeoutError(f"the service was not ready within {timeout} s")
-                time.sleep(0.1)
-        yield url
-    finally:
-        proc.terminate()
-        try:
-            proc.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            proc.kill()
+    """The service (`gdn_service.local.LocalServer`) on a free loopback port; yields its URL."""
+    from gdn_service.local import LocalServer
+
+    with LocalServer(model_dir) as server:
+        server.wait_ready(timeout)
+        yield server.url
 
 
 def test_objects(categories: tuple[str, ...]) -> dict[str, list[Any]]:

@@ -14,9 +14,6 @@ import datetime as dt
 import json
 import os
 import platform
-import socket
-import subprocess
-import sys
 import threading
 import time
 from pathlib import Path
@@ -25,6 +22,7 @@ from typing import Any
 import httpx
 import numpy as np
 
+from gdn_service.local import LocalServer
 from gdn_service.sampling import GuidanceSettings, SamplerSettings
 
 BENCH_REQUEST = {
@@ -49,70 +47,41 @@ def bench_view(seed: int = 0) -> tuple[np.ndarray, np.ndarray, str]:
     return views.render_view(mesh, T, K).points_camera, T, spec.object_id
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
+# One worker process, one intra-op thread (and no BLAS threads) per request, 4 in flight.
+_SERVER_ENV = {
+    "GDN_THREADS": "1",
+    "OMP_NUM_THREADS": "1",
+    "OPENBLAS_NUM_THREADS": "1",
+    "GDN_MAX_CONCURRENCY": "4",
+}
 
 
-class _Server:
-    def __init__(self, model_dir: Path, workers: int = 1):
-        self.port = _free_port()
-        self.url = f"http://127.0.0.1:{self.port}"
-        env = {**os.environ, "GDN_MODEL_DIR": str(model_dir), "GDN_THREADS": "1",
-               "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1",
-               "GDN_MAX_CONCURRENCY": "4"}  # fmt: skip
-        self.t0 = time.perf_counter()
-        self.proc = subprocess.Popen(
-            [sys.executable, "-m", "uvicorn", "--factory", "gdn_service.main:app", "--host",
-             "127.0.0.1", "--port", str(self.port), "--workers", str(workers),
-             "--log-level", "warning"],
-            env=env,
-        )  # fmt: skip
-        self.ready_s = self._wait_ready()
+def _start(model_dir: Path, workers: int) -> LocalServer:
+    server = LocalServer(model_dir, workers=workers, env=_SERVER_ENV)
+    try:
+        server.wait_ready(120.0, streak=20)  # 20 in a row: every worker is up
+    except BaseException:
+        server.stop()
+        raise
+    return server
 
-    def _wait_ready(self, timeout: float = 120.0) -> float:
-        """Seconds to the first 200 of /readyz; returns once 20 in a row say ready (each on a
-        new connection, which the kernel hands to any worker: all of them are up)."""
-        deadline = time.perf_counter() + timeout
-        first, streak = None, 0
-        while time.perf_counter() < deadline:
-            try:
-                ok = httpx.get(self.url + "/readyz", timeout=2).status_code == 200
-            except httpx.TransportError:
-                ok = False
-            if ok and first is None:
-                first = time.perf_counter() - self.t0
-            streak = streak + 1 if ok else 0
-            if streak >= 20:
-                return first
-            time.sleep(0.02)
-        raise TimeoutError("the service did not get ready")
 
-    def worker_rss_mb(self) -> list[float]:
-        """VmRSS of the serving processes (the workers, or the single process)."""
-        pids = [self.proc.pid]
-        children = Path(f"/proc/{self.proc.pid}/task/{self.proc.pid}/children")
-        if children.exists():
-            kids = [int(p) for p in children.read_text().split()]
-            # uvicorn --workers forks a process per worker (and a resource tracker)
-            pids = kids or pids
-        out = []
-        for pid in pids:
-            cmdline = Path(f"/proc/{pid}/cmdline").read_bytes()
-            if b"resource_tracker" in cmdline:  # multiprocessing's helper, not a worker
-                continue
-            for line in Path(f"/proc/{pid}/status").read_text().splitlines():
-                if line.startswith("VmRSS:"):
-                    out.append(int(line.split()[1]) / 1024.0)
-        return out
-
-    def stop(self) -> None:
-        self.proc.terminate()
-        try:
-            self.proc.wait(timeout=15)
-        except subprocess.TimeoutExpired:
-            self.proc.kill()
+def worker_rss_mb(server: LocalServer) -> list[float]:
+    """VmRSS of the serving processes (the workers, or the single process)."""
+    pid = server.proc.pid
+    pids = [pid]
+    children = Path(f"/proc/{pid}/task/{pid}/children")
+    if children.exists():
+        # uvicorn --workers forks a process per worker (and a resource tracker)
+        pids = [int(p) for p in children.read_text().split()] or pids
+    out = []
+    for pid in pids:
+        if b"resource_tracker" in Path(f"/proc/{pid}/cmdline").read_bytes():
+            continue  # multiprocessing's helper, not a worker
+        for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+            if line.startswith("VmRSS:"):
+                out.append(int(line.split()[1]) / 1024.0)
+    return out
 
 
 def _latencies(url: str, body: dict, n: int) -> tuple[np.ndarray, list[dict]]:
@@ -170,7 +139,7 @@ def run_bench(model_dir: Path, requests: int = 200, quick: bool = False) -> dict
     body = {**BENCH_REQUEST, "points": points.tolist(), "camera_pose": T_world_camera.tolist()}
     n = 10 if quick else requests
     out: dict[str, Any] = {"object": object_id, "raw_points": len(points)}
-    server = _Server(model_dir, workers=1)
+    server = _start(model_dir, workers=1)
     try:
         out["start_to_ready_s"] = server.ready_s
         ms, timings = _latencies(server.url, body, n)
@@ -191,7 +160,7 @@ def run_bench(model_dir: Path, requests: int = 200, quick: bool = False) -> dict
             big = {**body, "points": cloud.tolist()}
             by_points[str(count)] = _summary(_latencies(server.url, big, max(3, n // 20))[0])
         out["by_points"] = by_points
-        out["rss_mb_1_worker"] = server.worker_rss_mb()
+        out["rss_mb_1_worker"] = worker_rss_mb(server)
     finally:
         server.stop()
     # the torch-eager reference: the same cloud, settings and grasp count, in process
@@ -209,10 +178,10 @@ def run_bench(model_dir: Path, requests: int = 200, quick: bool = False) -> dict
     out["speedup_vs_reference"] = (
         out["torch_reference_sampling"]["p50"] / out["ddim10_guided"]["p50"]
     )
-    two = _Server(model_dir, workers=2)
+    two = _start(model_dir, workers=2)
     try:
         out["throughput_2_workers"] = _throughput(two.url, body, 4, 5.0 if quick else 30.0)
-        out["rss_mb_2_workers"] = two.worker_rss_mb()
+        out["rss_mb_2_workers"] = worker_rss_mb(two)
     finally:
         two.stop()
     out["machine"] = machine()

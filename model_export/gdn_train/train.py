@@ -100,7 +100,15 @@ class GraspTrainer(nn.Module):
         self.cfg = cfg
         self.encoder = PointNetEncoder(cfg)
         self.generator = build_generator(cfg)
-        self.schedule = tdiff.schedule_to_tensors(cosine_schedule(cfg.num_diffusion_steps))
+        self._schedule = cosine_schedule(cfg.num_diffusion_steps)
+        self._schedule_tensors: dict[torch.device, tdiff.ScheduleTensors] = {}
+
+    def schedule_on(self, device: torch.device) -> tdiff.ScheduleTensors:
+        """The schedule's tensors on device, copied there once (not once per step)."""
+        cache = self._schedule_tensors
+        if device not in cache:
+            cache[device] = tdiff.schedule_to_tensors(self._schedule, device=device)
+        return cache[device]
 
     def forward(self, batch: BatchTensors, generator: torch.Generator | None = None) -> Tensor:
         z_p = self.encoder(batch.points, *batch.groups)
@@ -119,28 +127,17 @@ class GraspTrainer(nn.Module):
         i = torch.randint(
             1, self.cfg.num_diffusion_steps + 1, (n,), generator=generator, device=device
         )
-        sched = self.schedule
+        sched = self.schedule_on(device)
         if self.cfg.kind == "euclidean":
             x0 = torch.cat([batch.t0, rotmat_to_sixd(batch.R0)], dim=-1)
             eps = torch.randn(x0.shape, generator=generator, device=device)
-            ab = sched.alpha_bars.to(device)[i].unsqueeze(-1)
+            ab = sched.alpha_bars[i].unsqueeze(-1)
             x_i = ab.sqrt() * x0 + (1 - ab).sqrt() * eps
             return ((self.generator(x_i, i, z_p) - eps) ** 2).sum(-1).mean()
         # GDN: SO(3) × R³ diffusion, ε = [ε_t, ε_R]
-        sched_d = _schedule_on(sched, device)
-        t_i, R_i, eps = tdiff.forward_noise(batch.t0, batch.R0, i, sched_d, generator)
+        t_i, R_i, eps = tdiff.forward_noise(batch.t0, batch.R0, i, sched, generator)
         grasp = torch.cat([R_i.reshape(n, 9), t_i], dim=-1)
         return tdiff.diffusion_loss(self.generator(grasp, i, z_p), eps)
-
-
-def _schedule_on(sched: tdiff.ScheduleTensors, device: torch.device) -> tdiff.ScheduleTensors:
-    if sched.betas.device == device:
-        return sched
-    return tdiff.ScheduleTensors(
-        sched.num_steps,
-        *(getattr(sched, k).to(device) for k in ("betas", "alphas", "alpha_bars")),
-        sched.posterior_variances.to(device),
-    )
 
 
 class EMA:

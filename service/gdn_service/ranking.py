@@ -25,7 +25,7 @@ def score_grasps(T_model_hand: np.ndarray, points_model: np.ndarray) -> np.ndarr
     n = len(T_model_hand)
     if n == 0:
         return np.zeros(0)
-    T_hand_model = np.stack([frames.invert_rigid(T) for T in T_model_hand])
+    T_hand_model = frames.invert_rigid(T_model_hand)
     # cloud in each hand frame: (n, P, 3)
     p_hand = (
         points_model @ np.swapaxes(T_hand_model[:, :3, :3], 1, 2) + T_hand_model[:, None, :3, 3]

@@ -15,7 +15,9 @@ seed (its EMD is between two independent resamplings).
 from __future__ import annotations
 
 import json
+import math
 import multiprocessing as mp
+import os
 import time
 from collections import defaultdict
 from dataclasses import asdict, dataclass, field
@@ -26,7 +28,6 @@ import numpy as np
 from tqdm import tqdm
 
 from gdn_core import frames
-from gdn_core.guidance import MAX_ROTATION
 
 GROUND_TRUTH = "ground truth"
 
@@ -196,8 +197,6 @@ def run_evaluation(cfg: EvalConfig, progress: bool = True) -> dict[str, Any]:
     if not cfg.methods:
         raise ValueError("no methods to evaluate")
     entries = _test_objects(cfg)
-    import os
-
     workers = cfg.workers or os.cpu_count() or 1
     jobs = [(e, cfg) for e in entries]
     rows: list[dict[str, Any]] = []
@@ -230,8 +229,8 @@ def _settings_dict(settings: Any) -> dict[str, Any] | None:
     if settings is None:
         return None
     d = asdict(settings)
-    if d.get("guidance") and d["guidance"]["max_rotation"] == MAX_ROTATION:
-        d["guidance"]["max_rotation_deg"] = 5.0
+    if d.get("guidance"):
+        d["guidance"]["max_rotation_deg"] = math.degrees(d["guidance"]["max_rotation"])
     return d
 
 

@@ -47,22 +47,6 @@ def local_service(model_dir: Path | None = None, timeout: float = 60.0) -> Itera
         yield server.url
 
 
-def test_objects(categories: tuple[str, ...]) -> dict[str, list[Any]]:
-    """The default dataset's test-split object specs of each category (no dataset needed:
-    the catalogue and its split are deterministic)."""
-    from gdn_data import objects
-    from gdn_data.generate import PRESETS
-
-    cfg = PRESETS["default"]
-    specs = objects.build_object_catalogue(cfg.per_category, 0, cfg.seed)
-    split = objects.split_train_test(specs, cfg.test_fraction, cfg.seed)
-    out: dict[str, list[Any]] = {c: [] for c in categories}
-    for spec in specs:
-        if spec.category in out and split[spec.object_id] == "test":
-            out[spec.category].append(spec)
-    return out
-
-
 def run_trial(client: GraspClient, spec: Any, seed: int, cfg: PickConfig, out: Path) -> dict:
     """One pick: observe, request, execute down the list; a PNG of the trial."""
     from gdn_client.executor import pick, render_trial_png
@@ -120,7 +104,9 @@ def run_picks(cfg: PickConfig, url: str) -> dict[str, Any]:
     """Every trial of cfg against the service at url; the report (trials, rates, timings)."""
     out = Path(cfg.out)
     out.mkdir(parents=True, exist_ok=True)
-    by_category = test_objects(cfg.categories)
+    from gdn_data.generate import default_test_objects
+
+    by_category = default_test_objects(cfg.categories)
     jobs = []
     for category in cfg.categories:
         specs = by_category[category]

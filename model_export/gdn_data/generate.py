@@ -172,6 +172,22 @@ def generate_dataset(config: DatasetConfig, root: Path, workers: int | None = No
     return root
 
 
+def default_test_objects(categories: tuple[str, ...]) -> dict[str, list[objects.ObjectSpec]]:
+    """The default dataset's test-split procedural objects of each category, in catalogue order.
+
+    No dataset is needed: the catalogue and its split are deterministic (`gdn pick` and
+    `gdn bench` use them on a fresh machine).
+    """
+    cfg = PRESETS["default"]
+    specs = objects.build_object_catalogue(cfg.per_category, 0, cfg.seed)
+    split = objects.split_train_test(specs, cfg.test_fraction, cfg.seed)
+    out: dict[str, list[objects.ObjectSpec]] = {c: [] for c in categories}
+    for spec in specs:
+        if spec.category in out and split[spec.object_id] == "test":
+            out[spec.category].append(spec)
+    return out
+
+
 def dataset_hash(root: Path) -> str:
     """sha256 over the manifest and every shard (sorted): what a model records it was trained on."""
     h = hashlib.sha256((root / "manifest.json").read_bytes())

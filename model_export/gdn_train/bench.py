@@ -36,12 +36,9 @@ BENCH_REQUEST = {
 def bench_view(seed: int = 0) -> tuple[np.ndarray, np.ndarray, str]:
     """A rendered partial view of a test-split mug: raw camera-frame points, T_world_camera."""
     from gdn_data import objects, views
-    from gdn_data.generate import PRESETS
+    from gdn_data.generate import default_test_objects
 
-    cfg = PRESETS["default"]
-    specs = objects.build_object_catalogue(cfg.per_category, 0, cfg.seed)
-    split = objects.split_train_test(specs, cfg.test_fraction, cfg.seed)
-    spec = next(s for s in specs if s.category == "mug" and split[s.object_id] == "test")
+    spec = default_test_objects(("mug",))["mug"][0]
     mesh = objects.load_mesh(spec)
     (T, K), *_ = views.sample_camera_poses(1, np.random.default_rng(seed), width=400, height=400)
     return views.render_view(mesh, T, K).points_camera, T, spec.object_id

@@ -33,6 +33,32 @@ def _mlp(sizes: list[int]) -> nn.Sequential:
     return nn.Sequential(*layers)
 
 
+def mish_exp_form(x: Tensor) -> Tensor:
+    """Mish written as x · n / (n + 2) with n = eˣ (eˣ + 2): tanh(log(1 + eˣ)) = n / (n + 2).
+
+    What the ONNX graphs hold: onnxruntime's Softplus kernel is scalar and took over half of the
+    denoiser's CPU time, while Exp, Mul and Div are vectorised. eˣ is clamped at x = 20, past
+    which n / (n + 2) is 1 in float32.
+    """
+    e = torch.exp(torch.clamp(x, max=20.0))
+    n = e * (e + 2.0)
+    return x * (n / (n + 2.0))
+
+
+def mish(x: Tensor) -> Tensor:
+    """Mish, x · tanh(softplus(x)), elementwise: torch's kernel, `mish_exp_form` in an export."""
+    if torch.onnx.is_in_onnx_export():
+        return mish_exp_form(x)
+    return nn.functional.mish(x)
+
+
+class Mish(nn.Module):
+    """`mish` as a layer (no parameters: checkpoints are those of `nn.Mish`)."""
+
+    def forward(self, x: Tensor) -> Tensor:
+        return mish(x)
+
+
 def gather_points(x: Tensor, idx: Tensor) -> Tensor:
     """x (B, P, C) gathered at idx (B, *S) of int64 → (B, *S, C)."""
     B, _, C = x.shape
@@ -76,7 +102,7 @@ class PointNetEncoder(nn.Module):
             cfg.sa1_mlp[-1], list(cfg.sa2_mlp), levels[1].radius, cfg.translation_scale
         )
         self.global_mlp = _mlp([3 + cfg.sa2_mlp[-1], *cfg.global_mlp])
-        self.head = nn.Sequential(nn.Linear(cfg.global_mlp[-1], cfg.point_dim), nn.Mish())
+        self.head = nn.Sequential(nn.Linear(cfg.global_mlp[-1], cfg.point_dim), Mish())
 
     def forward(
         self,
@@ -113,7 +139,7 @@ class FiLMResidualBlock(nn.Module):
 
     def forward(self, z: Tensor, c: Tensor) -> Tensor:
         a, b = self.film(c).chunk(2, dim=-1)
-        return z + a * nn.functional.mish(self.linear(z)) + b
+        return z + a * mish(self.linear(z)) + b
 
 
 class Denoiser(nn.Module):
@@ -123,7 +149,7 @@ class Denoiser(nn.Module):
         super().__init__()
         self.step_dim = cfg.step_dim
         self.context = nn.Linear(cfg.point_dim + cfg.step_dim, cfg.point_dim)
-        self.embed = nn.Sequential(nn.Linear(grasp_dim, cfg.hidden), nn.Mish())
+        self.embed = nn.Sequential(nn.Linear(grasp_dim, cfg.hidden), Mish())
         self.blocks = nn.ModuleList(
             FiLMResidualBlock(cfg.hidden, cfg.point_dim) for _ in range(cfg.num_blocks)
         )
@@ -151,12 +177,12 @@ class CVAE(nn.Module):
         half = cfg.num_blocks // 2
         self.latent_dim = cfg.latent_dim
         self.context = nn.Linear(cfg.point_dim, cfg.point_dim)
-        self.embed = nn.Sequential(nn.Linear(12, cfg.hidden), nn.Mish())
+        self.embed = nn.Sequential(nn.Linear(12, cfg.hidden), Mish())
         self.enc_blocks = nn.ModuleList(
             FiLMResidualBlock(cfg.hidden, cfg.point_dim) for _ in range(half)
         )
         self.to_latent = nn.Linear(cfg.hidden, 2 * cfg.latent_dim)
-        self.from_latent = nn.Sequential(nn.Linear(cfg.latent_dim, cfg.hidden), nn.Mish())
+        self.from_latent = nn.Sequential(nn.Linear(cfg.latent_dim, cfg.hidden), Mish())
         self.dec_blocks = nn.ModuleList(
             FiLMResidualBlock(cfg.hidden, cfg.point_dim) for _ in range(half)
         )

@@ -25,8 +25,7 @@ def serve(
 
     if model is not None:
         os.environ["GDN_MODEL_DIR"] = str(model.resolve())
-    uvicorn.run(
-        "gdn_service.main:app",
+    options = dict(
         factory=True,
         host=host,
         port=port,
@@ -35,6 +34,37 @@ def serve(
         # SIGTERM: stop accepting, let in-flight requests finish (bounded), then exit
         timeout_graceful_shutdown=30,
     )
+    if workers == 1:
+        uvicorn.run("gdn_service.main:app", **options)
+    else:
+        _run_workers(uvicorn.Config("gdn_service.main:app", **options))
+
+
+def _run_workers(config) -> None:
+    """uvicorn's multi-worker supervisor, except that SIGTERM (or SIGINT) first closes the
+    parent's copy of the listening socket.
+
+    uvicorn's parent keeps that socket open until every worker has drained, so connections made
+    during the drain were queued by the kernel, never accepted, and reset when the parent exited
+    (the load test's SIGTERM scenario saw it). Closed early, the socket dies with the workers'
+    own copies: new connections are then refused, which a client can tell from a reset.
+    """
+    from uvicorn.supervisors import Multiprocess
+
+    class DrainingSupervisor(Multiprocess):
+        def close_listeners(self) -> None:
+            for sock in self.sockets:
+                sock.close()
+
+        def handle_term(self) -> None:
+            self.close_listeners()
+            super().handle_term()
+
+        def handle_int(self) -> None:
+            self.close_listeners()
+            super().handle_int()
+
+    DrainingSupervisor(config, sockets=[config.bind_socket()]).run()
 
 
 def openapi_text() -> str:

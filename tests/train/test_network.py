@@ -20,6 +20,7 @@ from gdn_train.network import (
     PointNetEncoder,
     build_generator,
     gather_points,
+    mish_exp_form,
     sinusoidal_embedding,
 )
 
@@ -262,3 +263,14 @@ def test_config_rejects_unknown_tables_and_bad_values(tmp_path):
     with pytest.raises(ValueError, match="num_centroids"):
         ModelConfig(sa2=(0, 0.05, 16))
     assert Config() == config_from_dict({})
+
+
+def test_mish_exp_form_is_torch_mish_over_the_whole_float32_range():
+    # the form the ONNX graphs hold: no overflow at large x, no cancellation at negative x
+    x = torch.cat(
+        [torch.linspace(-100, 100, 20001), torch.tensor([-1e30, -88.0, 0.0, 19.99, 20.01, 1e30])]
+    )
+    ref = torch.nn.functional.mish(x.double())
+    got = mish_exp_form(x).double()
+    assert torch.isfinite(got).all()
+    assert torch.allclose(got, ref, rtol=1e-6, atol=1e-37)  # below: float32 denormals

@@ -36,6 +36,12 @@ paths:
             application/json:
               schema:
                 $ref: '#/components/schemas/ErrorResponse'
+        '415':
+          description: Body not sent as application/json.
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorResponse'
         '422':
           description: A field is invalid; details name it.
           content:
@@ -62,6 +68,18 @@ paths:
                 additionalProperties: true
                 type: object
                 title: Response Get Model V1 Model Get
+        '401':
+          description: Missing or wrong API key (when configured).
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorResponse'
+        '503':
+          description: Not ready, or busy (see Retry-After).
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorResponse'
   /healthz:
     get:
       summary: Healthz
@@ -104,8 +122,9 @@ paths:
         '200':
           description: Successful Response
           content:
-            application/json:
-              schema: {}
+            text/plain:
+              schema:
+                type: string
 components:
   schemas:
     Counts:

@@ -4,8 +4,12 @@ from __future__ import annotations
 
 import os
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import typer
+
+if TYPE_CHECKING:
+    import uvicorn
 
 OPENAPI_PATH = Path(__file__).resolve().parents[2] / "openapi.yaml"
 
@@ -40,7 +44,7 @@ def serve(
         _run_workers(uvicorn.Config("gdn_service.main:app", **options))
 
 
-def _run_workers(config) -> None:
+def _run_workers(config: uvicorn.Config) -> None:
     """uvicorn's multi-worker supervisor, except that SIGTERM (or SIGINT) first closes the
     parent's copy of the listening socket.
 

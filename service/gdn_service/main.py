@@ -7,9 +7,10 @@ import time
 from contextlib import asynccontextmanager
 
 import numpy as np
-from fastapi import FastAPI, HTTPException, Request
+from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
+from starlette.exceptions import HTTPException
 
 from gdn_service.body_limit import BodySizeLimit
 from gdn_service.metrics import ServiceMetrics
@@ -83,7 +84,8 @@ def create_app(settings: ServiceSettings | None = None) -> FastAPI:
 
     @app.exception_handler(HTTPException)
     async def http_error(request: Request, exc: HTTPException):
-        # our own errors carry an ErrorResponse body; others get one
+        # our own errors carry an ErrorResponse body; others (FastAPI's and Starlette's 404,
+        # 405, …: hence Starlette's class, the base of FastAPI's) get one
         body = exc.detail if isinstance(exc.detail, dict) else {"error": str(exc.detail)}
         body.setdefault("details", [])
         return JSONResponse(status_code=exc.status_code, content=body, headers=exc.headers)

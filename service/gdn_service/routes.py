@@ -10,6 +10,7 @@ from fastapi import APIRouter, Depends, HTTPException, Request
 from fastapi.responses import JSONResponse, Response
 from prometheus_client import CONTENT_TYPE_LATEST, generate_latest
 
+from gdn_service.json_body import JSONBodyRoute
 from gdn_service.metrics import STAGES, ServiceMetrics
 from gdn_service.pipeline import GraspPipeline
 from gdn_service.schemas import ErrorResponse, GraspRequest, GraspResponse
@@ -44,7 +45,7 @@ def require_api_key(request: Request) -> None:
 
 router = APIRouter()
 # /v1/* needs an API key when keys are configured; health and metrics stay open.
-v1 = APIRouter(dependencies=[Depends(require_api_key)])
+v1 = APIRouter(dependencies=[Depends(require_api_key)], route_class=JSONBodyRoute)
 
 
 def get_pipeline(request: Request) -> GraspPipeline | None:
@@ -61,6 +62,7 @@ Metrics = Annotated[ServiceMetrics, Depends(get_metrics)]
 _ERRORS: dict[int | str, dict[str, Any]] = {
     401: {"model": ErrorResponse, "description": "Missing or wrong API key (when configured)."},
     413: {"model": ErrorResponse, "description": "Body over the size limit."},
+    415: {"model": ErrorResponse, "description": "Body not sent as application/json."},
     422: {"model": ErrorResponse, "description": "A field is invalid; details name it."},
     503: {"model": ErrorResponse, "description": "Not ready, or busy (see Retry-After)."},
 }
@@ -95,7 +97,7 @@ async def post_grasps(body: GraspRequest, request: Request, pipeline: Pipeline, 
     return response
 
 
-@v1.get("/v1/model")
+@v1.get("/v1/model", responses={401: _ERRORS[401], 503: _ERRORS[503]})
 async def get_model(request: Request, pipeline: Pipeline) -> dict[str, Any]:
     """The served model's metadata and the service's limits."""
     if pipeline is None:
@@ -124,7 +126,11 @@ async def readyz(request: Request):
     return {"status": "ready"}
 
 
-@router.get("/metrics")
+@router.get(
+    "/metrics",
+    response_class=Response,
+    responses={200: {"content": {CONTENT_TYPE_LATEST.split(";")[0]: {"schema": {"type": "string"}}}}},
+)
 async def metrics_endpoint(metrics: Metrics) -> Response:
     """Prometheus metrics of this worker."""
     return Response(generate_latest(metrics.registry), media_type=CONTENT_TYPE_LATEST)

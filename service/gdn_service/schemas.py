@@ -16,11 +16,18 @@ Matrix4 = list[list[float]]
 
 
 class _Strict(BaseModel):
-    # An unknown (e.g. misspelt) field is an error, not silently ignored.
-    model_config = ConfigDict(extra="forbid")
+    # An unknown (e.g. misspelt) field is an error, not silently ignored; and no value is
+    # coerced: "5" or 5.5 is not an integer, "0.1" or true not a number, "yes" not a boolean.
+    model_config = ConfigDict(extra="forbid", strict=True)
 
 
-class SamplerOptions(_Strict):
+class _Options(_Strict):
+    # NaN and ±inf are errors of the option that holds them. (Points and camera_pose accept
+    # them here and are checked by gdn_service.validate, which says where in the array.)
+    model_config = ConfigDict(extra="forbid", strict=True, allow_inf_nan=False)
+
+
+class SamplerOptions(_Options):
     method: Literal["ddim", "ddpm"] = Field("ddim", description="DDIM (fast) or ancestral DDPM.")
     steps: int | None = Field(
         None,
@@ -35,7 +42,7 @@ class SamplerOptions(_Strict):
     eta: float = Field(0.0, ge=0.0, le=1.0, description="DDIM η (0: deterministic).")
 
 
-class GuidanceOptions(_Strict):
+class GuidanceOptions(_Options):
     enabled: bool = Field(True, description="Collision-cost guidance against the cloud.")
     steps_at_zero: int = Field(3, ge=0, le=20, description="K extra denoising steps at i = 0.")
     inner_steps: int = Field(2, ge=1, le=20, description="M gradient steps per denoising step.")
@@ -54,7 +61,7 @@ class GuidanceOptions(_Strict):
     )
 
 
-class TableOptions(_Strict):
+class TableOptions(_Options):
     filter: bool = Field(True, description="Reject grasps whose gripper reaches the table.")
     height: float | None = Field(
         None,

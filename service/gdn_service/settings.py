@@ -30,6 +30,13 @@ class ServiceSettings(BaseSettings):
         2, ge=1, description="Requests computed at once per worker; more get 503 + Retry-After."
     )
     retry_after_s: int = Field(1, ge=1, description="Retry-After of a 503 when saturated.")
+    max_coordinate: float = Field(
+        100.0,
+        gt=0,
+        description="Largest |x|, |y|, |z| of a point, |translation| of a camera_pose and |table "
+        "height| (m). Beyond it lies a unit or sensor error (millimetres sent as metres, "
+        "uninitialised memory), and float32 model inputs lose their precision or overflow.",
+    )
     pose_tolerance: float = Field(
         1e-4, gt=0, description="Max |RᵀR − I| and |det R − 1| of a camera_pose."
     )

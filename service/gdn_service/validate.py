@@ -7,7 +7,6 @@ limits that come from the settings. Nothing is silently repaired.
 
 from __future__ import annotations
 
-import base64
 import binascii
 from dataclasses import dataclass
 
@@ -36,7 +35,8 @@ class CheckedRequest:
 
 def _decode_b64(text: str) -> np.ndarray:
     try:
-        raw = base64.b64decode(text, validate=True)
+        # strict: padding beyond the end, whitespace or other characters are errors, not skipped
+        raw = binascii.a2b_base64(text, strict_mode=True)
     except (binascii.Error, ValueError) as exc:
         raise InputError("points_b64", f"not valid base64 ({exc})") from None
     if len(raw) % 12:
@@ -59,6 +59,14 @@ def check_points(points: np.ndarray, field: str, settings: ServiceSettings) -> n
     if bad.any():
         first = int(np.argmax(bad))
         raise InputError(field, f"{int(bad.sum())} points are NaN or infinite (first: {first})")
+    far = np.abs(points).max(axis=1) > settings.max_coordinate
+    if far.any():
+        first = int(np.argmax(far))
+        raise InputError(
+            field,
+            f"{int(far.sum())} points have a coordinate beyond ±{settings.max_coordinate:g} m "
+            f"(first: {first}, {points[first].tolist()}); units are metres",
+        )
     centred = points - points.mean(axis=0)
     # singular values of the centred cloud: a line has one non-zero, a point none
     s = np.linalg.svd(centred[:: max(1, n // 4096)], compute_uv=False)
@@ -73,19 +81,30 @@ def check_pose(pose: list[list[float]] | None, settings: ServiceSettings) -> np.
     """camera_pose → T_base_camera (4, 4): rigid within settings.pose_tolerance."""
     if pose is None:
         return np.eye(4)
+    rows = [len(row) for row in pose]
+    if rows != [4, 4, 4, 4]:
+        raise InputError("camera_pose", f"must be 4 × 4 (row-major), got rows of lengths {rows}")
     T = np.asarray(pose, dtype=np.float64)
-    if T.shape != (4, 4):
-        raise InputError("camera_pose", f"must be 4 × 4 (row-major), got shape {T.shape}")
     if not np.isfinite(T).all():
         raise InputError("camera_pose", "contains NaN or infinite values")
     if not np.allclose(T[3], [0.0, 0.0, 0.0, 1.0], atol=settings.pose_tolerance):
         raise InputError("camera_pose", f"bottom row must be [0, 0, 0, 1], got {T[3].tolist()}")
+    if np.linalg.det(T[:3, :3]) < 0:
+        raise InputError(
+            "camera_pose", "the rotation is a reflection (det R < 0): a left-handed frame?"
+        )
     orth, det = rigidity_error(T)
     if orth > settings.pose_tolerance or det > settings.pose_tolerance:
         raise InputError(
             "camera_pose",
             f"rotation is not orthonormal with det 1 within {settings.pose_tolerance:g} "
             f"(max |RᵀR − I| = {orth:.2g}, |det R − 1| = {det:.2g})",
+        )
+    if np.abs(T[:3, 3]).max() > settings.max_coordinate:
+        raise InputError(
+            "camera_pose",
+            f"translation {T[:3, 3].tolist()} beyond ±{settings.max_coordinate:g} m; "
+            "units are metres",
         )
     return T
 
@@ -101,6 +120,11 @@ def check_request(
     if request.num_grasps > settings.max_grasps:
         raise InputError(
             "num_grasps", f"{request.num_grasps} exceeds the maximum {settings.max_grasps}"
+        )
+    height = request.table.height
+    if height is not None and abs(height) > settings.max_coordinate:
+        raise InputError(
+            "table.height", f"{height:g} m is beyond ±{settings.max_coordinate:g} m"
         )
     s = request.sampler
     if s.method == "ddpm" and s.steps is not None and s.steps != num_diffusion_steps:

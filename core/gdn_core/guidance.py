@@ -28,8 +28,10 @@ as Σ_i → 0; the two factors cancel, so the sampler passes the step size alrea
 gradient each time (the paper's intermediate gradient steps).
 
 Poses and cloud must share one metric frame: a sampler working on normalised translations
-converts to metres before calling. Cost: a dense float32 pass over all B·S·N pairs preselects
-the overlaps, which alone are recomputed in float64 (chunks of grasps bound the memory).
+converts to metres before calling. Cost: a dense float32 pass over the pairs of the spheres near
+the cloud preselects the overlaps, which alone are recomputed in float64 (chunks of grasps bound
+the memory). A `PreparedCloud` holds what depends on the cloud alone, so a request's many cost
+evaluations build it once.
 """
 
 from __future__ import annotations
@@ -76,6 +78,73 @@ def _check_cloud(cloud_frame: np.ndarray) -> np.ndarray:
     return cloud
 
 
+class PreparedCloud:
+    """A cloud prepared once for many cost evaluations against it (one request's guidance steps,
+    filter and ranking): centred on its mean (which keeps the preselection's rounding small far
+    from the origin), |c|², the float32 factor of the pair preselection, and the occupancy grids
+    that skip spheres far from the cloud (one per reach, built on first use).
+
+    Every function here taking `cloud_frame` accepts one in its place.
+    """
+
+    def __init__(self, cloud_frame: np.ndarray):
+        cloud = _check_cloud(cloud_frame)
+        self.centre = cloud.mean(axis=0)
+        self.points = cloud - self.centre  # (N, 3)
+        self.c2 = np.einsum("ij,ij->i", self.points, self.points)  # (N,)
+        n = len(cloud)
+        self.rhs32 = np.vstack([-2.0 * self.points.T, np.ones(n), self.c2]).astype(np.float32)
+        self._grids: dict[float, tuple[np.ndarray, np.ndarray, np.ndarray] | None] = {}
+
+    def __len__(self) -> int:
+        return len(self.points)
+
+    def near(self, centres: np.ndarray, reach: float) -> np.ndarray:
+        """(M,) False for centred centres (M, 3) certainly farther than reach from every point.
+
+        The cloud's occupancy on a grid of cell size reach, dilated by one cell: a point within
+        reach of a centre lies in the centre's cell or a neighbour of it (conservative).
+        """
+        if reach <= 0.0:
+            return np.zeros(len(centres), dtype=bool)
+        if reach not in self._grids:
+            self._grids[reach] = self._dilated_grid(reach)
+        grid = self._grids[reach]
+        if grid is None:  # a huge sparse extent: no grid
+            return np.ones(len(centres), dtype=bool)
+        lo, dims, grown = grid
+        q = np.floor((centres - lo) / reach).astype(np.int64) + 1
+        inside = np.all((q >= 0) & (q < dims), axis=1)
+        near = np.zeros(len(centres), dtype=bool)
+        qi = q[inside]
+        near[inside] = grown[qi[:, 0], qi[:, 1], qi[:, 2]]
+        return near
+
+    def _dilated_grid(self, reach: float) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+        lo = self.points.min(axis=0)
+        # one empty cell of padding
+        cells = np.floor((self.points - lo) / reach).astype(np.int64) + 1
+        dims = cells.max(axis=0) + 2
+        if np.prod(dims) > _MAX_GRID_CELLS:
+            return None
+        occupied = np.zeros(dims, dtype=bool)
+        occupied[cells[:, 0], cells[:, 1], cells[:, 2]] = True
+        grown = occupied.copy()
+        for axis in range(3):  # separable 3 × 3 × 3 dilation
+            shifted = grown.copy()
+            lead = [slice(None)] * 3
+            trail = [slice(None)] * 3
+            lead[axis], trail[axis] = slice(1, None), slice(None, -1)
+            shifted[tuple(lead)] |= grown[tuple(trail)]
+            shifted[tuple(trail)] |= grown[tuple(lead)]
+            grown = shifted
+        return lo, dims, grown
+
+
+def _prepared(cloud_frame: np.ndarray | PreparedCloud) -> PreparedCloud:
+    return cloud_frame if isinstance(cloud_frame, PreparedCloud) else PreparedCloud(cloud_frame)
+
+
 def _check_scalar(value: float, name: str, positive: bool = False) -> float:
     """A finite real ≥ 0 (> 0 if positive) as float; anything else raises ValueError."""
     try:
@@ -88,17 +157,17 @@ def _check_scalar(value: float, name: str, positive: bool = False) -> float:
 
 
 def _sphere_cloud_terms(
-    centres: np.ndarray, cloud: np.ndarray, thresholds: np.ndarray, with_gradient: bool
+    centres: np.ndarray, cloud: PreparedCloud, thresholds: np.ndarray, with_gradient: bool
 ) -> tuple[np.ndarray, np.ndarray | None]:
     """Cost and ∂C/∂x_m per gripper sphere, over the overlapping pairs only.
 
     Args:
-        centres: (M, 3) sphere centres. cloud: (N, 3). thresholds: (M,) r_m + r_j + ε.
+        centres: (M, 3) sphere centres, centred like the cloud. thresholds: (M,) r_m + r_j + ε.
     Returns:
         cost (M,) and, if with_gradient, ∂C/∂x_m (M, 3), else None.
     """
     m = len(centres)
-    near = _near_cloud(centres, cloud, float(thresholds.max()))
+    near = cloud.near(centres, float(thresholds.max()))
     if not near.all():
         # Spheres far from every point add nothing: evaluate only those near the cloud.
         cost = np.zeros(m)
@@ -112,54 +181,20 @@ def _sphere_cloud_terms(
     return _sphere_cloud_terms_dense(centres, cloud, thresholds, with_gradient)
 
 
-def _near_cloud(centres: np.ndarray, cloud: np.ndarray, reach: float) -> np.ndarray:
-    """(M,) False for spheres certainly farther than reach from every point (conservative).
-
-    The cloud's occupancy on a grid of cell size reach, dilated by one cell: a point within
-    reach of a centre lies in the centre's cell or a neighbour of it.
-    """
-    if reach <= 0.0:
-        return np.zeros(len(centres), dtype=bool)
-    lo = cloud.min(axis=0)
-    cells = np.floor((cloud - lo) / reach).astype(np.int64) + 1  # one empty cell of padding
-    dims = cells.max(axis=0) + 2
-    if np.prod(dims) > _MAX_GRID_CELLS:  # a huge sparse extent: skip the grid
-        return np.ones(len(centres), dtype=bool)
-    occupied = np.zeros(dims, dtype=bool)
-    occupied[cells[:, 0], cells[:, 1], cells[:, 2]] = True
-    grown = occupied.copy()
-    for axis in range(3):  # separable 3 × 3 × 3 dilation
-        shifted = grown.copy()
-        lead = [slice(None)] * 3
-        trail = [slice(None)] * 3
-        lead[axis], trail[axis] = slice(1, None), slice(None, -1)
-        shifted[tuple(lead)] |= grown[tuple(trail)]
-        shifted[tuple(trail)] |= grown[tuple(lead)]
-        grown = shifted
-    q = np.floor((centres - lo) / reach).astype(np.int64) + 1
-    inside = np.all((q >= 0) & (q < dims), axis=1)
-    near = np.zeros(len(centres), dtype=bool)
-    qi = q[inside]
-    near[inside] = grown[qi[:, 0], qi[:, 1], qi[:, 2]]
-    return near
-
-
 def _sphere_cloud_terms_dense(
-    centres: np.ndarray, cloud: np.ndarray, thresholds: np.ndarray, with_gradient: bool
+    centres: np.ndarray, cloud: PreparedCloud, thresholds: np.ndarray, with_gradient: bool
 ) -> tuple[np.ndarray, np.ndarray | None]:
     """`_sphere_cloud_terms` over every sphere × point pair (one float32 matrix product)."""
     m, n = len(centres), len(cloud)
     x2 = np.einsum("ij,ij->i", centres, centres)
-    c2 = np.einsum("ij,ij->i", cloud, cloud)
-    slack = _PRESELECT_SLACK * (x2 + c2.max() + thresholds**2)
+    slack = _PRESELECT_SLACK * (x2 + cloud.c2.max() + thresholds**2)
     # d² − thr² − slack as one matrix product: [x, |x|² − thr² − slack, 1] · [−2c, 1, |c|²]ᵀ.
     lhs = np.column_stack([centres, x2 - thresholds**2 - slack, np.ones(m)]).astype(np.float32)
-    rhs = np.vstack([-2.0 * cloud.T, np.ones(n), c2]).astype(np.float32)
     # flatnonzero + divmod is several times faster than a 2-D nonzero on the mask.
-    rows, cols = np.divmod(np.flatnonzero(lhs @ rhs < 0.0), n)
+    rows, cols = np.divmod(np.flatnonzero(lhs @ cloud.rhs32 < 0.0), n)
     # The few candidate pairs are recomputed exactly in float64: rounding never changes a value.
     # (np.take gathers rows about twice as fast as fancy indexing.)
-    diff = np.take(centres, rows, axis=0) - np.take(cloud, cols, axis=0)
+    diff = np.take(centres, rows, axis=0) - np.take(cloud.points, cols, axis=0)
     d = np.sqrt(np.einsum("ij,ij->i", diff, diff))
     overlap = np.take(thresholds, rows) - d
     active = overlap > 0.0
@@ -174,19 +209,17 @@ def _sphere_cloud_terms_dense(
 
 def _cost_and_gradient(
     T_frame_hand: np.ndarray,
-    cloud_frame: np.ndarray,
+    cloud_frame: np.ndarray | PreparedCloud,
     cloud_radius: float,
     margin: float,
     width: float | np.ndarray,
     with_gradient: bool,
 ) -> tuple[np.ndarray, np.ndarray | None]:
     T = _check_poses(T_frame_hand)
-    cloud = _check_cloud(cloud_frame)
+    cloud = _prepared(cloud_frame)
     cloud_radius = _check_scalar(cloud_radius, "cloud_radius")
     margin = _check_scalar(margin, "margin")
-    # Centring on the cloud keeps the preselection's rounding small far from the origin.
-    centre = cloud.mean(axis=0)
-    cloud = cloud - centre
+    centre = cloud.centre
     x = sphere_centres(T, width) - centre  # (B, S, 3)
     B, S = x.shape[:2]
     thresholds = sphere_radii() + cloud_radius + margin  # (S,)
@@ -208,7 +241,7 @@ def _cost_and_gradient(
 
 def collision_cost(
     T_frame_hand: np.ndarray,
-    cloud_frame: np.ndarray,
+    cloud_frame: np.ndarray | PreparedCloud,
     cloud_radius: float = CLOUD_RADIUS,
     margin: float = MARGIN,
     width: float | np.ndarray = OPEN_WIDTH,
@@ -228,7 +261,7 @@ def collision_cost(
 
 def collision_cost_and_gradient(
     T_frame_hand: np.ndarray,
-    cloud_frame: np.ndarray,
+    cloud_frame: np.ndarray | PreparedCloud,
     cloud_radius: float = CLOUD_RADIUS,
     margin: float = MARGIN,
     width: float | np.ndarray = OPEN_WIDTH,
@@ -245,7 +278,7 @@ def collision_cost_and_gradient(
 
 def in_collision(
     T_frame_hand: np.ndarray,
-    cloud_frame: np.ndarray,
+    cloud_frame: np.ndarray | PreparedCloud,
     cloud_radius: float = CLOUD_RADIUS,
     margin: float = 0.0,
     width: float | np.ndarray = OPEN_WIDTH,
@@ -307,7 +340,7 @@ def _clip_norm(v: np.ndarray, limit: float) -> np.ndarray:
 
 def guidance_step(
     T_frame_hand: np.ndarray,
-    cloud_frame: np.ndarray,
+    cloud_frame: np.ndarray | PreparedCloud,
     step_size: float,
     cloud_radius: float = CLOUD_RADIUS,
     margin: float = MARGIN,
@@ -340,7 +373,7 @@ def guidance_step(
 
 def guide_poses(
     T_frame_hand: np.ndarray,
-    cloud_frame: np.ndarray,
+    cloud_frame: np.ndarray | PreparedCloud,
     num_steps: int,
     step_size: float,
     cloud_radius: float = CLOUD_RADIUS,
@@ -360,16 +393,17 @@ def guide_poses(
     if isinstance(num_steps, bool) or not isinstance(num_steps, int | np.integer) or num_steps < 0:
         raise ValueError(f"num_steps must be an integer ≥ 0, got {num_steps!r}")
     T = _check_poses(T_frame_hand).copy()
+    cloud = _prepared(cloud_frame)
     for _ in range(num_steps):
         T = guidance_step(
-            T, cloud_frame, step_size, cloud_radius, margin, width, max_translation, max_rotation
+            T, cloud, step_size, cloud_radius, margin, width, max_translation, max_rotation
         )
     return T
 
 
 def sphere_clearance(
     T_frame_hand: np.ndarray,
-    cloud_frame: np.ndarray,
+    cloud_frame: np.ndarray | PreparedCloud,
     cap: float,
     width: float | np.ndarray = OPEN_WIDTH,
 ) -> np.ndarray:
@@ -381,16 +415,14 @@ def sphere_clearance(
         (B,) in [−max radius, cap]: negative where a point lies inside a sphere.
     """
     T = _check_poses(T_frame_hand)
-    cloud = _check_cloud(cloud_frame)
+    prepared = _prepared(cloud_frame)
     cap = _check_scalar(cap, "cap", positive=True)
-    centre = cloud.mean(axis=0)
-    cloud = cloud - centre
-    x = (sphere_centres(T, width) - centre).reshape(-1, 3)  # (B·S, 3)
+    cloud, c2 = prepared.points, prepared.c2
+    x = (sphere_centres(T, width) - prepared.centre).reshape(-1, 3)  # (B·S, 3)
     radii = np.tile(sphere_radii(), len(T))
     gap = np.full(len(x), cap)
-    near = _near_cloud(x, cloud, float(radii.max()) + cap)
+    near = prepared.near(x, float(radii.max()) + cap)
     rows = np.flatnonzero(near)
-    c2 = np.einsum("ij,ij->i", cloud, cloud)
     step = max(1, _MAX_PAIRS // len(cloud))
     for start in range(0, len(rows), step):
         r = rows[start : start + step]

@@ -64,12 +64,13 @@ class SamplerSettings:
 
 def _guide(cloud_model: np.ndarray, scale: float, g: GuidanceSettings) -> diffusion.Guide:
     """The diffusion loop's guide hook: M clipped steps on the metric pose, back to normalised."""
+    cloud = guidance.PreparedCloud(cloud_model)  # once for the request's 2·(steps + K) passes
 
     def guide(t_mean: np.ndarray, R_mean: np.ndarray, i: int, variance: float):
         # The paper scales λ by 1/Σ_i and the shift by Σ_i: they cancel (gdn_core.guidance).
         T = guidance.guide_poses(
             pose_to_matrix(t_mean * scale, R_mean),
-            cloud_model,
+            cloud,
             g.inner_steps,
             g.step_size,
             g.cloud_radius,

@@ -343,14 +343,15 @@ def test_joint_step_rejects_bad_shapes():
 
 
 def test_the_grid_prefilter_never_drops_a_sphere_near_the_cloud():
-    from gdn_core.guidance import _near_cloud
+    from gdn_core.guidance import PreparedCloud
 
     rng = np.random.default_rng(4)
     cloud = rng.uniform(-0.1, 0.1, (500, 3)) * [1.0, 1.0, 0.05]  # a thin slab
     centres = rng.uniform(-0.2, 0.2, (4000, 3))
     reach = 0.026
     d = np.linalg.norm(centres[:, None] - cloud[None], axis=-1).min(axis=1)
-    near = _near_cloud(centres, cloud, reach)
+    prepared = PreparedCloud(cloud)
+    near = prepared.near(centres - prepared.centre, reach)
     assert near[d <= reach].all()  # conservative: everything within reach is kept
     assert not near[d > 3.5 * reach].any()  # beyond the dilated cells (2√3 reach): dropped
     assert 0.05 < near.mean() < 0.5
@@ -371,3 +372,25 @@ def test_sphere_clearance_equals_a_brute_force_minimum():
     expected = np.minimum(d.min(axis=1), cap)
     assert np.allclose(got, expected, atol=1e-9)
     assert (got < 0).any() and (got == cap).any()  # both regimes are exercised
+
+
+def test_a_prepared_cloud_gives_the_numbers_of_the_plain_array():
+    from gdn_core.guidance import PreparedCloud, guide_poses, sphere_clearance
+
+    rng = np.random.default_rng(9)
+    T, cloud = _near_cloud_scene(rng, B=8, N=60)
+    prepared = PreparedCloud(cloud)
+    for kwargs in ({}, {"cloud_radius": 0.0, "margin": 0.0}):
+        # the same prepared cloud at two reaches (two cached grids), twice: no stale state
+        for _ in range(2):
+            c_raw, g_raw = collision_cost_and_gradient(T, cloud, **kwargs)
+            c_pre, g_pre = collision_cost_and_gradient(T, prepared, **kwargs)
+            np.testing.assert_array_equal(c_pre, c_raw)
+            np.testing.assert_array_equal(g_pre, g_raw)
+    assert np.count_nonzero(c_raw) >= 4
+    np.testing.assert_array_equal(
+        guide_poses(T, prepared, 3, 1.0, 0.0, 0.0), guide_poses(T, cloud, 3, 1.0, 0.0, 0.0)
+    )
+    np.testing.assert_array_equal(
+        sphere_clearance(T, prepared, 0.01), sphere_clearance(T, cloud, 0.01)
+    )

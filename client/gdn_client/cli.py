@@ -21,17 +21,22 @@ def pick(
     gui: bool = typer.Option(False, help="Open PyBullet's window."),
     out: Path = typer.Option(Path("artifacts/pick"), help="PNGs (one per trial) and the GIF."),
     json_path: Path | None = typer.Option(None, "--json", help="Every trial and success_rate."),
+    compare_floating: bool = typer.Option(
+        False,
+        "--compare-floating",
+        help="Also run the dataset's floating-hand test on every returned grasp and execute "
+        "each one it holds: how many of those the executor fails, and why (slow).",
+    ),
 ) -> None:
     """Pick test objects off a table with a simulated Panda, grasps from the service."""
-    from rich.console import Console
-    from rich.table import Table
-
     from gdn_client.pick import CAT10, PickConfig, local_service, run_picks
+    from gdn_client.report import print_report
 
     chosen = [c.strip() for c in categories.split(",") if c.strip()]
     cfg = PickConfig(
         categories=CAT10 if chosen == ["cat10"] else tuple(chosen),
         poses=poses, seed=seed, sampler=sampler, guidance=guidance, out=str(out), gui=gui,
+        compare_floating=compare_floating,
     )  # fmt: skip
     if url is None:
         from gdn_service.settings import ServiceSettings
@@ -45,20 +50,6 @@ def pick(
             report = run_picks(cfg, local_url)
     else:
         report = run_picks(cfg, url)
-    table = Table(title=f"gdn pick: {len(report['trials'])} trials")
-    for col in ("object", "pose", "attempts", "outcome", "latency ms"):
-        table.add_column(col)
-    for t in report["trials"]:
-        mark = "[green]success[/green]" if t["success"] else f"[red]{t['outcome']}[/red]"
-        table.add_row(
-            t["object_id"], str(t["pose_seed"]), str(t["attempts"]), mark,
-            f"{t['latency_ms']:.0f}",
-        )  # fmt: skip
-    console = Console()
-    console.print(table)
-    console.print(
-        f"success rate {report['success_rate']:.1%}  outcomes {report['outcomes']}  "
-        f"mean attempts {report['mean_attempts']:.2f}  PNGs in {out}"
-    )
+    print_report(report, str(out))
     if json_path is not None:
         json_path.write_text(json.dumps(report, indent=1))

@@ -2,8 +2,9 @@
 
 Per trial: a table-top scene with one test-split object in a random stable pose (`PickScene`),
 one RGB-D observation, one request through the SDK (the object's cloud and `T_base_camera`),
-then `executor.pick` down the ranked list. The service is started with the shipped model (a
-uvicorn subprocess on loopback) unless a URL is given.
+then `executor.pick` down the ranked list, a PNG (`pictures`) and, when asked, the floating-hand
+comparison (`floating_check`). The service is started with the shipped model (a uvicorn
+subprocess on loopback) unless a URL is given. `report` sums the trials up.
 """
 
 from __future__ import annotations
@@ -18,7 +19,13 @@ from typing import Any
 import numpy as np
 from tqdm import tqdm
 
+from gdn_client.executor import pick
+from gdn_client.floating_check import compare_floating
+from gdn_client.pictures import record_pick_gif, render_trial_png
+from gdn_client.report import NO_GRASP, summarise
+from gdn_client.scene import TABLE_TOP_Z, PickScene
 from gdn_client.sdk import GraspClient
+from gdn_data.generate import default_test_objects
 from gdn_data.objects import CATEGORIES as CAT10  # the ten procedural categories
 
 
@@ -35,6 +42,9 @@ class PickConfig:
     out: str = "artifacts/pick"
     gui: bool = False
     gif: bool = True  # a GIF of the first successful pick
+    # Run the floating-hand test on every returned grasp and execute each one it holds: a
+    # diagnosis of the executor's own failures, some seconds per grasp.
+    compare_floating: bool = False
 
 
 @contextmanager
@@ -49,9 +59,6 @@ def local_service(model_dir: Path | None = None, timeout: float = 60.0) -> Itera
 
 def run_trial(client: GraspClient, spec: Any, seed: int, cfg: PickConfig, out: Path) -> dict:
     """One pick: observe, request, execute down the list; a PNG of the trial."""
-    from gdn_client.executor import pick, render_trial_png
-    from gdn_client.scene import TABLE_TOP_Z, PickScene
-
     with PickScene(spec, seed=seed, gui=cfg.gui) as scene:
         obs = scene.observe()
         t0 = time.perf_counter()
@@ -66,46 +73,40 @@ def run_trial(client: GraspClient, spec: Any, seed: int, cfg: PickConfig, out: P
             table={"height": TABLE_TOP_Z},
         )
         latency_ms = 1000.0 * (time.perf_counter() - t0)
-        report = pick(scene, result.poses, cfg.max_attempts) if len(result.poses) else None
-        executed = None if report is None else report.executed
+        # no grasp returned: an empty report, whose pick_outcome (None) is NO_GRASP
+        report = pick(scene, result.poses, cfg.max_attempts)
+        executed = report.executed
         png = out / f"{spec.object_id}_pose{seed}.png"
         if executed is not None:
             render_trial_png(scene, obs, result.poses[executed], png)
-        outcome = report.outcome.value if report is not None and report.outcome else "no_grasp"
+        floating = None
+        if cfg.compare_floating and len(result.poses):
+            floating = compare_floating(scene, result.poses, seed, report)
+        outcome = report.pick_outcome
         return {
             "object_id": spec.object_id,
             "category": spec.category,
             "pose_seed": seed,
             "points": len(obs.points_camera),
             "returned": len(result.poses),
-            "attempts": 0 if report is None else len(report.attempts),
-            "looked_at": [a.result.outcome.value for a in report.attempts] if report else [],
-            "outcome": outcome,
-            "success": outcome == "success",
+            "attempts": len(report.attempts),
+            "looked_at": [a.result.outcome.value for a in report.attempts],
+            "skipped": report.skipped_by_reason,
+            "outcome": NO_GRASP if outcome is None else outcome.value,
+            "success": report.success,
             "latency_ms": latency_ms,
             "server_ms": result.response.timings_ms.total,
             "png": str(png) if executed is not None else None,
             "executed_rank": None if executed is None else executed + 1,
             "grasp": None if executed is None else result.poses[executed].tolist(),
+            "floating_check": floating,
         }
-
-
-def record_pick_gif(spec: Any, seed: int, T_base_hand: np.ndarray, path: Path) -> None:
-    """Re-run one (deterministic) pick with frames recorded, as a GIF."""
-    from gdn_client.executor import execute, record_gif
-    from gdn_client.scene import PickScene
-
-    with PickScene(spec, seed=seed) as scene:
-        result = execute(scene, T_base_hand, record_every=24)
-    record_gif(result.frames, path)
 
 
 def run_picks(cfg: PickConfig, url: str) -> dict[str, Any]:
     """Every trial of cfg against the service at url; the report (trials, rates, timings)."""
     out = Path(cfg.out)
     out.mkdir(parents=True, exist_ok=True)
-    from gdn_data.generate import default_test_objects
-
     by_category = default_test_objects(cfg.categories)
     jobs = []
     for category in cfg.categories:
@@ -126,17 +127,11 @@ def run_picks(cfg: PickConfig, url: str) -> dict[str, Any]:
         spec = next(s for s, seed in jobs if s.object_id == first["object_id"])
         gif = out / "pick.gif"
         record_pick_gif(spec, first["pose_seed"], np.array(first["grasp"]), gif)
-    outcomes: dict[str, int] = {}
-    for t in trials:
-        outcomes[t["outcome"]] = outcomes.get(t["outcome"], 0) + 1
     return {
         "config": asdict(cfg),
         "url": url,
         "trials": trials,
-        "success_rate": float(np.mean([t["success"] for t in trials])) if trials else 0.0,
-        "outcomes": outcomes,
-        "mean_attempts": float(np.mean([t["attempts"] for t in trials])) if trials else 0.0,
-        "mean_latency_ms": float(np.mean([t["latency_ms"] for t in trials])) if trials else 0.0,
+        **summarise(trials),
         "gif": None if gif is None else str(gif),
         "wall_time_s": time.perf_counter() - t0,
     }

@@ -2,10 +2,8 @@
 
 Frames (as `gdn_core.frames`): `base` is the Panda's base link (`panda_link0`), placed at the
 world origin with the identity orientation, so base = world and every pose here is a `T_base_*`.
-The robot is mounted on the table: the table top is the plane z = `TABLE_TOP_Z` = 0 of the base
-frame. The camera frame is OpenCV's optical frame (x right, y down, z forward); pixels and
-intrinsics follow `gdn_data.views` (pixel (u, v) is column u, row v, centre at (u, v); depth is
-z along the optical axis, 0 where nothing was hit).
+The robot (`gdn_client.panda.Panda`) is mounted on the table: the table top is the plane
+z = `TABLE_TOP_Z` = 0 of the base frame. The camera is `gdn_client.camera.CameraConfig`.
 
 Layout (metres, base frame)::
 
@@ -29,13 +27,14 @@ and deterministic overlapping pairs, so a seed gives the same scene bit for bit.
 from __future__ import annotations
 
 import tempfile
-from dataclasses import dataclass
 from pathlib import Path
 from types import TracebackType
 
 import numpy as np
 import trimesh
 
+from gdn_client.camera import CameraConfig, Observation, observe_body, render_camera
+from gdn_client.panda import FINGER_OPEN, HOME_Q, Panda
 from gdn_core.frames import invert_rigid, transform_points
 from gdn_data.objects import ObjectSpec, load_convex_parts, load_mesh
 from gdn_data.physics import (
@@ -46,20 +45,12 @@ from gdn_data.physics import (
     parts_to_obj,
     pose_to_matrix,
 )
-from gdn_data.views import Intrinsics, depth_to_points, look_at
 
 TABLE_TOP_Z = 0.0
 _TABLE_X = (-0.25, 0.95)
 _TABLE_Y = (-0.8, 0.8)
 _TABLE_THICKNESS = 0.05
 _TABLE_FRICTION = 1.0
-
-# The Panda's "ready" pose: hand 0.31 m in front of the base, 0.59 m up, pointing down.
-HOME_Q = (0.0, -np.pi / 4, 0.0, -3 * np.pi / 4, 0.0, np.pi / 2, np.pi / 4)
-ARM_JOINTS = tuple(f"panda_joint{i}" for i in range(1, 8))
-FINGER_JOINTS = ("panda_finger_joint1", "panda_finger_joint2")
-HAND_LINK = "panda_hand"
-FINGER_OPEN = 0.04  # m, each finger's upper joint limit
 
 TRAY_SCALE = 0.7  # the 0.6 m tray becomes 0.42 m across with a rim 9 cm high
 TRAY_XY = (0.30, -0.52)
@@ -88,66 +79,6 @@ _FACE_UP = (
     np.array([[0.0, 0.0, 1.0], [0.0, 1.0, 0.0], [-1.0, 0.0, 0.0]]),
     np.array([[0.0, 0.0, -1.0], [0.0, 1.0, 0.0], [1.0, 0.0, 0.0]]),
 )
-
-
-@dataclass(frozen=True)
-class CameraConfig:
-    """A pinhole RGB-D camera at `eye` looking at `target`, roll-free about world `up`."""
-
-    eye: tuple[float, float, float] = (1.05, 0.0, 0.45)
-    target: tuple[float, float, float] = (0.55, 0.0, 0.03)
-    up: tuple[float, float, float] = (0.0, 0.0, 1.0)
-    width: int = 640
-    height: int = 480
-    fov_y_deg: float = 45.0
-    near: float = 0.05
-    far: float = 3.0
-
-    @property
-    def T_base_camera(self) -> np.ndarray:
-        """(4, 4) the camera's optical frame (OpenCV) in the base frame."""
-        return look_at(np.array(self.eye), np.array(self.target), np.array(self.up))
-
-    @property
-    def intrinsics(self) -> Intrinsics:
-        return Intrinsics.from_fov(self.fov_y_deg, self.width, self.height)
-
-
-# A view of the whole work space (the object, the arm and the tray) for pictures of a trial.
-OVERVIEW_CAMERA = CameraConfig(
-    eye=(1.45, -1.2, 1.1), target=(0.3, -0.15, 0.22), width=480, height=360
-)
-
-
-@dataclass(frozen=True)
-class Observation:
-    """What `PickScene.observe` sees.
-
-    points_camera: (n, 3) the object's pixels back-projected, camera frame (OpenCV), row-major.
-    T_base_camera: (4, 4). intrinsics: the image's pinhole model.
-    rgb: (H, W, 3) uint8. depth: (H, W) float32 metres along the optical axis, 0 = no return.
-    segmentation: (H, W) int32 PyBullet body id per pixel, -1 for background.
-    """
-
-    points_camera: np.ndarray
-    T_base_camera: np.ndarray
-    intrinsics: Intrinsics
-    rgb: np.ndarray
-    depth: np.ndarray
-    segmentation: np.ndarray
-
-
-def _gl_matrices(camera: CameraConfig) -> tuple[list[float], list[float]]:
-    """PyBullet's column-major view and projection matrices of `camera`."""
-    import pybullet as p
-
-    # OpenGL's camera looks down its -z with y up: the OpenCV frame turned by π about x.
-    T_base_gl = camera.T_base_camera @ np.diag([1.0, -1.0, -1.0, 1.0])
-    view = invert_rigid(T_base_gl).flatten(order="F").tolist()
-    projection = p.computeProjectionMatrixFOV(
-        camera.fov_y_deg, camera.width / camera.height, camera.near, camera.far
-    )
-    return view, list(projection)
 
 
 class PickScene:
@@ -180,15 +111,8 @@ class PickScene:
         self.object_mesh: trimesh.Trimesh = load_mesh(object_spec)
         self._client: int | None = None
         self._tmp: tempfile.TemporaryDirectory[str] | None = None
-        self.robot = self.table = self.tray = self.object = -1
-        self.arm_joints: tuple[int, ...] = ()
-        self.finger_joints: tuple[int, ...] = ()
-        self.hand_link = -1
-        self.link_names: dict[int, str] = {}
-        self.arm_limits = np.zeros((2, 7))
-        self.arm_forces = np.zeros(7)
-        self.finger_force = 0.0
-        self.finger_speed = 0.0
+        self._panda: Panda | None = None
+        self.table = self.tray = self.object = -1
         self._T_object_com = np.eye(4)
         self._settled_state = -1
         self.settle_steps = 0
@@ -221,6 +145,7 @@ class PickScene:
         if self._client is not None:
             p.disconnect(self._client)
             self._client = None
+            self._panda = None
         if self._tmp is not None:
             self._tmp.cleanup()
             self._tmp = None
@@ -231,6 +156,13 @@ class PickScene:
         if self._client is None:
             raise RuntimeError("PickScene is not open: use it as a context manager")
         return self._client
+
+    @property
+    def panda(self) -> Panda:
+        """The robot (loaded when the scene opens)."""
+        if self._panda is None:
+            raise RuntimeError("PickScene is not open: use it as a context manager")
+        return self._panda
 
     def _build(self) -> None:
         import pybullet as p
@@ -247,13 +179,7 @@ class PickScene:
         )
         p.setGravity(0.0, 0.0, -pp.gravity, physicsClientId=cid)
         self._load_table()
-        self.robot = p.loadURDF(
-            str(data / "franka_panda" / "panda.urdf"),
-            [0.0, 0.0, 0.0],
-            useFixedBase=True,
-            physicsClientId=cid,
-        )
-        self._index_robot()
+        self._panda = Panda(cid)
         self.tray = p.loadURDF(
             str(data / "tray" / "traybox.urdf"),
             [TRAY_XY[0], TRAY_XY[1], 0.0],
@@ -267,8 +193,8 @@ class PickScene:
             self.tray, [TRAY_XY[0], TRAY_XY[1], -drop], [0, 0, 0, 1], physicsClientId=cid
         )
         self._load_object()
-        self.set_arm(np.array(HOME_Q), FINGER_OPEN)
-        self.hold_arm(np.array(HOME_Q), FINGER_OPEN)
+        self.panda.set_arm(np.array(HOME_Q), FINGER_OPEN)
+        self.panda.hold_arm(np.array(HOME_Q), FINGER_OPEN)
         self._drop_object(np.random.default_rng(self.seed))
         self._settled_state = p.saveState(physicsClientId=cid)
 
@@ -299,25 +225,6 @@ class PickScene:
             spinningFriction=_TABLE_ROLLING_FRICTION,
             physicsClientId=cid,
         )
-
-    def _index_robot(self) -> None:
-        import pybullet as p
-
-        cid = self.client
-        joints: dict[str, int] = {}
-        for j in range(p.getNumJoints(self.robot, physicsClientId=cid)):
-            info = p.getJointInfo(self.robot, j, physicsClientId=cid)
-            joints[info[1].decode()] = j
-            self.link_names[j] = info[12].decode()
-        self.link_names[-1] = "panda_link0"
-        self.arm_joints = tuple(joints[name] for name in ARM_JOINTS)
-        self.finger_joints = tuple(joints[name] for name in FINGER_JOINTS)
-        self.hand_link = next(j for j, name in self.link_names.items() if name == HAND_LINK)
-        infos = [p.getJointInfo(self.robot, j, physicsClientId=cid) for j in self.arm_joints]
-        self.arm_limits = np.array([[i[8] for i in infos], [i[9] for i in infos]])
-        self.arm_forces = np.array([i[10] for i in infos])
-        finger = p.getJointInfo(self.robot, self.finger_joints[0], physicsClientId=cid)
-        self.finger_force, self.finger_speed = float(finger[10]), float(finger[11])
 
     def _load_object(self) -> None:
         import pybullet as p
@@ -410,7 +317,7 @@ class PickScene:
 
         p.restoreState(self._settled_state, physicsClientId=self.client)
         # restoreState restores the bodies, not the motors' targets.
-        self.hold_arm(np.array(HOME_Q), FINGER_OPEN)
+        self.panda.hold_arm(np.array(HOME_Q), FINGER_OPEN)
         self.steps_taken = 0
 
     def step(self, n: int = 1) -> None:
@@ -473,122 +380,17 @@ class PickScene:
         low, high = p.getAABB(self.tray, -1, physicsClientId=self.client)
         return np.asarray(low), np.asarray(high)
 
-    # -- robot ----------------------------------------------------------------------------------
-
-    def set_arm(self, q: np.ndarray, finger: float | None = FINGER_OPEN) -> None:
-        """Teleport the arm to joint angles q (7,) and each finger to `finger` m (None: leave
-        the fingers), at rest."""
-        import pybullet as p
-
-        cid = self.client
-        for j, angle in zip(self.arm_joints, np.asarray(q, dtype=float), strict=True):
-            p.resetJointState(self.robot, j, float(angle), 0.0, physicsClientId=cid)
-        if finger is None:
-            return
-        for j in self.finger_joints:
-            p.resetJointState(self.robot, j, finger, 0.0, physicsClientId=cid)
-
-    def arm_q(self) -> np.ndarray:
-        """(7,) the arm's joint angles now."""
-        import pybullet as p
-
-        states = p.getJointStates(self.robot, self.arm_joints, physicsClientId=self.client)
-        return np.array([s[0] for s in states])
-
-    def finger_q(self) -> np.ndarray:
-        """(2,) the fingers' joint positions now (m; each from 0, closed, to FINGER_OPEN)."""
-        import pybullet as p
-
-        states = p.getJointStates(self.robot, self.finger_joints, physicsClientId=self.client)
-        return np.array([s[0] for s in states])
-
-    def finger_velocities(self) -> np.ndarray:
-        """(2,) the fingers' joint speeds now (m/s)."""
-        import pybullet as p
-
-        states = p.getJointStates(self.robot, self.finger_joints, physicsClientId=self.client)
-        return np.array([s[1] for s in states])
-
-    def hold_arm(
-        self, q: np.ndarray, finger: float | None = None, velocity: np.ndarray | None = None
-    ) -> None:
-        """Command the arm's position motors to q (7,) (moving at `velocity` (7,) rad/s, default
-        at rest) under the URDF's effort limits, and the fingers (when `finger` is given) to
-        `finger` m under their effort and speed limits."""
-        import pybullet as p
-
-        cid = self.client
-        p.setJointMotorControlArray(
-            self.robot,
-            self.arm_joints,
-            p.POSITION_CONTROL,
-            targetPositions=np.asarray(q, dtype=float).tolist(),
-            targetVelocities=(np.zeros(7) if velocity is None else velocity).tolist(),
-            forces=self.arm_forces.tolist(),
-            physicsClientId=cid,
-        )
-        if finger is None:
-            return
-        for j in self.finger_joints:
-            p.setJointMotorControl2(
-                self.robot,
-                j,
-                p.POSITION_CONTROL,
-                targetPosition=finger,
-                force=self.finger_force,
-                maxVelocity=self.finger_speed,
-                physicsClientId=cid,
-            )
-
-    def T_base_hand(self) -> np.ndarray:
-        """(4, 4) the panda_hand link frame now (forward kinematics of the current joints)."""
-        import pybullet as p
-
-        state = p.getLinkState(
-            self.robot, self.hand_link, computeForwardKinematics=True, physicsClientId=self.client
-        )
-        return pose_to_matrix(state[4], state[5])
-
     # -- sensing ------------------------------------------------------------------------------
 
     def render(self, camera: CameraConfig | None = None) -> tuple[np.ndarray, ...]:
-        """rgb (H, W, 3) uint8, depth (H, W) float32 m (0 = no return), segmentation (H, W)
-        int32 body ids (-1 = background) of the scene now, through `camera` (default the
-        scene's)."""
-        import pybullet as p
-
+        """rgb, depth, segmentation (as `render_camera`) of the scene now, through `camera`
+        (default the scene's)."""
         camera = camera if camera is not None else self.camera
-        view, projection = _gl_matrices(camera)
-        width, height, rgba, buffer, seg = p.getCameraImage(
-            camera.width,
-            camera.height,
-            view,
-            projection,
-            renderer=p.ER_BULLET_HARDWARE_OPENGL if self.gui else p.ER_TINY_RENDERER,
-            physicsClientId=self.client,
-        )
-        rgb = np.asarray(rgba, dtype=np.uint8).reshape(height, width, 4)[..., :3]
-        seg = np.asarray(seg, dtype=np.int32).reshape(height, width)
-        buffer = np.asarray(buffer, dtype=np.float64).reshape(height, width)
-        # OpenGL's depth buffer is non-linear in z: invert the perspective projection.
-        near, far = camera.near, camera.far
-        depth = far * near / (far - (far - near) * buffer)
-        depth[(seg < 0) | (buffer >= 1.0)] = 0.0
-        return rgb, depth.astype(np.float32), seg
+        return render_camera(self.client, camera, hardware=self.gui)
 
     def observe(self) -> Observation:
         """Render the scene camera; back-project the object's pixels to camera-frame points.
 
         Sees the scene as it is now: after an execution, `reset()` first to see the settled one.
         """
-        rgb, depth, seg = self.render()
-        object_depth = np.where(seg == self.object, depth, 0.0)
-        points = depth_to_points(object_depth, self.camera.intrinsics).astype(np.float64)
-        return Observation(
-            points_camera=points,
-            T_base_camera=self.camera.T_base_camera,
-            intrinsics=self.camera.intrinsics,
-            rgb=rgb,
-            depth=depth,
-            segmentation=seg,
-        )
+        return observe_body(self.client, self.camera, self.object, hardware=self.gui)

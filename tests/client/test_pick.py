@@ -32,6 +32,14 @@ def test_one_pick_through_the_service(exported_models, start_server, tmp_path):
         "no_grasp",
     }
     assert report["success_rate"] == float(trial["success"])
+    # attempts are the grasps looked at down the list; the skipped ones are counted by reason
+    looked_at = trial["looked_at"]
+    assert trial["attempts"] == len(looked_at) <= trial["returned"]
+    assert trial["skipped"] == {r: looked_at.count(r) for r in ("no_ik", "arm_collision")}
+    assert report["skipped_grasps"] == trial["skipped"]
+    assert report["mean_attempts"] == trial["attempts"]
+    failed = {cause: n for cause, n in report["failures"].items() if n}
+    assert failed == ({} if trial["success"] else {trial["outcome"]: 1})
     if trial["png"] is not None:
         with open(trial["png"], "rb") as f:
             assert f.read(8) == b"\x89PNG\r\n\x1a\n"
@@ -54,6 +62,7 @@ def test_gdn_pick_command_prints_the_table(exported_models, tmp_path):
             str(tmp_path),
             "--json",
             str(tmp_path / "pick.json"),
+            "--compare-floating",
         ],
         capture_output=True,
         text=True,
@@ -61,5 +70,16 @@ def test_gdn_pick_command_prints_the_table(exported_models, tmp_path):
     )
     assert result.returncode == 0, result.stderr[-2000:]
     assert "success rate" in result.stdout and "mug_" in result.stdout
+    assert "failures by cause" in result.stdout and "floating hand" in result.stdout
     saved = json.loads((tmp_path / "pick.json").read_text())
     assert "success_rate" in saved and len(saved["trials"]) == 1
+    assert {"failures", "skipped_grasps", "mean_attempts"} <= set(saved)
+    (trial,) = saved["trials"]
+    assert {"attempts", "outcome", "latency_ms", "skipped"} <= set(trial)
+    # the floating-hand test ran on every returned grasp; the executor on each one it held
+    check = trial["floating_check"]
+    if trial["returned"]:
+        assert len(check["grasps"]) == trial["returned"]
+        assert sum(check["floating"].values()) == trial["returned"]
+        assert sum(check["executor"].values()) == check["floating_success"]
+        assert saved["floating_check"]["floating_success"] == check["floating_success"]

@@ -1,0 +1,30 @@
+"""The scene camera: what observe() sees is the object's surface, in OpenCV's camera frame."""
+
+from __future__ import annotations
+
+import numpy as np
+import trimesh
+
+from gdn_core.frames import invert_rigid, transform_points
+from gdn_data.views import points_to_pixels
+
+
+def test_observe_gives_object_surface_points_only(mug_scene):
+    mug_scene.reset()
+    obs = mug_scene.observe()
+    assert obs.rgb.shape == (240, 320, 3) and obs.depth.shape == (240, 320)
+    # The table fills much of the image but contributes no point.
+    assert (obs.segmentation == mug_scene.table).sum() > 10 * len(obs.points_camera) > 1000
+    assert np.all(obs.points_camera[:, 2] > 0.3)  # OpenCV: z forward, the object ~0.65 m away
+    points = transform_points(obs.T_base_camera, obs.points_camera)
+    mesh = mug_scene.object_mesh.copy()
+    mesh.apply_transform(mug_scene.T_base_object())
+    distance = np.abs(trimesh.proximity.signed_distance(mesh, points))
+    assert np.median(distance) < 0.0015 and distance.max() < 0.004
+    # OpenCV frame: the target is imaged at the principal point, world up is image up (-v).
+    camera = mug_scene.camera
+    T_camera_base = invert_rigid(obs.T_base_camera)
+    looked_at = np.array([camera.target, camera.target]) + np.array([[0, 0, 0], [0, 0, 0.05]])
+    target, above = transform_points(T_camera_base, looked_at)
+    np.testing.assert_allclose(points_to_pixels(target, obs.intrinsics), [159.5, 119.5], atol=1e-6)
+    assert points_to_pixels(above, obs.intrinsics)[1] < 119.5 - 10

@@ -184,7 +184,11 @@ components:
             items:
               type: number
             type: array
+            maxItems: 4
+            minItems: 4
           type: array
+          maxItems: 4
+          minItems: 4
           title: Pose
           description: T_base_hand, 4 × 4 row-major, panda_hand link frame.
         position:
@@ -231,6 +235,8 @@ components:
               items:
                 type: number
               type: array
+              maxItems: 3
+              minItems: 3
             type: array
           - type: 'null'
           title: Points
@@ -248,7 +254,11 @@ components:
               items:
                 type: number
               type: array
+              maxItems: 4
+              minItems: 4
             type: array
+            maxItems: 4
+            minItems: 4
           - type: 'null'
           title: Camera Pose
           description: T_base_camera, 4 × 4 row-major rigid transform; default identity
@@ -333,7 +343,7 @@ components:
         max_rotation_deg:
           type: number
           maximum: 45.0
-          exclusiveMinimum: 0.0
+          minimum: 0.001
           title: Max Rotation Deg
           description: Largest rotation of one guidance step (degrees).
           default: 5.0

@@ -76,7 +76,8 @@ def parse_json(body: bytes) -> Any:
     except UnicodeDecodeError as exc:
         raise _invalid("body", f"not UTF-8 text ({exc.reason} at byte {exc.start})") from None
     except ValueError as exc:  # JSONDecodeError, or an integer of more than 4300 digits
-        raise _invalid("body", f"not valid JSON: {exc}") from None
+        # (the digit limit's advice, sys.set_int_max_str_digits, is for servers: cut)
+        raise _invalid("body", f"not valid JSON: {str(exc).split(';')[0]}") from None
     if saw_duplicate:
         path = _duplicate_key_path(document)
         raise _invalid(path or "body", "key given more than once (which value is meant?)")
@@ -86,7 +87,8 @@ def parse_json(body: bytes) -> Any:
 def check_content_type(content_type: str | None) -> None:
     """415 unless `content_type` is application/json or application/*+json."""
     media = (content_type or "").split(";", 1)[0].strip().lower()
-    if media == "application/json" or (media.startswith("application/") and media.endswith("+json")):
+    main, _, sub = media.partition("/")
+    if main == "application" and (sub == "json" or sub.endswith("+json")):
         return
     reason = f"{media} is not accepted" if media else "missing"
     raise HTTPException(

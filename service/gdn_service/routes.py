@@ -129,7 +129,7 @@ async def readyz(request: Request):
 @router.get(
     "/metrics",
     response_class=Response,
-    responses={200: {"content": {CONTENT_TYPE_LATEST.split(";")[0]: {"schema": {"type": "string"}}}}},
+    responses={200: {"content": {"text/plain": {"schema": {"type": "string"}}}}},
 )
 async def metrics_endpoint(metrics: Metrics) -> Response:
     """Prometheus metrics of this worker."""

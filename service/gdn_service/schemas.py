@@ -8,16 +8,41 @@ z = 0.105 m). Units: metres, radians unless a name says `_deg`.
 
 from __future__ import annotations
 
-from typing import Literal
+import numbers
+from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, WithJsonSchema
 
-Matrix4 = list[list[float]]
+
+def _whole_number(value: Any) -> Any:
+    """5.0 is the integer 5 (in JSON Schema too) and NumPy's integers are integers; anything
+    else (5.5, "5", true) is left for strict validation to refuse."""
+    if isinstance(value, float) and value.is_integer():
+        return int(value)
+    if isinstance(value, numbers.Integral) and not isinstance(value, bool):
+        return int(value)
+    return value
+
+
+Int = Annotated[int, BeforeValidator(_whole_number)]
+
+
+def _array(items: dict[str, Any], n: int) -> dict[str, Any]:
+    return {"type": "array", "items": items, "minItems": n, "maxItems": n}
+
+
+# The shapes are documented by the schema but checked by gdn_service.validate, whose errors say
+# more than pydantic's would (the shape that came, which point is bad).
+Matrix4 = Annotated[list[list[float]], WithJsonSchema(_array(_array({"type": "number"}, 4), 4))]
+Points = Annotated[
+    list[list[float]], WithJsonSchema({"type": "array", "items": _array({"type": "number"}, 3)})
+]
 
 
 class _Strict(BaseModel):
     # An unknown (e.g. misspelt) field is an error, not silently ignored; and no value is
     # coerced: "5" or 5.5 is not an integer, "0.1" or true not a number, "yes" not a boolean.
+    # (5.0 is an integer: see _whole_number.)
     model_config = ConfigDict(extra="forbid", strict=True)
 
 
@@ -29,10 +54,9 @@ class _Options(_Strict):
 
 class SamplerOptions(_Options):
     method: Literal["ddim", "ddpm"] = Field("ddim", description="DDIM (fast) or ancestral DDPM.")
-    steps: int | None = Field(
+    # (bounds before the validator, on the int: only there are they JSON Schema's)
+    steps: Annotated[int, Field(ge=1, le=1000), BeforeValidator(_whole_number)] | None = Field(
         None,
-        ge=1,
-        le=1000,
         description="DDIM: denoising steps (default 10). DDPM always runs the model's N steps; "
         "a value other than N is an error.",
     )
@@ -44,13 +68,15 @@ class SamplerOptions(_Options):
 
 class GuidanceOptions(_Options):
     enabled: bool = Field(True, description="Collision-cost guidance against the cloud.")
-    steps_at_zero: int = Field(3, ge=0, le=20, description="K extra denoising steps at i = 0.")
-    inner_steps: int = Field(2, ge=1, le=20, description="M gradient steps per denoising step.")
+    steps_at_zero: Int = Field(3, ge=0, le=20, description="K extra denoising steps at i = 0.")
+    inner_steps: Int = Field(2, ge=1, le=20, description="M gradient steps per denoising step.")
     max_translation: float = Field(
         0.03, gt=0.0, le=0.2, description="Largest translation of one guidance step (m)."
     )
+    # ≥ 0.001°, not > 0: the guidance runs in radians, and a subnormal number of degrees
+    # (5e-324) is 0 rad, which it cannot step with
     max_rotation_deg: float = Field(
-        5.0, gt=0.0, le=45.0, description="Largest rotation of one guidance step (degrees)."
+        5.0, ge=1e-3, le=45.0, description="Largest rotation of one guidance step (degrees)."
     )
     margin: float = Field(
         0.0,
@@ -74,7 +100,7 @@ class TableOptions(_Options):
 
 
 class GraspRequest(_Strict):
-    points: list[list[float]] | None = Field(
+    points: Points | None = Field(
         None, description="Camera-frame points [[x, y, z], …] in metres (64 to 200 000)."
     )
     points_b64: str | None = Field(
@@ -86,15 +112,15 @@ class GraspRequest(_Strict):
         description="T_base_camera, 4 × 4 row-major rigid transform; default identity (the "
         "points are then already in the base frame).",
     )
-    num_grasps: int = Field(100, ge=1, description="Candidates sampled (max: the service's).")
-    top_k: int = Field(10, ge=1, description="How many ranked grasps to return (≤ num_grasps).")
+    num_grasps: Int = Field(100, ge=1, description="Candidates sampled (max: the service's).")
+    top_k: Int = Field(10, ge=1, description="How many ranked grasps to return (≤ num_grasps).")
     # Checks across fields (one cloud, top_k ≤ num_grasps) are gdn_service.validate's, so the
     # error names the field.
     sampler: SamplerOptions = Field(default_factory=SamplerOptions)
     guidance: GuidanceOptions = Field(default_factory=GuidanceOptions)
     table: TableOptions = Field(default_factory=TableOptions)
-    seed: int | None = Field(
-        None, ge=0, lt=2**63, description="Same request + seed + model ⇒ the same grasps."
+    seed: Annotated[int, Field(ge=0, lt=2**63), BeforeValidator(_whole_number)] | None = Field(
+        None, description="Same request + seed + model ⇒ the same grasps."
     )
 
 

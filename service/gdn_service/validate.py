@@ -8,6 +8,7 @@ limits that come from the settings. Nothing is silently repaired.
 from __future__ import annotations
 
 import binascii
+import re
 from dataclasses import dataclass
 
 import numpy as np
@@ -15,6 +16,8 @@ import numpy as np
 from gdn_core.frames import rigidity_error
 from gdn_service.schemas import GraspRequest
 from gdn_service.settings import ServiceSettings
+
+_BASE64 = re.compile(r"[A-Za-z0-9+/]*={0,2}")
 
 
 class InputError(ValueError):
@@ -34,11 +37,21 @@ class CheckedRequest:
 
 
 def _decode_b64(text: str) -> np.ndarray:
-    try:
-        # strict: padding beyond the end, whitespace or other characters are errors, not skipped
-        raw = binascii.a2b_base64(text, strict_mode=True)
-    except (binascii.Error, ValueError) as exc:
-        raise InputError("points_b64", f"not valid base64 ({exc})") from None
+    # Only the canonical encoding (RFC 4648 §4, padded) is accepted: a decoder that skipped
+    # what it did not expect would serve a cloud cut short or shifted without saying so.
+    if not _BASE64.fullmatch(text):
+        raise InputError(
+            "points_b64",
+            "not valid base64: only A-Z a-z 0-9 + / and up to two '=' at the end (no "
+            "whitespace or line breaks, not the URL-safe alphabet)",
+        )
+    if len(text) % 4:
+        raise InputError(
+            "points_b64", f"{len(text)} characters, not a multiple of 4 (truncated or padded?)"
+        )
+    raw = binascii.a2b_base64(text, strict_mode=True)
+    if binascii.b2a_base64(raw, newline=False) != text.encode():
+        raise InputError("points_b64", "not canonical base64: bits set past the last byte")
     if len(raw) % 12:
         raise InputError(
             "points_b64", f"{len(raw)} bytes is not a whole number of float32 xyz triples (12 B)"
@@ -123,9 +136,7 @@ def check_request(
         )
     height = request.table.height
     if height is not None and abs(height) > settings.max_coordinate:
-        raise InputError(
-            "table.height", f"{height:g} m is beyond ±{settings.max_coordinate:g} m"
-        )
+        raise InputError("table.height", f"{height:g} m is beyond ±{settings.max_coordinate:g} m")
     s = request.sampler
     if s.method == "ddpm" and s.steps is not None and s.steps != num_diffusion_steps:
         raise InputError(

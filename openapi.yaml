@@ -430,8 +430,9 @@ components:
           maximum: 0.1
           minimum: 0.0
           title: Margin
-          description: Clearance the gripper spheres keep above it (m).
-          default: 0.005
+          description: Clearance the gripper's collision hulls (the meshes PyBullet
+            collides, without its 1 mm margin) keep above it (m).
+          default: 0.001
       additionalProperties: false
       type: object
       title: TableOptions

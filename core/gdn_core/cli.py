@@ -40,14 +40,21 @@ def info() -> None:
 
 @gripper_app.command("fit")
 def gripper_fit() -> None:
-    """Refit the collision spheres to the URDF's collision meshes and rewrite the gripper JSON."""
-    from gdn_core.gripper_fit import ASSET_PATH, write_gripper_json
+    """Refit the collision spheres, bake the collision meshes' hulls; rewrite both JSONs."""
+    from gdn_core.gripper_fit import (
+        ASSET_PATH,
+        HULL_ASSET_PATH,
+        write_gripper_json,
+        write_hull_json,
+    )
 
     payload = write_gripper_json()
-    from gdn_core import gripper  # imported after the write, so it reads the new file
+    hull = write_hull_json()
+    from gdn_core import gripper  # imported after the writes, so it reads the new files
 
     typer.echo(f"wrote {ASSET_PATH} ({gripper.GRIPPER_VERSION})")
     typer.echo(json.dumps(payload["fit"]["stats"], indent=2))
+    typer.echo(f"wrote {HULL_ASSET_PATH} ({gripper.HULL_VERSION}, {hull['num_vertices']} vertices)")
 
 
 if __name__ == "__main__":

@@ -1,8 +1,9 @@
-"""The Franka Panda hand: collision spheres, control points and constants, in NumPy.
+"""The Franka Panda hand: collision spheres and hulls, control points and constants, in NumPy.
 
 One definition for data generation, training, guidance, table filtering and the executor, read once
-from `assets/panda_gripper.json` (written by `gdn gripper fit`, see `gdn_core.gripper_fit`).
-Models record `GRIPPER_VERSION`, which changes with any change of that file's contents.
+from `assets/panda_gripper.json` and `assets/panda_hull.json` (both written by `gdn gripper fit`,
+see `gdn_core.gripper_fit`). Models record `GRIPPER_VERSION`, which changes with any change of
+panda_gripper.json's contents; `HULL_VERSION` is panda_hull.json's.
 
 Frames: `hand` is the `panda_hand` link of pybullet_data's franka_panda/panda.urdf: +z is the
 approach, the fingers move along ±y (left finger +y), their joints sit at z = FINGER_JOINT_Z =
@@ -11,10 +12,13 @@ approach, the fingers move along ±y (left finger +y), their joints sit at z = F
 width / 2 (MAX_FINGER_TRAVEL = 0.04 m). Batched functions take poses `T_frame_hand` (..., 4, 4)
 and return points in `frame`.
 
-Spheres come in the order: hand, left finger, right finger (`sphere_labels`). Control points
-(K = 5, as Contact-GraspNet's): 0 the hand origin on the approach axis, 1 / 2 the left / right
-finger's pad at the joint height (base), 3 / 4 the left / right pad at the grasp-centre height
-(tip).
+Spheres, and the hull vertices, come in the order: hand, left finger, right finger
+(`sphere_labels`, `hull_labels`). The spheres are a smooth, conservative cover for guidance and
+point collisions (they reach up to 4.9 mm beyond the meshes); the hull vertices are the collision
+meshes' convex hulls, the bodies PyBullet collides (less its 1 mm margin), so a convex test such as
+a plane's is exact on them. Control points (K = 5, as Contact-GraspNet's): 0 the hand origin on
+the approach axis, 1 / 2 the left / right finger's pad at the joint height (base), 3 / 4 the left /
+right pad at the grasp-centre height (tip).
 """
 
 from __future__ import annotations
@@ -25,10 +29,17 @@ from importlib import resources
 
 import numpy as np
 
-_DATA = json.loads(resources.files("gdn_core").joinpath("assets/panda_gripper.json").read_text())
-# Hash of the canonical JSON, so formatting or line endings of the file do not matter.
-_CANONICAL = json.dumps(_DATA, sort_keys=True, separators=(",", ":"), ensure_ascii=False)
-GRIPPER_VERSION: str = f"{_DATA['name']}-{hashlib.sha256(_CANONICAL.encode()).hexdigest()[:12]}"
+
+def _load_asset(name: str) -> tuple[dict, str]:
+    """An asset's JSON and its version: name-hash of the canonical JSON, so formatting or line
+    endings of the file do not matter."""
+    data = json.loads(resources.files("gdn_core").joinpath(f"assets/{name}").read_text())
+    canonical = json.dumps(data, sort_keys=True, separators=(",", ":"), ensure_ascii=False)
+    return data, f"{data['name']}-{hashlib.sha256(canonical.encode()).hexdigest()[:12]}"
+
+
+_DATA, GRIPPER_VERSION = _load_asset("panda_gripper.json")
+_HULL, HULL_VERSION = _load_asset("panda_hull.json")
 
 OPEN_WIDTH: float = float(_DATA["constants"]["open_width"])
 MAX_FINGER_TRAVEL: float = float(_DATA["constants"]["max_finger_travel"])
@@ -70,6 +81,11 @@ _SPHERE_BASE, _SPHERE_DIRECTION, _SPHERE_LABELS = _finger_points_to_hand(
 )
 _SPHERE_RADII = np.concatenate([_HAND_SPHERES[:, 3], _FINGER_SPHERES[:, 3], _FINGER_SPHERES[:, 3]])
 
+_HULL_BASE, _HULL_DIRECTION, _HULL_LABELS = _finger_points_to_hand(
+    np.array(_HULL["hand_vertices"]).reshape(-1, 3),
+    np.array(_HULL["finger_vertices"]).reshape(-1, 3),
+)
+
 _CP = _DATA["control_points"]
 _cp_base, _cp_direction, _ = _finger_points_to_hand(
     np.array([_CP["hand_base"]]), np.array([_CP["finger_base"], _CP["finger_tip"]])
@@ -83,7 +99,10 @@ _CP_SWAP = [0, 2, 1, 4, 3]  # left ↔ right
 _CLOSING_X = tuple(_DATA["closing_region"]["x"])
 _CLOSING_Z = tuple(_DATA["closing_region"]["z"])
 
-for _a in (_SPHERE_BASE, _SPHERE_DIRECTION, _SPHERE_RADII, _SPHERE_LABELS, _CP_BASE, _CP_DIRECTION):
+for _a in (
+    _SPHERE_BASE, _SPHERE_DIRECTION, _SPHERE_RADII, _SPHERE_LABELS,
+    _HULL_BASE, _HULL_DIRECTION, _HULL_LABELS, _CP_BASE, _CP_DIRECTION,
+):  # fmt: skip
     _a.setflags(write=False)
 
 
@@ -143,6 +162,37 @@ def sphere_centres(T_frame_hand: np.ndarray, width: float | np.ndarray) -> np.nd
         (..., S, 3) with ... the broadcast batch shape.
     """
     return _hand_to_frame(T_frame_hand, hand_to_sphere_centres(width))
+
+
+def hull_labels() -> np.ndarray:
+    """(V,) the part each hull vertex belongs to: 'hand', 'left' or 'right' (read-only)."""
+    return _HULL_LABELS
+
+
+def hand_to_hull_vertices(width: float | np.ndarray) -> np.ndarray:
+    """Collision-hull vertices in the panda_hand frame at opening width.
+
+    Args:
+        width: float or (...) opening in [0, OPEN_WIDTH] m.
+    Returns:
+        (..., V, 3): the hand's hull vertices, then the left finger's, then the right finger's.
+    """
+    return _hand_points(_HULL_BASE, _HULL_DIRECTION, width)
+
+
+def hull_vertices(T_frame_hand: np.ndarray, width: float | np.ndarray) -> np.ndarray:
+    """Collision-hull vertices of gripper poses in `frame` (batched forward kinematics).
+
+    Each part is convex, so the gripper's extent along any direction (its lowest point above a
+    plane, say) is attained at one of these vertices.
+
+    Args:
+        T_frame_hand: (..., 4, 4) hand poses.
+        width: float or (...) opening in [0, OPEN_WIDTH] m; broadcasts with T's batch shape.
+    Returns:
+        (..., V, 3) with ... the broadcast batch shape.
+    """
+    return _hand_to_frame(T_frame_hand, hand_to_hull_vertices(width))
 
 
 def hand_to_control_points(width: float | np.ndarray = OPEN_WIDTH) -> np.ndarray:

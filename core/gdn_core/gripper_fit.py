@@ -1,10 +1,12 @@
-"""Fit the Franka Panda hand's collision spheres to the URDF's collision meshes.
+"""Fit the Franka Panda hand's collision spheres to the URDF's collision meshes; bake their hulls.
 
 `gdn gripper fit` runs `write_gripper_json`, which rewrites `assets/panda_gripper.json`, the one
-definition of the gripper that `gdn_core.gripper` loads. Everything here reads pybullet_data's
-`franka_panda/panda.urdf` itself (joint origins, axes, limits, collision origins, mesh files), so
-the posed meshes below are an implementation independent of `gdn_core.gripper`'s forward
-kinematics, and the tests compare the two.
+definition of the gripper that `gdn_core.gripper` loads, and `write_hull_json`, which rewrites
+`assets/panda_hull.json`: the convex-hull vertices of the hand's and a finger's collision mesh
+(the exact geometry PyBullet collides, less its 1 mm convex margin). Everything here reads
+pybullet_data's `franka_panda/panda.urdf` itself (joint origins, axes, limits, collision origins,
+mesh files), so the posed meshes below are an implementation independent of `gdn_core.gripper`'s
+forward kinematics, and the tests compare the two.
 
 Fitting, per part (the hand first, then one finger; the right finger is the left one mirrored):
 1. sample the collision mesh's surface, area-uniform and seeded;
@@ -38,7 +40,9 @@ if TYPE_CHECKING:
     from scipy import sparse
 
 ASSET_PATH = Path(__file__).parent / "assets" / "panda_gripper.json"
+HULL_ASSET_PATH = Path(__file__).parent / "assets" / "panda_hull.json"
 GRIPPER_NAME = "panda_hand"
+HULL_NAME = "panda_hull"
 _URDF = "franka_panda/panda.urdf"
 _PARTS = ("hand", "left", "right")
 _LINKS = {"hand": "panda_hand", "left": "panda_leftfinger", "right": "panda_rightfinger"}
@@ -532,5 +536,53 @@ def _format_json(payload: dict[str, Any]) -> str:
 def write_gripper_json(path: Path = ASSET_PATH, params: FitParams | None = None) -> dict[str, Any]:
     """Fit the spheres and write the gripper JSON to path; returns the payload."""
     payload = fit_panda_gripper(params)
+    path.write_text(_format_json(payload) + "\n")
+    return payload
+
+
+def convex_hull_vertices(mesh: trimesh.Trimesh) -> np.ndarray:
+    """(V, 3) the vertices of the mesh's convex hull, in the mesh's vertex order."""
+    from scipy.spatial import ConvexHull
+
+    return mesh.vertices[ConvexHull(mesh.vertices).vertices]
+
+
+def panda_hull() -> dict[str, Any]:
+    """The JSON payload of `assets/panda_hull.json` that `gdn_core.gripper` reads.
+
+    PyBullet collides each URDF collision .obj as the convex hull of its vertices grown by a 1 mm
+    margin, so these vertices are the collision geometry itself, not an approximation of it.
+    """
+    urdf = read_panda_urdf()
+    if not np.allclose(urdf.T_link_mesh["hand"], np.eye(4)):
+        raise ValueError("the hand's collision origin is not the identity")
+    T_left_mesh = urdf.T_link_mesh["left"]
+    hand = convex_hull_vertices(load_collision_mesh(urdf.hand_mesh))
+    finger = convex_hull_vertices(load_collision_mesh(urdf.finger_mesh))
+    finger_link = finger @ T_left_mesh[:3, :3].T + T_left_mesh[:3, 3]
+    return {
+        "name": HULL_NAME,
+        "description": "Convex-hull vertices of the Franka Panda hand's collision meshes "
+        "(pybullet_data franka_panda/panda.urdf). Hand vertices are in the panda_hand frame; "
+        "finger vertices in the panda_leftfinger link frame, posed for both fingers by "
+        "panda_gripper.json's finger_kinematics. PyBullet collides these hulls grown by its "
+        "1 mm convex margin.",
+        "source": {
+            "urdf": _URDF,
+            "hand_collision_mesh": urdf.hand_mesh.name,
+            "hand_collision_mesh_sha256": _sha256(urdf.hand_mesh),
+            "finger_collision_mesh": urdf.finger_mesh.name,
+            "finger_collision_mesh_sha256": _sha256(urdf.finger_mesh),
+        },
+        "num_vertices": {"hand": len(hand), "finger": len(finger_link)},
+        # 8 decimals (10 nm) keep every digit the .obj files state
+        "hand_vertices": _rounded(hand, 8),
+        "finger_vertices": _rounded(finger_link, 8),
+    }
+
+
+def write_hull_json(path: Path = HULL_ASSET_PATH) -> dict[str, Any]:
+    """Write the hull JSON to path; returns the payload."""
+    payload = panda_hull()
     path.write_text(_format_json(payload) + "\n")
     return payload

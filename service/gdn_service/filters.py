@@ -1,8 +1,11 @@
 """Steps 6–7 of the pipeline: reject grasps that reach the table or collide with the cloud.
 
-Both use the gripper's collision spheres at the open width (`gdn_core.gripper`): the table filter
-against the plane z = height in the base frame, the collision filter against the observed points
-(`gdn_core.guidance.in_collision` with point-size spheres: a point inside a gripper sphere).
+Both take the gripper at the open width, the approach (`gdn_core.gripper`). The table filter tests
+the collision meshes' convex-hull vertices against the plane z = height in the base frame: each
+part is convex, so its lowest point is a vertex and the test is exact (the spheres overshoot the
+finger tips by 4.9 mm along the approach). The collision filter tests the observed points against
+the collision spheres (`gdn_core.guidance.in_collision` with point-size spheres: a point inside a
+gripper sphere), the cover the guidance was built on.
 """
 
 from __future__ import annotations
@@ -18,9 +21,19 @@ def estimate_table_height(points_base: np.ndarray) -> float:
 
 
 def above_table(T_base_hand: np.ndarray, height: float, margin: float) -> np.ndarray:
-    """(n,) True where every gripper sphere stays ≥ margin above the plane z = height."""
-    centres = gripper.sphere_centres(T_base_hand, gripper.OPEN_WIDTH)  # (n, S, 3)
-    lowest = (centres[..., 2] - gripper.sphere_radii()).min(axis=-1)
+    """Which grasps keep the whole gripper ≥ margin above the plane z = height.
+
+    Exact: the lowest point of the open gripper's collision meshes (their convex hulls, as PyBullet
+    collides them without its 1 mm margin) is one of the hull vertices.
+
+    Args:
+        T_base_hand: (..., 4, 4) grasp poses in the base frame.
+        height: z of the table plane in the base frame (m).
+        margin: clearance required between the lowest hull vertex and the plane (m).
+    Returns:
+        (...,) bool: min z over the hull vertices ≥ height + margin.
+    """
+    lowest = gripper.hull_vertices(T_base_hand, gripper.OPEN_WIDTH)[..., 2].min(axis=-1)
     return lowest >= height + margin
 
 

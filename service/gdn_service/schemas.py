@@ -95,7 +95,11 @@ class TableOptions(_Options):
         "of the points (the object rests on the table).",
     )
     margin: float = Field(
-        0.005, ge=0.0, le=0.1, description="Clearance the gripper spheres keep above it (m)."
+        0.001,
+        ge=0.0,
+        le=0.1,
+        description="Clearance the gripper's collision hulls (the meshes PyBullet collides, "
+        "without its 1 mm margin) keep above it (m).",
     )
 
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import signal
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -39,6 +40,11 @@ def serve(
         timeout_graceful_shutdown=30,
     )
     if workers == 1:
+        # uvicorn drains, restores the handlers it found and re-raises the signal, which under
+        # the default SIGTERM handler ends the process with 143 although it shut down cleanly;
+        # with a no-op handler in place the re-raise returns and the process exits 0.
+        for sig in (signal.SIGTERM, signal.SIGINT):
+            signal.signal(sig, lambda *_: None)
         uvicorn.run("gdn_service.main:app", **options)
     else:
         _run_workers(uvicorn.Config("gdn_service.main:app", **options))

@@ -3,6 +3,7 @@ the tests, which all talk to it over real HTTP. Standard library only (no HTTP c
 
 from __future__ import annotations
 
+import contextlib
 import os
 import socket
 import subprocess
@@ -36,7 +37,9 @@ class LocalServer:
     """`uvicorn --factory gdn_service.main:app` on 127.0.0.1 with GDN_* settings in `env`.
 
     `capture` keeps the server's output (shown when it dies before listening); otherwise it
-    goes to this process's stdout. Use as a context manager, or call `stop`.
+    goes to `log` when given (a file: a long run logs more than a pipe holds), else to this
+    process's stdout. `serve_cli` runs `gdn serve` instead, the shipped entry point with its
+    graceful-shutdown handling (it logs every request). Use as a context manager, or call `stop`.
     """
 
     def __init__(
@@ -46,6 +49,8 @@ class LocalServer:
         env: dict[str, str] | None = None,
         capture: bool = False,
         cwd: Path | str | None = None,
+        serve_cli: bool = False,
+        log: Path | str | None = None,
     ):
         self.port = free_port()
         self.url = f"http://127.0.0.1:{self.port}"
@@ -54,19 +59,30 @@ class LocalServer:
             environ["GDN_MODEL_DIR"] = str(Path(model_dir).resolve())
         self.started = time.perf_counter()
         self.ready_s: float | None = None  # start → first 200 of /readyz
-        self.proc = subprocess.Popen(
-            [sys.executable, "-m", "uvicorn", "--factory", "gdn_service.main:app",
-             "--host", "127.0.0.1", "--port", str(self.port), "--workers", str(workers),
-             "--log-level", "warning"],
-            env=environ,
-            cwd=cwd,
-            stdout=subprocess.PIPE if capture else None,
-            stderr=subprocess.STDOUT if capture else None,
-        )  # fmt: skip
+        if serve_cli:
+            environ.update(GDN_HOST="127.0.0.1", GDN_PORT=str(self.port), GDN_WORKERS=str(workers))
+            command = [sys.executable, "-m", "gdn_core.cli", "serve"]
+        else:
+            command = [sys.executable, "-m", "uvicorn", "--factory", "gdn_service.main:app",
+                       "--host", "127.0.0.1", "--port", str(self.port), "--workers", str(workers),
+                       "--log-level", "warning"]  # fmt: skip
+        self.log = Path(log) if log is not None else None
+        # the child keeps its own descriptor of the log
+        with open(log, "wb") if log is not None else contextlib.nullcontext() as output:
+            self.proc = subprocess.Popen(
+                command,
+                env=environ,
+                cwd=cwd,
+                stdout=subprocess.PIPE if capture else output,
+                stderr=subprocess.STDOUT if capture or output else None,
+            )
 
     def _check_alive(self) -> None:
         if self.proc.poll() is not None:
-            output = self.proc.stdout.read().decode()[-2000:] if self.proc.stdout else ""
+            if self.proc.stdout:
+                output = self.proc.stdout.read().decode()[-2000:]
+            else:
+                output = self.log.read_text()[-2000:] if self.log else ""
             raise RuntimeError(f"the service exited with {self.proc.returncode}: {output}")
 
     def wait_listening(self, timeout: float = 30.0) -> None:

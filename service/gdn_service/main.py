@@ -22,12 +22,19 @@ from gdn_service.settings import ServiceSettings, get_settings
 API_VERSION = "1.0.0"
 
 
-def warm_up_request() -> GraspRequest:
-    """A small synthetic request (a 6 cm box face 0.6 m in front of the camera)."""
+def warm_up_request(model_kind: str = "gdn") -> GraspRequest:
+    """A small synthetic request (a 6 cm box face 0.6 m in front of the camera), with the
+    default options the served model accepts (guidance only for GDN)."""
     rng = np.random.default_rng(0)
     face = rng.uniform(-0.03, 0.03, (512, 2))
     points = np.column_stack([face, 0.6 + 0.01 * face[:, 0] ** 2])
-    return GraspRequest(points=points.tolist(), num_grasps=8, top_k=1, seed=0)
+    return GraspRequest(
+        points=points.tolist(),
+        num_grasps=8,
+        top_k=1,
+        seed=0,
+        guidance={"enabled": model_kind == "gdn"},
+    )
 
 
 def _load(app: FastAPI, settings: ServiceSettings) -> None:
@@ -36,7 +43,7 @@ def _load(app: FastAPI, settings: ServiceSettings) -> None:
         t0 = time.perf_counter()
         pipeline = GraspPipeline(settings)
         for _ in range(settings.warmup_runs):
-            pipeline.run(warm_up_request())
+            pipeline.run(warm_up_request(pipeline.model.kind))
         app.state.startup_s = time.perf_counter() - t0
         app.state.pipeline = pipeline
     except Exception as exc:  # the reason is served by /readyz

@@ -72,7 +72,7 @@ class GraspPipeline:
         return None if self.model.schedule is None else self.model.schedule.num_steps
 
     def check(self, request: GraspRequest) -> CheckedRequest:
-        return check_request(request, self.settings, self.num_diffusion_steps)
+        return check_request(request, self.settings, self.num_diffusion_steps, self.model.kind)
 
     def run(self, request: GraspRequest) -> GraspResponse:
         t_start = time.perf_counter()

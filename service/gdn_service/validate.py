@@ -123,9 +123,23 @@ def check_pose(pose: list[list[float]] | None, settings: ServiceSettings) -> np.
 
 
 def check_request(
-    request: GraspRequest, settings: ServiceSettings, num_diffusion_steps: int | None
+    request: GraspRequest,
+    settings: ServiceSettings,
+    num_diffusion_steps: int | None,
+    model_kind: str = "gdn",
 ) -> CheckedRequest:
-    """Everything `GraspRequest`'s schema cannot check; InputError names the field."""
+    """Everything `GraspRequest`'s schema cannot check; InputError names the field.
+
+    model_kind is the served model's (`gdn`, `euclidean` or `cvae`): collision guidance needs
+    GDN's SO(3) × R³ poses, and GDN-Euclidean's DDIM is deterministic.
+    """
+    if request.guidance.enabled and model_kind != "gdn":
+        raise InputError(
+            "guidance.enabled",
+            f"collision guidance needs a GDN model; this service runs a {model_kind} model",
+        )
+    if model_kind == "euclidean" and request.sampler.method == "ddim" and request.sampler.eta:
+        raise InputError("sampler.eta", "GDN-Euclidean samples DDIM deterministically: use 0")
     if (request.points is None) == (request.points_b64 is None):
         raise InputError("points", "send exactly one of points and points_b64")
     if request.top_k > request.num_grasps:

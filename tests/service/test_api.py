@@ -6,6 +6,7 @@ import base64
 import json
 import subprocess
 import sys
+import time
 from concurrent.futures import ThreadPoolExecutor
 
 import httpx
@@ -212,6 +213,45 @@ def test_saturation_answers_503_with_retry_after(exported_models, view, start_se
         assert busy.headers["Retry-After"] == "1" and busy.json()["error"] == "busy"
     finally:
         srv.stop()
+
+
+@pytest.mark.parametrize("kind", ["cvae", "euclidean"])
+def test_a_baseline_model_is_served_without_guidance(exported_models, view, start_server, kind):
+    srv = start_server(exported_models[kind])
+    try:
+        srv.wait_listening()
+        srv.wait_ready()  # the warm-up request must suit the model
+        body = {"points": view[0].tolist(), "num_grasps": 16, "top_k": 4, "seed": 0}
+        r = _post(srv, body)  # the defaults ask for guidance, which needs GDN
+        assert r.status_code == 422, r.text
+        assert r.json()["details"][0]["field"] == "guidance.enabled"
+        assert kind in r.json()["details"][0]["reason"]
+        r = _post(srv, {**body, "guidance": {"enabled": False}, "table": {"filter": False}})
+        assert r.status_code == 200, r.text
+        assert r.json()["counts"]["sampled"] == 16
+    finally:
+        srv.stop()
+
+
+def test_gdn_serve_one_worker_finishes_in_flight_work_and_exits_0_on_sigterm(
+    exported_models, view, tmp_path
+):
+    from gdn_service.local import LocalServer
+
+    srv = LocalServer(exported_models["gdn"], serve_cli=True, log=tmp_path / "serve.log")
+    try:
+        srv.wait_listening()
+        srv.wait_ready()
+        body = {"points": view[0].tolist(), "num_grasps": 200, "sampler": {"method": "ddpm"}}
+        with ThreadPoolExecutor(1) as pool:
+            in_flight = pool.submit(_post, srv, body)
+            time.sleep(0.3)  # the request is being served
+            srv.proc.terminate()
+            assert in_flight.result().status_code == 200
+        assert srv.proc.wait(timeout=30) == 0  # not 143: a drained shutdown is a clean exit
+    finally:
+        if srv.proc.poll() is None:
+            srv.proc.kill()
 
 
 def test_the_service_never_imports_torch(exported_models, view):

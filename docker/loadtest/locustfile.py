@@ -1,0 +1,147 @@
+"""locust users for the GDN service: the `gdn bench` request, with each answer classified.
+
+The request is the benchmark's (gdn_train.bench): a rendered 1024-point view of a test-split mug
+(its raw points, camera-frame, with T_world_camera), 100 grasps, DDIM(10) + guidance (K = 3,
+M = 2) + table filter, seed 0. `docker/loadtest/run.py` drives these users as a library; on its
+own (against a server that is already up)::
+
+    locust -f docker/loadtest/locustfile.py --headless -u 4 -r 4 -t 60s \\
+        --host http://127.0.0.1:8000 --rate-per-user 1.5 --exit-code-on-error 1 --csv out/steady
+
+Each answer becomes a `Record` (outcomes.py); only `ok` is a success, and `shed` too when the
+user class allows shedding (the overload scenario).
+"""
+
+from __future__ import annotations
+
+import itertools
+import json
+import random
+import time
+from functools import lru_cache
+
+from locust import HttpUser, events, task
+from locust.exception import StopUser
+from outcomes import (
+    OK,
+    REFUSED_AFTER_CLOSE,
+    SHED,
+    Record,
+    Recorder,
+    classify_error,
+    classify_response,
+)
+
+GRASPS_PATH = "/v1/grasps"
+CONNECT_TIMEOUT_S = 5.0
+READ_TIMEOUT_S = 60.0
+
+
+@lru_cache(maxsize=1)
+def benchmark_request() -> tuple[bytes, dict[str, object]]:
+    """The JSON body `gdn bench` sends (seed 0) and what it holds (object, raw points)."""
+    from gdn_train.bench import BENCH_REQUEST, bench_view
+
+    points, T_world_camera, object_id = bench_view()
+    body = {**BENCH_REQUEST, "points": points.tolist(), "camera_pose": T_world_camera.tolist()}
+    raw = json.dumps({**body, "seed": 0}).encode()
+    return raw, {
+        "object": object_id,
+        "raw_points": len(points),
+        "body_bytes": len(raw),
+        **BENCH_REQUEST,
+    }
+
+
+class GraspUser(HttpUser):
+    """Posts the benchmark request. `rate_per_user` > 0: requests/s on a fixed schedule (a late
+    answer does not push the next request back, so the offered rate holds while the mean
+    latency stays under the period); 0: closed loop. `shed_ok`: a 503 + Retry-After counts as
+    a success (the service shedding load, as it must under overload); otherwise a failure."""
+
+    rate_per_user: float = 0.0
+    shed_ok: bool = False
+    recorder: Recorder | None = None
+    seed: int = 0
+    _ids = itertools.count()
+
+    def on_start(self) -> None:
+        self._due = time.monotonic()
+        if self.rate_per_user > 0:
+            # a random phase: users started together must not send in lock-step bursts
+            rng = random.Random(self.seed * 1_000_003 + next(self._ids))
+            self._due += rng.uniform(0.0, 1.0 / self.rate_per_user)
+            time.sleep(max(0.0, self._due - time.monotonic()))
+
+    def wait_time(self) -> float:
+        if self.rate_per_user <= 0:
+            return 0.0
+        self._due += 1.0 / self.rate_per_user
+        return max(0.0, self._due - time.monotonic())
+
+    @task
+    def post_grasps(self) -> None:
+        recorder = self.recorder
+        if recorder is not None and not recorder.take():
+            raise StopUser()
+        body, _ = benchmark_request()
+        if recorder is not None:
+            recorder.in_flight += 1
+        start = time.monotonic()
+        with self.client.post(
+            GRASPS_PATH,
+            data=body,
+            headers={"Content-Type": "application/json"},
+            timeout=(CONNECT_TIMEOUT_S, READ_TIMEOUT_S),
+            catch_response=True,
+        ) as response:
+            end = time.monotonic()
+            closed = recorder is not None and recorder.closed(end)
+            retry_after = response.headers.get("Retry-After")
+            if response.status_code == 0:  # no HTTP answer: locust keeps the exception
+                outcome = classify_error(response.error, closed)
+            else:
+                outcome = classify_response(response.status_code, retry_after, response.content)
+            if recorder is not None:
+                recorder.in_flight -= 1
+                recorder.records.append(
+                    Record(start, end, outcome, response.status_code, retry_after)
+                )
+            response.request_meta["name"] = f"{GRASPS_PATH} [{outcome}]"
+            if outcome == OK or (outcome == SHED and self.shed_ok):
+                response.success()
+            elif outcome == REFUSED_AFTER_CLOSE:
+                response.success()  # the server is gone on purpose; nothing was lost
+            else:
+                response.failure(f"{outcome}: {response.error or response.status_code}")
+
+
+def user_class(
+    name: str, rate_per_user: float, shed_ok: bool, recorder: Recorder, seed: int = 0
+) -> type[GraspUser]:
+    """A GraspUser subclass with these settings (one per scenario)."""
+    attrs = {"rate_per_user": rate_per_user, "shed_ok": shed_ok, "recorder": recorder, "seed": seed}
+    return type(name, (GraspUser,), attrs)
+
+
+@events.init_command_line_parser.add_listener
+def _add_options(parser) -> None:
+    parser.add_argument(
+        "--rate-per-user",
+        type=float,
+        default=0.0,
+        help="Requests/s per user, on a fixed schedule; 0: closed loop.",
+    )
+    parser.add_argument(
+        "--shed-ok",
+        action="store_true",
+        help="Count 503 + Retry-After (load shedding) as a success.",
+    )
+
+
+@events.init.add_listener
+def _apply_options(environment, **_kwargs) -> None:
+    options = environment.parsed_options
+    if options is not None:
+        GraspUser.rate_per_user = options.rate_per_user
+        GraspUser.shed_ok = options.shed_ok

@@ -1,0 +1,171 @@
+"""The short load test (`docker/loadtest/run.py --short`, ≤ 60 s) against a real `gdn serve`
+with the shipped model, and the classification of each answer it relies on.
+
+run.py runs in a subprocess: locust monkey-patches the standard library with gevent on import,
+which must not happen to the pytest process. outcomes.py is locust-free and imported directly.
+"""
+
+from __future__ import annotations
+
+import http.client
+import importlib.util
+import json
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import requests
+import urllib3
+
+from gdn_service.settings import ServiceSettings
+
+REPO = Path(__file__).resolve().parents[2]
+LOADTEST = REPO / "docker" / "loadtest"
+SHORT_WALL_S = 60.0
+
+
+def _outcomes():
+    spec = importlib.util.spec_from_file_location("loadtest_outcomes", LOADTEST / "outcomes.py")
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module  # dataclasses look their module up
+    spec.loader.exec_module(module)
+    return module
+
+
+outcomes = _outcomes()
+
+
+def _requests_error(cause: BaseException, message: str) -> requests.ConnectionError:
+    """The exception chain requests raises for `cause` (as urllib3 2 wraps it)."""
+    try:
+        try:
+            raise cause
+        except OSError as e:
+            raise urllib3.exceptions.ProtocolError(message, e) from e
+    except urllib3.exceptions.ProtocolError as e:
+        return requests.ConnectionError(e)
+
+
+def _refused() -> requests.ConnectionError:
+    try:
+        try:
+            raise ConnectionRefusedError(111, "Connection refused")
+        except OSError as e:
+            raise urllib3.exceptions.NewConnectionError(None, f"Failed: {e}") from e
+    except urllib3.exceptions.NewConnectionError as e:
+        return requests.ConnectionError(urllib3.exceptions.MaxRetryError(None, "/v1", e))
+
+
+def test_errors_are_told_apart():
+    classify = outcomes.classify_error
+    assert classify(_refused(), closed=False) == outcomes.REFUSED
+    assert classify(_refused(), closed=True) == outcomes.REFUSED_AFTER_CLOSE
+    reset = _requests_error(ConnectionResetError(104, "reset"), "Connection aborted.")
+    assert classify(reset, closed=True) == outcomes.RESET  # a reset is never excused
+    gone = _requests_error(http.client.RemoteDisconnected("closed"), "Connection aborted.")
+    assert classify(gone, closed=True) == outcomes.RESET
+    assert classify(requests.ReadTimeout("read timed out"), closed=False) == outcomes.TIMEOUT
+    assert classify(requests.ConnectionError("?"), closed=False) == outcomes.ERROR
+
+
+def test_only_a_busy_503_with_retry_after_is_shed():
+    classify = outcomes.classify_response
+    busy = json.dumps({"error": "busy", "details": []}).encode()
+    assert classify(200, None, b"{}") == outcomes.OK
+    assert classify(503, "1", busy) == outcomes.SHED
+    assert classify(503, None, busy) == "http_503"  # no Retry-After: not load shedding
+    assert classify(503, "1", b'{"error": "not_ready"}') == "http_503"
+    assert classify(503, "1", b"<html>") == "http_503"
+    assert classify(500, "1", busy) == "http_500"
+
+
+def _records(latencies: list[float], start: float = 0.0, gap: float = 0.1):
+    return [
+        outcomes.Record(start + i * gap, start + i * gap + lat, outcomes.OK, 200)
+        for i, lat in enumerate(latencies)
+    ]
+
+
+def test_recovery_time_waits_for_a_window_of_normal_latency():
+    slow, fast = [2.0] * 6, [0.5] * 6
+    records = _records(slow + fast, start=10.0)
+    # the first window of 5 with a median ≤ 1.2 × 0.5 s starts with the 5th request (2 slow
+    # ones, then 3 fast: the median is fast), sent at 10.0 + 4 × 0.1
+    assert outcomes.recovery_time(records, 10.0, 500.0) == pytest.approx(0.4)
+    assert outcomes.recovery_time(_records(slow), 10.0, 500.0) is None
+    # a shed request is not back to full speed: no window may hold one
+    shed = outcomes.Record(10.75, 10.76, outcomes.SHED, 503, "1")
+    assert outcomes.recovery_time([shed, *_records([0.5] * 8, 10.5)], 10.0, 500.0) == (
+        pytest.approx(0.8)
+    )
+
+
+@pytest.fixture(scope="module")
+def short_run(tmp_path_factory):
+    """docker/loadtest/run.py --short: its JSON, exit code, output and wall time."""
+    out = tmp_path_factory.mktemp("loadtest")
+    t0 = time.monotonic()
+    proc = subprocess.run(
+        [sys.executable, str(LOADTEST / "run.py"), "--short", "--out", str(out)],
+        cwd=REPO,
+        capture_output=True,
+        text=True,
+        timeout=3 * SHORT_WALL_S,
+    )
+    wall = time.monotonic() - t0
+    report = out / "loadtest.json"
+    assert report.is_file(), f"no report (rc {proc.returncode}):\n{proc.stdout}\n{proc.stderr}"
+    return json.loads(report.read_text()), proc, wall
+
+
+def test_short_run_is_bounded_and_passes_its_checks(short_run):
+    result, proc, wall = short_run
+    assert wall <= SHORT_WALL_S, f"the short load test took {wall:.0f} s"
+    failed = {k: v["detail"] for k, v in result["checks"].items() if not v["passed"]}
+    assert proc.returncode == (1 if failed else 0), proc.stdout
+    assert not failed, proc.stdout
+
+
+def test_steady_load_has_no_errors(short_run):
+    steady = short_run[0]["steady"]
+    assert steady["requests"] > 0
+    assert steady["outcomes"] == {"ok": steady["requests"]}
+    assert steady["achieved_rps"] >= 0.75 * steady["target_rps"]
+    assert 0 < steady["p50_ms"] <= steady["p95_ms"] <= steady["p99_ms"]
+
+
+def test_overload_sheds_with_retry_after_and_nothing_else(short_run):
+    result = short_run[0]
+    overload, capacity = result["overload"], result["capacity"]["requests_per_s"]
+    assert overload["offered_rps"] >= 2.0 * capacity  # it really was overloaded
+    assert set(overload["outcomes"]) == {"ok", "shed"}, overload["outcomes"]
+    assert overload["retry_after"] == [str(ServiceSettings().retry_after_s)]
+
+
+def test_overload_admitted_latency_and_memory_bounded(short_run):
+    result = short_run[0]
+    overload, steady = result["overload"], result["steady"]
+    slots = result["server"]["slots"]
+    # without admission control the admitted requests queue: their latency grows with the
+    # backlog, past what sharing the machine with at most slots − 1 others explains
+    assert overload["admitted"]["p95_ms"] <= slots * steady["p50_ms"]
+    assert overload["admitted"]["mean_ms"] <= 1.25 * 1000.0 * slots / overload["ok_rps"]
+    assert overload["rss"]["samples"] >= 10
+    assert overload["rss"]["per_worker_mb"] <= 300.0
+
+
+def test_recovers_within_5_s(short_run):
+    recovery = short_run[0]["recovery"]
+    assert recovery["recovery_s"] is not None and recovery["recovery_s"] <= 5.0
+
+
+def test_sigterm_completes_in_flight_requests_and_resets_nothing(short_run):
+    sigterm = short_run[0]["sigterm"]
+    assert sigterm["rc"] == 0
+    assert sigterm["exit_s"] <= sigterm["grace_s"]
+    assert sigterm["in_flight_at_sigterm"] >= 1
+    assert sigterm["in_flight_outcomes"] == {"ok": sigterm["in_flight_at_sigterm"]}
+    assert set(sigterm["outcomes"]) <= {"ok", "refused_after_close"}, sigterm["outcomes"]
+    assert sigterm["unanswered_at_end"] == 0

@@ -18,9 +18,14 @@ def train(
     Several GPUs or hosts: `torchrun --nproc_per_node N -m gdn_train.train CONFIG`.
     """
     from gdn_train.config import load_config
+    from gdn_train.train import TrainingInterruptedError
     from gdn_train.train import train as run
 
-    out = run(load_config(config), device)
+    try:
+        out = run(load_config(config), device)
+    except TrainingInterruptedError as stopped:
+        typer.echo(str(stopped), err=True)
+        raise typer.Exit(128 + stopped.signum) from None
     typer.echo(f"checkpoint in {out}")
 
 

@@ -9,6 +9,10 @@
    the same as an uninterrupted run on the same device;
 4. a loss curve (PNG) and a held-out loss on fixed test-split batches at each checkpoint.
 
+SIGTERM or SIGINT (a single process) makes the loop checkpoint after its current step and
+raise `TrainingInterruptedError`, so no step is lost and a rerun continues from there (`gdn
+train` then exits 128 + the signal's number: `gdn train … && gdn export …` exports no partial run).
+
 Several GPUs or hosts: run it under `torchrun` (e.g. `torchrun --nproc_per_node 4 -m
 gdn_train.train CONFIG`); each rank draws its own batches and DistributedDataParallel averages the
 gradients, so the effective batch is world_size × B objects.
@@ -20,6 +24,8 @@ import copy
 import json
 import math
 import os
+import signal
+import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -207,6 +213,36 @@ def _held_out_batches(records: list[ObjectRecord], cfg: Config, seed: int) -> li
     return [sampler.sample(rng) for _ in range(2)]
 
 
+class TrainingInterruptedError(Exception):
+    """A signal stopped the run after it saved a checkpoint; rerun the same config to resume."""
+
+    def __init__(self, signum: int, step: int, out: Path):
+        super().__init__(
+            f"{signal.Signals(signum).name} at step {step}: checkpoint saved in {out}; "
+            "rerun to resume"
+        )
+        self.signum, self.step = signum, step
+
+
+class _StopRequest:
+    """Records SIGTERM / SIGINT instead of dying mid-step. Only in a single process's main thread:
+    DDP ranks would stop at different steps, so under torchrun the signals keep their default."""
+
+    def __init__(self, enabled: bool):
+        self.signum: int | None = None
+        self._previous: dict[int, Any] = {}
+        if enabled and threading.current_thread() is threading.main_thread():
+            for sig in (signal.SIGTERM, signal.SIGINT):
+                self._previous[sig] = signal.signal(sig, self._record)
+
+    def _record(self, signum: int, frame: Any) -> None:
+        self.signum = signum
+
+    def restore(self) -> None:
+        for sig, handler in self._previous.items():
+            signal.signal(sig, handler)
+
+
 def train(cfg: Config, device_name: str = "auto", progress: bool = True) -> Path:
     """Train (or resume) cfg; returns the output folder holding checkpoint.pt and loss.png."""
     tc = cfg.train
@@ -303,6 +339,7 @@ def train(cfg: Config, device_name: str = "auto", progress: bool = True) -> Path
     )
     running, running_n = 0.0, 0
     start = time.perf_counter() - elapsed
+    stop = _StopRequest(enabled=world == 1)
     while step < tc.steps:
         batch = batch_to_tensors(sampler.sample(rng), cfg.model, cache, device)
         loss = net(batch, torch_gen)
@@ -320,11 +357,15 @@ def train(cfg: Config, device_name: str = "auto", progress: bool = True) -> Path
             bar.set_postfix(loss=f"{running / running_n:.4f}")
             running, running_n = 0.0, 0
         out_of_time = tc.max_minutes is not None and elapsed > 60.0 * tc.max_minutes
-        if step % tc.checkpoint_every == 0 or step == tc.steps or out_of_time:
+        stopping = out_of_time or stop.signum is not None
+        if step % tc.checkpoint_every == 0 or step == tc.steps or stopping:
             save()
-        if out_of_time:
+        if stopping:
             break
     bar.close()
+    stop.restore()
+    if stop.signum is not None:
+        raise TrainingInterruptedError(stop.signum, step, out)
     if world > 1:
         import torch.distributed as dist
 

@@ -102,6 +102,48 @@ def test_an_interrupted_run_resumes_bit_for_bit(small_dataset, tmp_path, tiny_co
     _assert_same_state(_checkpoint(Path(cfg.train.out)), _checkpoint(straight))
 
 
+def test_sigterm_checkpoints_the_current_step_and_the_rerun_goes_on(
+    small_dataset, tmp_path, tiny_config
+):
+    import os
+    import signal
+
+    from gdn_train.train import TrainingInterruptedError
+
+    settings = dict(steps=8, checkpoint_every=4, log_every=2, objects_per_batch=4)
+    straight = train(
+        tiny_config(small_dataset, tmp_path / "straight", "gdn", grasps_per_object=8, **settings),
+        "cpu",
+        progress=False,
+    )
+    cfg = tiny_config(small_dataset, tmp_path / "stopped", "gdn", grasps_per_object=8, **settings)
+    update = EMA.update
+
+    def sigterm_in_step_6(self, module, step):
+        update(self, module, step)
+        if step == 5:
+            os.kill(os.getpid(), signal.SIGTERM)
+
+    previous = signal.getsignal(signal.SIGTERM)
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(EMA, "update", sigterm_in_step_6)
+        with pytest.raises(TrainingInterruptedError) as stopped:
+            train(cfg, "cpu", progress=False)
+    assert signal.getsignal(signal.SIGTERM) is previous  # the handler is put back
+    assert stopped.value.signum == signal.SIGTERM and stopped.value.step == 6
+    assert _checkpoint(Path(cfg.train.out))["step"] == 6  # saved off the checkpoint schedule
+    steps_run = []
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(EMA, "update", lambda self, m, s: (steps_run.append(s), update(self, m, s)))
+        train(cfg, "cpu", progress=False)
+    assert steps_run == [6, 7]
+    resumed, reference = _checkpoint(Path(cfg.train.out)), _checkpoint(straight)
+    # the same training losses; the extra checkpoint at step 6 also logged a held-out loss
+    assert [h[:2] for h in resumed["history"]] == [h[:2] for h in reference["history"]]
+    resumed["history"] = reference["history"]
+    _assert_same_state(resumed, reference)
+
+
 def test_raising_steps_extends_a_finished_run(small_dataset, tmp_path, tiny_config):
     """A user trains longer by raising train.steps: 4 steps, then 8 in the same out, ends
     where 8 steps in one go do."""

@@ -15,9 +15,11 @@
 #   BASE_IMAGE=NAME    base image, made with debootstrap when absent (localhost/debian:bookworm)
 #   MAX_IMAGE_MB=N     fail when the image is larger (default: 500, the target)
 #   READY_TIMEOUT=S    bound on process start -> /readyz 200 (default: 180)
-#   DATA_DIR=DIR       dataset whose first stored view is also sent (default: artifacts/data/small;
-#                      skipped when absent or when $PYTHON has no numpy)
-#   PYTHON=EXE         host interpreter for the HTTP checks, stdlib only (default: python3)
+#   DATA_DIR=DIR       dataset whose first stored view is also sent (default: artifacts/data/small);
+#                      without one, a view rendered by gdn_train.bench.bench_view is sent when
+#                      $PYTHON can import it; skipped when $PYTHON has neither (or no numpy)
+#   PYTHON=EXE         host interpreter for the HTTP checks: the standard library suffices, numpy
+#                      or gdn_train add the real view (default: python3)
 set -euo pipefail
 
 repo=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
@@ -338,24 +340,35 @@ expect(
 )
 grasps_returned = sum(len(b.get("grasps", [])) for b in (first, again))
 
+
+def real_view() -> tuple[list, list, str] | None:
+    """Camera-frame points, T_world_camera and a name of a real partial view: the dataset's first
+    stored view, else one rendered by gdn_train.bench (a test-split mug; CI has no dataset), else
+    None when $PYTHON has neither numpy nor gdn_train."""
+    try:
+        import numpy as np
+    except ImportError:
+        return None
+    shards = sorted(data_dir.glob("objects/[!.]*.npz"))
+    if shards:
+        with np.load(shards[0]) as shard:
+            points, pose = shard["view_points"][0], shard["view_T_world_camera"][0]
+        return points.astype(float).tolist(), pose.tolist(), f"{shards[0].stem} view 0"
+    try:
+        from gdn_train.bench import bench_view
+        points, pose, object_id = bench_view()  # imports trimesh and the renderer only here
+    except ImportError:
+        return None
+    return points.astype(float).tolist(), pose.tolist(), f"{object_id}, rendered by bench_view"
+
+
 real = "skipped"
-shards = sorted(data_dir.glob("objects/[!.]*.npz"))
-try:
-    import numpy as np
-except ImportError:
-    np = None
-if shards and np is not None:
-    with np.load(shards[0]) as shard:
-        view = {
-            "points": shard["view_points"][0].astype(float).tolist(),
-            "camera_pose": shard["view_T_world_camera"][0].tolist(),
-            "num_grasps": 100,
-            "top_k": 10,
-            "seed": 0,
-        }
-    real = f"{shards[0].stem} view 0"
+found = real_view()
+if found is not None:
+    cloud, pose, real = found
+    view = {"points": cloud, "camera_pose": pose, "num_grasps": 100, "top_k": 10, "seed": 0}
     body = expect(
-        f"real view ({real})", *call("POST", "/v1/grasps", view), 200,
+        f"real view ({real}, {len(cloud)} points)", *call("POST", "/v1/grasps", view), 200,
         lambda b: check_grasps(b, view),
     )
     grasps_returned += len(body.get("grasps", []))

@@ -12,10 +12,11 @@ from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
 from starlette.exceptions import HTTPException
 
+from gdn_service.admission import Admission
 from gdn_service.body_limit import BodySizeLimit
 from gdn_service.metrics import ServiceMetrics
 from gdn_service.pipeline import GraspPipeline
-from gdn_service.routes import error_response, router, v1
+from gdn_service.routes import error_response, post_grasps, router, v1
 from gdn_service.schemas import GraspRequest
 from gdn_service.settings import ServiceSettings, get_settings
 
@@ -71,11 +72,20 @@ def create_app(settings: ServiceSettings | None = None) -> FastAPI:
     app.state.settings = settings
     app.state.pipeline = None
     app.state.load_error = None
-    app.state.in_flight = 0
     app.state.metrics = ServiceMetrics()
     app.state.api_keys = settings.api_key_list()
     app.include_router(v1)
     app.include_router(router)
+    # Inside the body limit (a body over it is a 413, not a 503, even when busy), outside the
+    # routing, which reads the body.
+    app.add_middleware(
+        Admission,
+        route=next(r for r in v1.routes if getattr(r, "endpoint", None) is post_grasps),
+        limit=settings.max_concurrency,
+        retry_after_s=settings.retry_after_s,
+        metrics=app.state.metrics,
+        api_keys=app.state.api_keys,
+    )
     app.add_middleware(BodySizeLimit, max_bytes=settings.max_body_bytes)
 
     @app.exception_handler(RequestValidationError)

@@ -35,7 +35,9 @@ class ServiceMetrics:
             registry=self.registry,
         )
         self.in_flight = Gauge(
-            "gdn_in_flight", "Grasp requests being computed", registry=self.registry
+            "gdn_in_flight",
+            "Grasp requests admitted: their body being read, computed or answered",
+            registry=self.registry,
         )
         self.rejected_busy = Counter(
             "gdn_rejected_busy",

@@ -1,4 +1,8 @@
-"""HTTP routes of API v1. The work is `GraspPipeline.run`; here: admission, threads, errors."""
+"""HTTP routes of API v1. The work is `GraspPipeline.run`; here: threads, errors.
+
+Admission control of POST /v1/grasps (503 "busy" at the concurrency limit) is not here but in
+`gdn_service.admission`, which decides before the body is read.
+"""
 
 from __future__ import annotations
 
@@ -22,20 +26,23 @@ def error_response(status: int, error: str, details: list[dict[str, str]], heade
     return JSONResponse(status_code=status, content=body, headers=headers)
 
 
-def require_api_key(request: Request) -> None:
-    """401 unless the bearer token is one of the configured keys (when any are configured).
+def bearer_key_matches(authorization: str, keys: list[str]) -> bool:
+    """Whether an Authorization header value is `Bearer <one of keys>`.
 
     Keys are compared in constant time and never logged or echoed.
     """
-    keys = request.app.state.api_keys
-    if not keys:
-        return
-    scheme, _, token = request.headers.get("authorization", "").partition(" ")
+    scheme, _, token = authorization.partition(" ")
     token_bytes = token.strip().encode()
     matched = False
     for key in keys:  # every key is compared: the time does not depend on which one matched
         matched |= hmac.compare_digest(token_bytes, key.encode())
-    if scheme.lower() != "bearer" or not matched:
+    return scheme.lower() == "bearer" and matched
+
+
+def require_api_key(request: Request) -> None:
+    """401 unless the bearer token is one of the configured keys (when any are configured)."""
+    keys = request.app.state.api_keys
+    if keys and not bearer_key_matches(request.headers.get("authorization", ""), keys):
         raise HTTPException(
             status_code=401,
             detail={"error": "unauthorized", "details": []},
@@ -69,29 +76,14 @@ _ERRORS: dict[int | str, dict[str, Any]] = {
 
 
 @v1.post("/v1/grasps", response_model=GraspResponse, responses=_ERRORS)
-async def post_grasps(body: GraspRequest, request: Request, pipeline: Pipeline, metrics: Metrics):
+async def post_grasps(body: GraspRequest, pipeline: Pipeline, metrics: Metrics):
     """Ranked grasps (T_base_hand) for one partial point cloud and the camera's pose."""
-    state = request.app.state
     if pipeline is None:
         return error_response(503, "not_ready", [], {"Retry-After": "1"})
-    # Admission: at the limit answer at once instead of queueing without bound.
-    if state.in_flight >= state.settings.max_concurrency:
-        metrics.rejected_busy.inc()
-        return error_response(
-            503,
-            "busy",
-            [{"field": "", "reason": f"{state.in_flight} requests in flight, the limit"}],
-            {"Retry-After": str(state.settings.retry_after_s)},
-        )
-    state.in_flight += 1
-    metrics.in_flight.inc()
     try:
         response = await anyio.to_thread.run_sync(pipeline.run, body)
     except InputError as exc:
         return error_response(422, "invalid_request", [{"field": exc.field, "reason": exc.reason}])
-    finally:
-        state.in_flight -= 1
-        metrics.in_flight.dec()
     for name in STAGES:
         metrics.stage.labels(name).observe(getattr(response.timings_ms, name) / 1000.0)
     return response

@@ -27,7 +27,10 @@ class ServiceSettings(BaseSettings):
     max_grasps: int = Field(1000, ge=1, description="Largest num_grasps a request may ask.")
     max_body_bytes: int = Field(32 * 1024 * 1024, ge=1024, description="Larger bodies get 413.")
     max_concurrency: int = Field(
-        2, ge=1, description="Requests computed at once per worker; more get 503 + Retry-After."
+        2,
+        ge=1,
+        description="Grasp requests admitted at once per worker (from their headers to their "
+        "response); more get 503 + Retry-After before their body is read.",
     )
     retry_after_s: int = Field(1, ge=1, description="Retry-After of a 503 when saturated.")
     max_coordinate: float = Field(

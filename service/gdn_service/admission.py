@@ -1,0 +1,94 @@
+"""ASGI middleware: admission control of one route, decided from the request's headers alone.
+
+At the limit a request is answered 503 "busy" + Retry-After before its body is received, so
+shedding costs no body read, JSON parse or validation (~10 ms of CPU for a 176 KiB body, and a
+body may be 32 MB). A slot is taken before the body is read and given back as the response is
+finished, or when the app returns or raises without one (a client that disconnected, an error).
+A slot is therefore also held while a body uploads: a slow uploader counts against the limit.
+
+Requests with a wrong or missing API key (when keys are configured) are passed through without a
+slot: the route answers them 401, so a client without a key never learns whether the service is
+busy, and cannot take slots from those with one.
+"""
+
+from __future__ import annotations
+
+from starlette.routing import BaseRoute, Match
+from starlette.types import ASGIApp, Message, Receive, Scope, Send
+
+from gdn_service.metrics import ServiceMetrics
+from gdn_service.routes import bearer_key_matches, error_response
+
+
+class Admission:
+    """At most `limit` requests of `route` at once; more get 503 at once."""
+
+    def __init__(
+        self,
+        app: ASGIApp,
+        route: BaseRoute,
+        limit: int,
+        retry_after_s: int,
+        metrics: ServiceMetrics,
+        api_keys: list[str],
+    ):
+        self.app = app
+        self.route = route
+        self.limit = limit
+        self.retry_after_s = retry_after_s
+        self.metrics = metrics
+        self.api_keys = api_keys
+        self.in_flight = 0
+
+    def _authorized(self, scope: Scope) -> bool:
+        if not self.api_keys:
+            return True
+        authorization = next((v for k, v in scope.get("headers", []) if k == b"authorization"), b"")
+        return bearer_key_matches(authorization.decode("latin-1"), self.api_keys)
+
+    async def _shed(self, scope: Scope, receive: Receive, send: Send) -> None:
+        self.metrics.rejected_busy.inc()
+        response = error_response(
+            503,
+            "busy",
+            [{"field": "", "reason": f"{self.in_flight} requests in flight, the limit"}],
+            {"Retry-After": str(self.retry_after_s)},
+        )
+        await response(scope, receive, send)
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        if scope["type"] != "http":
+            await self.app(scope, receive, send)
+            return
+        match, child_scope = self.route.matches(scope)
+        if match is not Match.FULL or not self._authorized(scope):
+            await self.app(scope, receive, send)
+            return
+        if self.in_flight >= self.limit:
+            # as the router would: the request metrics count the 503 under its route
+            scope.update(child_scope, route=self.route)
+            await self._shed(scope, receive, send)
+            return
+        # no await between the check and the increment: one event loop admits one at a time
+        self.in_flight += 1
+        self.metrics.in_flight.inc()
+        held = True
+
+        def release() -> None:
+            nonlocal held
+            if held:
+                held = False
+                self.in_flight -= 1
+                self.metrics.in_flight.dec()
+
+        async def send_and_release(message: Message) -> None:
+            # given back just before the last bytes go out: a client that has its answer and
+            # sends the next request at once finds the slot free
+            if message["type"] == "http.response.body" and not message.get("more_body", False):
+                release()
+            await send(message)
+
+        try:
+            await self.app(scope, receive, send_and_release)
+        finally:
+            release()

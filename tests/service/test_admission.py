@@ -1,0 +1,397 @@
+"""Admission control before the body is read (gdn_service.admission).
+
+In-process, the middleware around a scripted ASGI app: who is shed, that a shed request's body is
+never received, and that every way a request can end gives its slot back. Over real HTTP (uvicorn
+on loopback, GDN_MAX_CONCURRENCY=1): a 503 arrives while the body is still being sent.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import socket
+import time
+from collections.abc import Awaitable, Callable
+from urllib.parse import urlsplit
+
+import httpx
+import pytest
+from starlette.routing import Route
+
+from gdn_data.loader import load_records
+from gdn_service.admission import Admission
+from gdn_service.metrics import ServiceMetrics
+
+GRASPS = Route("/v1/grasps", endpoint=lambda request: None, methods=["POST"])
+
+
+def busy_body(in_flight: int) -> dict:
+    """The 503's body, as the route answered it before admission moved into the middleware."""
+    reason = f"{in_flight} requests in flight, the limit"
+    return {"error": "busy", "details": [{"field": "", "reason": reason}]}
+
+
+Behaviour = Callable[[dict, Callable, Callable], Awaitable[None]]
+
+
+async def _read_body(receive) -> None:
+    while (await receive()).get("more_body", False):
+        pass
+
+
+async def _answer(send, status: int) -> None:
+    await send({"type": "http.response.start", "status": status, "headers": []})
+    await send({"type": "http.response.body", "body": b"{}"})
+
+
+def answer(status: int) -> Behaviour:
+    async def app(scope, receive, send):
+        await _read_body(receive)
+        await _answer(send, status)
+
+    return app
+
+
+def hold(release: asyncio.Event) -> Behaviour:
+    """Reads the body, then computes until `release` is set, then answers 200."""
+
+    async def app(scope, receive, send):
+        await _read_body(receive)
+        await release.wait()
+        await _answer(send, 200)
+
+    return app
+
+
+async def _raise(scope, receive, send):
+    await _read_body(receive)
+    raise RuntimeError("a bug: ServerErrorMiddleware, outside, answers 500")
+
+
+async def _client_left(scope, receive, send):
+    assert (await receive())["type"] == "http.disconnect"  # nothing to answer
+
+
+async def _answer_then_raise(scope, receive, send):
+    await _read_body(receive)
+    await _answer(send, 200)
+    raise RuntimeError("after the response")
+
+
+class Call:
+    """One request through the middleware: what came back, how often the body was received."""
+
+    def __init__(
+        self,
+        admission: Admission,
+        app: Behaviour,
+        method: str = "POST",
+        path: str = "/v1/grasps",
+        headers: list[tuple[bytes, bytes]] | None = None,
+    ):
+        self.admission = admission
+        self.scope = {
+            "type": "http",
+            "method": method,
+            "path": path,
+            "root_path": "",
+            "headers": headers or [],
+            "behaviour": app,
+        }
+        self.receives = 0
+        self.messages: list[dict] = []
+        self.disconnected = app is _client_left
+
+    async def run(self) -> Call:
+        async def receive():
+            self.receives += 1
+            if self.disconnected:
+                return {"type": "http.disconnect"}
+            return {"type": "http.request", "body": b"{}", "more_body": False}
+
+        async def send(message):
+            self.messages.append(message)
+
+        await self.admission(self.scope, receive, send)
+        return self
+
+    @property
+    def status(self) -> int:
+        return self.messages[0]["status"]
+
+    @property
+    def headers(self) -> dict[bytes, bytes]:
+        return dict(self.messages[0]["headers"])
+
+    def json(self):
+        return json.loads(b"".join(m.get("body", b"") for m in self.messages[1:]))
+
+
+async def _inner(scope, receive, send):
+    await scope["behaviour"](scope, receive, send)
+
+
+def _admission(limit: int = 1, api_keys: list[str] | None = None) -> Admission:
+    return Admission(_inner, GRASPS, limit, 1, ServiceMetrics(), api_keys or [])
+
+
+def _gauge(admission: Admission) -> float:
+    return admission.metrics.registry.get_sample_value("gdn_in_flight")
+
+
+def _rejected(admission: Admission) -> float:
+    return admission.metrics.registry.get_sample_value("gdn_rejected_busy_total")
+
+
+async def _until(condition: Callable[[], bool]) -> None:
+    """Let the other tasks run until `condition` holds (a bounded number of turns)."""
+    for _ in range(1000):
+        if condition():
+            return
+        await asyncio.sleep(0)
+    raise AssertionError("the condition never held")
+
+
+async def _started(admission: Admission, app: Behaviour, in_flight: int, **call) -> asyncio.Task:
+    """A request running in the background, once the middleware counts `in_flight`."""
+    task = asyncio.create_task(Call(admission, app, **call).run())
+    await _until(lambda: admission.in_flight == in_flight)
+    return task
+
+
+def test_at_the_limit_a_request_is_shed_without_its_body_being_received():
+    async def scenario():
+        adm = _admission(limit=2)
+        go = asyncio.Event()
+        holders = [await _started(adm, hold(go), n) for n in (1, 2)]
+        shed = await Call(adm, answer(200)).run()
+        assert shed.receives == 0
+        assert shed.status == 503 and shed.headers[b"retry-after"] == b"1"
+        assert shed.headers[b"content-type"] == b"application/json"
+        assert shed.json() == busy_body(2)
+        assert shed.scope["route"] is GRASPS  # the request metrics count it under its route
+        assert _rejected(adm) == 1 and _gauge(adm) == 2
+        go.set()
+        assert [(await h).status for h in holders] == [200, 200]
+        assert adm.in_flight == 0 and _gauge(adm) == 0
+        assert (await Call(adm, answer(200)).run()).status == 200
+
+    asyncio.run(scenario())
+
+
+@pytest.mark.parametrize(
+    "app",
+    [answer(422), answer(413), answer(500), _raise, _client_left, _answer_then_raise],
+    ids=["422", "413", "500", "raises", "client-left", "answers-then-raises"],
+)
+def test_every_end_of_a_request_gives_its_slot_back(app):
+    async def scenario():
+        adm = _admission(limit=1)
+        call = Call(adm, app)
+        try:
+            await call.run()
+        except RuntimeError:
+            assert app in (_raise, _answer_then_raise)
+        assert adm.in_flight == 0 and _gauge(adm) == 0
+        assert (await Call(adm, answer(200)).run()).status == 200
+        assert _rejected(adm) == 0
+
+    asyncio.run(scenario())
+
+
+def test_the_slot_is_given_back_as_the_response_finishes_not_when_the_app_returns():
+    async def scenario():
+        adm = _admission(limit=1)
+        more, after = asyncio.Event(), asyncio.Event()
+
+        async def streams(scope, receive, send):
+            await _read_body(receive)
+            await send({"type": "http.response.start", "status": 200, "headers": []})
+            await send({"type": "http.response.body", "body": b"[", "more_body": True})
+            await more.wait()
+            await send({"type": "http.response.body", "body": b"]"})
+            await after.wait()  # e.g. background work: it holds no slot
+
+        task = await _started(adm, streams, 1)
+        assert (await Call(adm, answer(200)).run()).status == 503  # half answered: still held
+        more.set()
+        await _until(lambda: adm.in_flight == 0)
+        assert not task.done()
+        assert (await Call(adm, answer(200)).run()).status == 200
+        after.set()
+        await task
+        assert adm.in_flight == 0
+
+    asyncio.run(scenario())
+
+
+def test_other_routes_and_requests_without_a_valid_key_are_never_shed():
+    async def scenario():
+        adm = _admission(limit=1, api_keys=["k-one"])
+        go = asyncio.Event()
+
+        def auth(value: bytes) -> list[tuple[bytes, bytes]]:
+            return [(b"authorization", value)]
+
+        holder = await _started(adm, hold(go), 1, headers=auth(b"Bearer k-one"))
+        passed = [
+            Call(adm, answer(200), "GET", "/healthz"),
+            Call(adm, answer(200), "GET", "/readyz"),
+            Call(adm, answer(200), "GET", "/metrics"),
+            Call(adm, answer(200), "GET", "/v1/model", auth(b"Bearer k-one")),
+            Call(adm, answer(405), "GET", "/v1/grasps", auth(b"Bearer k-one")),
+            # the route answers these 401: a client without the key never sees "busy"
+            Call(adm, answer(401), headers=auth(b"Bearer k-two")),
+            Call(adm, answer(401), headers=auth(b"k-one")),
+            Call(adm, answer(401)),
+        ]
+        for call in passed:
+            await call.run()
+            assert call.receives == 1 and call.status != 503, call.scope
+        assert adm.in_flight == 1  # none of them took a slot
+        shed = await Call(adm, answer(200), headers=auth(b"Bearer k-one")).run()
+        assert shed.status == 503 and shed.receives == 0
+        go.set()
+        assert (await holder).status == 200
+
+    asyncio.run(scenario())
+
+
+# ---- over real HTTP
+
+
+class RawConnection:
+    """One HTTP/1.1 keep-alive connection on a plain socket: send any bytes, read answers."""
+
+    def __init__(self, url: str):
+        parts = urlsplit(url)
+        self.sock = socket.create_connection((parts.hostname, parts.port), timeout=30)
+        self.buffer = b""
+
+    def send(self, data: bytes) -> None:
+        self.sock.sendall(data)
+
+    def _fill(self) -> None:
+        chunk = self.sock.recv(65536)
+        if not chunk:
+            raise ConnectionError("the server closed the connection")
+        self.buffer += chunk
+
+    def response(self) -> tuple[int, dict[str, str], bytes]:
+        while b"\r\n\r\n" not in self.buffer:
+            self._fill()
+        head, self.buffer = self.buffer.split(b"\r\n\r\n", 1)
+        status_line, *lines = head.decode("latin-1").split("\r\n")
+        headers = {k.strip().lower(): v.strip() for k, v in (h.split(":", 1) for h in lines)}
+        length = int(headers.get("content-length", "0"))
+        while len(self.buffer) < length:
+            self._fill()
+        body, self.buffer = self.buffer[:length], self.buffer[length:]
+        return int(status_line.split()[1]), headers, body
+
+    def close(self) -> None:
+        self.sock.close()
+
+
+def _post_head(length: int) -> bytes:
+    return (
+        "POST /v1/grasps HTTP/1.1\r\nHost: 127.0.0.1\r\nContent-Type: application/json\r\n"
+        f"Content-Length: {length}\r\n\r\n"
+    ).encode()
+
+
+MAX_BODY = 300_000
+
+
+@pytest.fixture(scope="module")
+def request_body(small_dataset) -> bytes:
+    """A valid request: a stored test view (1024 points, ~60 kB of JSON), 8 grasps."""
+    points = load_records(small_dataset, split="test")[0].view_points[0].astype(float)
+    return json.dumps({"points": points.tolist(), "num_grasps": 8, "top_k": 4, "seed": 0}).encode()
+
+
+@pytest.fixture(scope="module")
+def server(exported_models, start_server):
+    srv = start_server(
+        exported_models["gdn"], GDN_MAX_CONCURRENCY="1", GDN_MAX_BODY_BYTES=str(MAX_BODY)
+    )
+    try:
+        srv.wait_listening()
+        srv.wait_ready()
+        yield srv
+    finally:
+        srv.stop()
+
+
+def _metric(server, line_start: str) -> float:
+    text = httpx.get(server.url + "/metrics", timeout=10).text
+    values = [float(line.split()[-1]) for line in text.splitlines() if line.startswith(line_start)]
+    return values[0] if values else 0.0
+
+
+def _wait_in_flight(server, value: float, timeout: float = 10.0) -> None:
+    deadline = time.monotonic() + timeout
+    while _metric(server, "gdn_in_flight ") != value:
+        assert time.monotonic() < deadline, f"gdn_in_flight did not reach {value}"
+        time.sleep(0.02)
+
+
+def _admits(server, request_body: bytes) -> None:
+    """No slot is held: the gauge reads 0 and, at a limit of 1, a request is computed."""
+    _wait_in_flight(server, 0.0)
+    r = httpx.post(
+        server.url + "/v1/grasps",
+        content=request_body,
+        headers={"content-type": "application/json"},
+        timeout=60,
+    )
+    assert r.status_code == 200, r.text
+
+
+def test_a_saturated_server_answers_503_before_the_body_is_sent(server, request_body):
+    shed_before = _metric(server, "gdn_rejected_busy_total")
+    # an admitted request whose body is still uploading holds the only slot
+    holder = RawConnection(server.url)
+    holder.send(_post_head(len(request_body)) + request_body[:100])
+    _wait_in_flight(server, 1.0)
+    shed = RawConnection(server.url)
+    large = b'{"points": [' + b"[0.1, 0.2, 0.3], " * 15_000 + b"[0, 0, 0]]}"
+    assert len(large) < MAX_BODY
+    shed.send(_post_head(len(large)) + large[:100])
+    status, headers, body = shed.response()  # with 0.04 % of its body sent
+    assert status == 503 and headers["retry-after"] == "1", (status, body)
+    assert json.loads(body) == busy_body(1) and headers["content-type"] == "application/json"
+    # the rest of the body is skipped unparsed and the connection serves the next request
+    shed.send(large[100:] + b"GET /healthz HTTP/1.1\r\nHost: 127.0.0.1\r\n\r\n")
+    assert shed.response()[0] == 200
+    shed.close()
+    holder.send(request_body[100:])  # admitted all along: computed once its body is complete
+    status, _, body = holder.response()
+    assert status == 200, body
+    holder.close()
+    assert _metric(server, "gdn_rejected_busy_total") == shed_before + 1
+    assert _metric(server, 'gdn_requests_total{route="/v1/grasps",status="503"}') >= 1
+    _admits(server, request_body)
+
+
+def test_slots_are_given_back_after_4xx_and_disconnects(server, request_body):
+    url = server.url + "/v1/grasps"
+    json_header = {"content-type": "application/json"}
+    r = httpx.post(url, json={"points": [[0.0, 0.0, 0.5]] * 10}, timeout=30)
+    assert r.status_code == 422, r.text
+    _admits(server, request_body)
+    r = httpx.post(url, content=b"{not json", headers=json_header, timeout=30)
+    assert r.status_code == 422, r.text
+    _admits(server, request_body)
+    r = httpx.post(url, content=request_body, headers={"content-type": "text/plain"}, timeout=30)
+    assert r.status_code == 415, r.text
+    _admits(server, request_body)
+    chunks = (b" " * 65536 for _ in range(MAX_BODY // 65536 + 2))  # chunked: counted as it comes
+    r = httpx.post(url, content=chunks, headers=json_header, timeout=30)
+    assert r.status_code == 413, r.text
+    _admits(server, request_body)
+    leaver = RawConnection(server.url)  # the client leaves in the middle of its body
+    leaver.send(_post_head(len(request_body)) + request_body[:100])
+    _wait_in_flight(server, 1.0)
+    leaver.close()
+    _admits(server, request_body)

@@ -10,9 +10,11 @@ must not need them.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import json
 import shutil
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -171,3 +173,21 @@ def start_server():
         return LocalServer(model_dir, env=env, capture=True, cwd=REPO)
 
     return start
+
+
+@pytest.fixture(scope="session")
+def ready_server(start_server):
+    """`with ready_server(model_dir, GDN_X="…") as srv:` a server that is listening and ready,
+    stopped on leaving the block (module fixtures yield from inside it)."""
+
+    @contextlib.contextmanager
+    def serve(model_dir: Path, **env: str) -> Iterator[Any]:
+        srv = start_server(model_dir, **env)
+        try:
+            srv.wait_listening()
+            srv.wait_ready()
+            yield srv
+        finally:
+            srv.stop()
+
+    return serve

@@ -10,15 +10,10 @@ import sys
 from gdn_client.pick import PickConfig, run_picks
 
 
-def test_one_pick_through_the_service(exported_models, start_server, tmp_path):
-    srv = start_server(exported_models["gdn"])
-    try:
-        srv.wait_listening()
-        srv.wait_ready()
+def test_one_pick_through_the_service(exported_models, ready_server, tmp_path):
+    with ready_server(exported_models["gdn"]) as srv:
         cfg = PickConfig(categories=("bottle",), poses=1, out=str(tmp_path), gif=False)
         report = run_picks(cfg, srv.url)
-    finally:
-        srv.stop()
     (trial,) = report["trials"]
     assert trial["returned"] > 0 and trial["latency_ms"] > 0
     # the outcome is the executor's, computed from where the object ended

@@ -24,14 +24,9 @@ def view(small_dataset):
 
 
 @pytest.fixture(scope="module")
-def server(exported_models, start_server):
-    srv = start_server(exported_models["gdn"])
-    try:
-        srv.wait_listening()
-        srv.wait_ready()
+def server(exported_models, ready_server):
+    with ready_server(exported_models["gdn"]) as srv:
         yield srv
-    finally:
-        srv.stop()
 
 
 def test_grasps_come_back_as_arrays(server, view):

@@ -60,14 +60,9 @@ CASES: dict[str, collections.Counter] = collections.defaultdict(collections.Coun
 
 
 @pytest.fixture(scope="module")
-def server(exported_models, start_server):
-    srv = start_server(exported_models["gdn"], GDN_MAX_GRASPS=str(MAX_GRASPS))
-    try:
-        srv.wait_listening()
-        srv.wait_ready()
+def server(exported_models, ready_server):
+    with ready_server(exported_models["gdn"], GDN_MAX_GRASPS=str(MAX_GRASPS)) as srv:
         yield srv
-    finally:
-        srv.stop()
 
 
 @pytest.fixture(scope="module")

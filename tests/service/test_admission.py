@@ -311,16 +311,10 @@ def request_body(small_dataset) -> bytes:
 
 
 @pytest.fixture(scope="module")
-def server(exported_models, start_server):
-    srv = start_server(
-        exported_models["gdn"], GDN_MAX_CONCURRENCY="1", GDN_MAX_BODY_BYTES=str(MAX_BODY)
-    )
-    try:
-        srv.wait_listening()
-        srv.wait_ready()
+def server(exported_models, ready_server):
+    limits = {"GDN_MAX_CONCURRENCY": "1", "GDN_MAX_BODY_BYTES": str(MAX_BODY)}
+    with ready_server(exported_models["gdn"], **limits) as srv:
         yield srv
-    finally:
-        srv.stop()
 
 
 def _metric(server, line_start: str) -> float:

@@ -194,11 +194,8 @@ def test_model_and_metrics_endpoints(server):
     assert "gdn_stage_seconds_bucket" in text and "gdn_in_flight" in text
 
 
-def test_saturation_answers_503_with_retry_after(exported_models, view, start_server):
-    srv = start_server(exported_models["gdn"], GDN_MAX_CONCURRENCY="1")
-    try:
-        srv.wait_listening()
-        srv.wait_ready()
+def test_saturation_answers_503_with_retry_after(exported_models, view, ready_server):
+    with ready_server(exported_models["gdn"], GDN_MAX_CONCURRENCY="1") as srv:
         body = {
             "points": view[0].tolist(),
             "num_grasps": 200,
@@ -211,16 +208,11 @@ def test_saturation_answers_503_with_retry_after(exported_models, view, start_se
         assert 200 in codes and 503 in codes, codes
         busy = next(r for r in responses if r.status_code == 503)
         assert busy.headers["Retry-After"] == "1" and busy.json()["error"] == "busy"
-    finally:
-        srv.stop()
 
 
 @pytest.mark.parametrize("kind", ["cvae", "euclidean"])
-def test_a_baseline_model_is_served_without_guidance(exported_models, view, start_server, kind):
-    srv = start_server(exported_models[kind])
-    try:
-        srv.wait_listening()
-        srv.wait_ready()  # the warm-up request must suit the model
+def test_a_baseline_model_is_served_without_guidance(exported_models, view, ready_server, kind):
+    with ready_server(exported_models[kind]) as srv:  # the warm-up request must suit the model
         body = {"points": view[0].tolist(), "num_grasps": 16, "top_k": 4, "seed": 0}
         r = _post(srv, body)  # the defaults ask for guidance, which needs GDN
         assert r.status_code == 422, r.text
@@ -229,8 +221,6 @@ def test_a_baseline_model_is_served_without_guidance(exported_models, view, star
         r = _post(srv, {**body, "guidance": {"enabled": False}, "table": {"filter": False}})
         assert r.status_code == 200, r.text
         assert r.json()["counts"]["sampled"] == 16
-    finally:
-        srv.stop()
 
 
 def test_gdn_serve_one_worker_finishes_in_flight_work_and_exits_0_on_sigterm(

@@ -16,14 +16,9 @@ JSON = "application/json"
 
 
 @pytest.fixture(scope="module")
-def server(exported_models, start_server):
-    srv = start_server(exported_models["gdn"])  # the default limits: 32 MB, 200 000 points
-    try:
-        srv.wait_listening()
-        srv.wait_ready()
+def server(exported_models, ready_server):
+    with ready_server(exported_models["gdn"]) as srv:  # the default limits: 32 MB, 200 000 points
         yield srv
-    finally:
-        srv.stop()
 
 
 @pytest.fixture(autouse=True)

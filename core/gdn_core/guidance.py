@@ -52,8 +52,13 @@ MAX_TRANSLATION = 0.03
 MAX_ROTATION = math.radians(5.0)
 # Grasps are processed in chunks so the dense sphere × point arrays stay below this many entries.
 _MAX_PAIRS = 8_000_000
-# Cells of the occupancy grid that skips spheres far from the cloud (beyond: no grid).
+# Cells of the occupancy grid that skips spheres far from the cloud (beyond: no grid), and its
+# cells per largest reach.
 _MAX_GRID_CELLS = 2_000_000
+_GRID_SUBDIVISIONS = 4
+# Empty cells around the occupied ones: the border cells lie farther than _GRID_SUBDIVISIONS
+# cells from every point, so their level is the cap.
+_GRID_PADDING = _GRID_SUBDIVISIONS + 1
 # Pairs are preselected in float32 (half the memory traffic of the dense sphere × point pass) with
 # a slack on d² − thr² that bounds its rounding (inputs, |x|², |c|² and the 5-term product are
 # each off by a few ε₃₂ relative to |x|² + |c|² + thr²); the candidates are then recomputed exactly.
@@ -82,7 +87,7 @@ class PreparedCloud:
     """A cloud prepared once for many cost evaluations against it (one request's guidance steps,
     filter and ranking): centred on its mean (which keeps the preselection's rounding small far
     from the origin), |c|², the float32 factor of the pair preselection, and the occupancy grids
-    that skip spheres far from the cloud (one per reach, built on first use).
+    that skip spheres far from the cloud (one per largest reach, built on first use).
 
     Every function here taking `cloud_frame` accepts one in its place.
     """
@@ -94,51 +99,62 @@ class PreparedCloud:
         self.c2 = np.einsum("ij,ij->i", self.points, self.points)  # (N,)
         n = len(cloud)
         self.rhs32 = np.vstack([-2.0 * self.points.T, np.ones(n), self.c2]).astype(np.float32)
-        self._grids: dict[float, tuple[np.ndarray, np.ndarray, np.ndarray] | None] = {}
+        self._grids: dict[float, tuple[np.ndarray, float, np.ndarray] | None] = {}
 
     def __len__(self) -> int:
         return len(self.points)
 
-    def near(self, centres: np.ndarray, reach: float) -> np.ndarray:
-        """(M,) False for centred centres (M, 3) certainly farther than reach from every point.
+    def near(self, centres: np.ndarray, reach: float | np.ndarray) -> np.ndarray:
+        """(M,) False for centred centres (M, 3) certainly farther than their reach from every
+        point; reach: float or (M,) per centre.
 
-        The cloud's occupancy on a grid of cell size reach, dilated by one cell: a point within
-        reach of a centre lies in the centre's cell or a neighbour of it (conservative).
+        A grid of cell size h = max reach / _GRID_SUBDIVISIONS holds each cell's Chebyshev
+        distance in cells to the nearest occupied one (capped): a point within reach r of a
+        centre lies at most ⌈r / h⌉ cells from the centre's cell along each axis (conservative).
+        Cells finer than the reach, and a reach per centre, drop the small finger spheres far
+        sooner than one coarse cell of the largest reach would (2.7× fewer spheres in the
+        guidance's dense pass on the benchmark view).
         """
-        if reach <= 0.0:
+        reach = np.broadcast_to(np.asarray(reach, dtype=float), (len(centres),))
+        reach_max = float(reach.max()) if len(reach) else 0.0
+        if reach_max <= 0.0:
             return np.zeros(len(centres), dtype=bool)
-        if reach not in self._grids:
-            self._grids[reach] = self._dilated_grid(reach)
-        grid = self._grids[reach]
+        if reach_max not in self._grids:
+            self._grids[reach_max] = self._distance_grid(reach_max / _GRID_SUBDIVISIONS)
+        grid = self._grids[reach_max]
         if grid is None:  # a huge sparse extent: no grid
             return np.ones(len(centres), dtype=bool)
-        lo, dims, grown = grid
-        q = np.floor((centres - lo) / reach).astype(np.int64) + 1
-        inside = np.all((q >= 0) & (q < dims), axis=1)
-        near = np.zeros(len(centres), dtype=bool)
-        qi = q[inside]
-        near[inside] = grown[qi[:, 0], qi[:, 1], qi[:, 2]]
-        return near
+        lo, cell, level = grid
+        # ⌈S · r / r_max⌉ ≤ S exactly (r / r_max ≤ 1 rounds to at most 1); 0 for r ≤ 0.
+        cells_needed = np.ceil(_GRID_SUBDIVISIONS * (reach / reach_max))
+        q = np.floor((centres - lo) / cell).astype(np.int64) + _GRID_PADDING
+        # A centre outside the grid is clipped onto its border, where level exceeds every need.
+        index = np.ravel_multi_index(q.T, level.shape, mode="clip")
+        return level.ravel()[index] <= cells_needed
 
-    def _dilated_grid(self, reach: float) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+    def _distance_grid(self, cell: float) -> tuple[np.ndarray, float, np.ndarray] | None:
+        """(lo, cell, level): level[c] = the Chebyshev distance in cells from c to the nearest
+        occupied cell, capped at _GRID_SUBDIVISIONS + 1; None where the grid would be too big."""
         lo = self.points.min(axis=0)
-        # one empty cell of padding
-        cells = np.floor((self.points - lo) / reach).astype(np.int64) + 1
-        dims = cells.max(axis=0) + 2
+        cells = np.floor((self.points - lo) / cell).astype(np.int64) + _GRID_PADDING
+        dims = cells.max(axis=0) + _GRID_PADDING + 1
         if np.prod(dims) > _MAX_GRID_CELLS:
             return None
-        occupied = np.zeros(dims, dtype=bool)
-        occupied[cells[:, 0], cells[:, 1], cells[:, 2]] = True
-        grown = occupied.copy()
-        for axis in range(3):  # separable 3 × 3 × 3 dilation
-            shifted = grown.copy()
-            lead = [slice(None)] * 3
-            trail = [slice(None)] * 3
-            lead[axis], trail[axis] = slice(1, None), slice(None, -1)
-            shifted[tuple(lead)] |= grown[tuple(trail)]
-            shifted[tuple(trail)] |= grown[tuple(lead)]
-            grown = shifted
-        return lo, dims, grown
+        grown = np.zeros(dims, dtype=bool)
+        grown[cells[:, 0], cells[:, 1], cells[:, 2]] = True
+        level = np.full(dims, _GRID_SUBDIVISIONS + 1, dtype=np.int8)
+        level[grown] = 0
+        for k in range(1, _GRID_SUBDIVISIONS + 1):
+            for axis in range(3):  # separable 3 × 3 × 3 dilation: one more cell per round
+                shifted = grown.copy()
+                lead = [slice(None)] * 3
+                trail = [slice(None)] * 3
+                lead[axis], trail[axis] = slice(1, None), slice(None, -1)
+                shifted[tuple(lead)] |= grown[tuple(trail)]
+                shifted[tuple(trail)] |= grown[tuple(lead)]
+                grown = shifted
+            level[grown & (level > k)] = k
+        return lo, cell, level
 
 
 def _prepared(cloud_frame: np.ndarray | PreparedCloud) -> PreparedCloud:
@@ -167,7 +183,7 @@ def _sphere_cloud_terms(
         cost (M,) and, if with_gradient, ∂C/∂x_m (M, 3), else None.
     """
     m = len(centres)
-    near = cloud.near(centres, float(thresholds.max()))
+    near = cloud.near(centres, thresholds)
     if not near.all():
         # Spheres far from every point add nothing: evaluate only those near the cloud.
         cost = np.zeros(m)
@@ -181,10 +197,19 @@ def _sphere_cloud_terms(
     return _sphere_cloud_terms_dense(centres, cloud, thresholds, with_gradient)
 
 
-def _sphere_cloud_terms_dense(
-    centres: np.ndarray, cloud: PreparedCloud, thresholds: np.ndarray, with_gradient: bool
-) -> tuple[np.ndarray, np.ndarray | None]:
-    """`_sphere_cloud_terms` over every sphere × point pair (one float32 matrix product)."""
+def _candidate_pairs(
+    centres: np.ndarray, cloud: PreparedCloud, thresholds: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The sphere × point pairs that may lie closer than the sphere's threshold, exactly.
+
+    One dense float32 matrix product preselects them (conservatively: no pair with d < thr is
+    missed); they are then recomputed in float64, so rounding never changes a value.
+
+    Args:
+        centres: (M, 3) sphere centres, centred like the cloud. thresholds: (M,) distances.
+    Returns:
+        rows (P,) sphere indices in ascending order, diff (P, 3) = x_m − x_j, d (P,) = ‖diff‖.
+    """
     m, n = len(centres), len(cloud)
     x2 = np.einsum("ij,ij->i", centres, centres)
     slack = _PRESELECT_SLACK * (x2 + cloud.c2.max() + thresholds**2)
@@ -192,10 +217,17 @@ def _sphere_cloud_terms_dense(
     lhs = np.column_stack([centres, x2 - thresholds**2 - slack, np.ones(m)]).astype(np.float32)
     # flatnonzero + divmod is several times faster than a 2-D nonzero on the mask.
     rows, cols = np.divmod(np.flatnonzero(lhs @ cloud.rhs32 < 0.0), n)
-    # The few candidate pairs are recomputed exactly in float64: rounding never changes a value.
     # (np.take gathers rows about twice as fast as fancy indexing.)
     diff = np.take(centres, rows, axis=0) - np.take(cloud.points, cols, axis=0)
-    d = np.sqrt(np.einsum("ij,ij->i", diff, diff))
+    return rows, diff, np.sqrt(np.einsum("ij,ij->i", diff, diff))
+
+
+def _sphere_cloud_terms_dense(
+    centres: np.ndarray, cloud: PreparedCloud, thresholds: np.ndarray, with_gradient: bool
+) -> tuple[np.ndarray, np.ndarray | None]:
+    """`_sphere_cloud_terms` over every sphere × point pair (see `_candidate_pairs`)."""
+    m = len(centres)
+    rows, diff, d = _candidate_pairs(centres, cloud, thresholds)
     overlap = np.take(thresholds, rows) - d
     active = overlap > 0.0
     cost = np.bincount(rows, weights=np.where(active, overlap, 0.0), minlength=m)
@@ -394,10 +426,27 @@ def guide_poses(
         raise ValueError(f"num_steps must be an integer ≥ 0, got {num_steps!r}")
     T = _check_poses(T_frame_hand).copy()
     cloud = _prepared(cloud_frame)
+    per_grasp = np.ndim(width) > 0
+    widths = np.broadcast_to(np.asarray(width, dtype=float), (len(T),)) if per_grasp else width
+    moving = np.arange(len(T))  # the grasps the last step moved
     for _ in range(num_steps):
-        T = guidance_step(
-            T, cloud, step_size, cloud_radius, margin, width, max_translation, max_rotation
+        stepped = guidance_step(
+            T[moving],
+            cloud,
+            step_size,
+            cloud_radius,
+            margin,
+            widths[moving] if per_grasp else width,
+            max_translation,
+            max_rotation,
         )
+        # A step depends on the grasp's own pose (and width) alone, so one it left in place (at
+        # zero cost, most of them) would stay there: the next steps evaluate only those moved.
+        moved = np.any(stepped != T[moving], axis=(1, 2))
+        T[moving] = stepped
+        moving = moving[moved]
+        if not len(moving):
+            break
     return T
 
 
@@ -417,15 +466,18 @@ def sphere_clearance(
     T = _check_poses(T_frame_hand)
     prepared = _prepared(cloud_frame)
     cap = _check_scalar(cap, "cap", positive=True)
-    cloud, c2 = prepared.points, prepared.c2
     x = (sphere_centres(T, width) - prepared.centre).reshape(-1, 3)  # (B·S, 3)
     radii = np.tile(sphere_radii(), len(T))
+    reach = radii + cap
     gap = np.full(len(x), cap)
-    near = prepared.near(x, float(radii.max()) + cap)
-    rows = np.flatnonzero(near)
-    step = max(1, _MAX_PAIRS // len(cloud))
-    for start in range(0, len(rows), step):
-        r = rows[start : start + step]
-        d2 = np.einsum("ij,ij->i", x[r], x[r])[:, None] - 2.0 * x[r] @ cloud.T + c2[None]
-        gap[r] = np.minimum(cap, np.sqrt(np.maximum(d2.min(axis=1), 0.0)) - radii[r])
+    near = np.flatnonzero(prepared.near(x, reach))
+    step = max(1, _MAX_PAIRS // len(prepared))
+    for start in range(0, len(near), step):
+        r = near[start : start + step]
+        # Spheres without a candidate have every point beyond radius + cap: their gap is cap.
+        rows, _, d = _candidate_pairs(x[r], prepared, reach[r])
+        if len(rows):
+            first = np.flatnonzero(np.diff(rows, prepend=-1))  # rows ascend: segment starts
+            hit = r[rows[first]]
+            gap[hit] = np.minimum(cap, np.minimum.reduceat(d, first) - radii[hit])
     return gap.reshape(len(T), -1).min(axis=1)

@@ -283,6 +283,25 @@ def test_guide_poses_lowers_collisions_in_a_box_scene():
     np.testing.assert_array_equal(guide_poses(T, cloud, num_steps=0, step_size=step_size), T)
 
 
+def test_guide_poses_equals_its_steps_run_on_every_grasp():
+    # guide_poses steps again only the grasps the last step moved: bit for bit the plain loop
+    rng = np.random.default_rng(12)
+    T, cloud = _near_cloud_scene(rng, B=12, N=80)
+    T[:4, :3, 3] += 0.5  # far from the cloud: never moved
+    widths = rng.uniform(0.0, OPEN_WIDTH, len(T))
+    for width in (OPEN_WIDTH, widths):
+        expected = T.copy()
+        moved = []
+        for _ in range(4):
+            stepped = guidance_step(expected, cloud, 3e-3, width=width)
+            moved.append(np.any(stepped != expected, axis=(1, 2)))
+            expected = stepped
+        np.testing.assert_array_equal(guide_poses(T, cloud, 4, 3e-3, width=width), expected)
+        # every regime exercised: never moved, moved then left in place, moved again
+        assert not moved[0][:4].any()
+        assert (moved[0] & ~moved[-1]).any() and moved[1].any()
+
+
 @pytest.mark.parametrize(
     ("T", "cloud", "kwargs"),
     [
@@ -353,8 +372,20 @@ def test_the_grid_prefilter_never_drops_a_sphere_near_the_cloud():
     prepared = PreparedCloud(cloud)
     near = prepared.near(centres - prepared.centre, reach)
     assert near[d <= reach].all()  # conservative: everything within reach is kept
-    assert not near[d > 3.5 * reach].any()  # beyond the dilated cells (2√3 reach): dropped
+    # beyond the reach plus one cell (reach / 4) along each axis (1.25 √3 reach): dropped
+    assert not near[d > 2.2 * reach].any()
     assert 0.05 < near.mean() < 0.5
+    # a reach r per centre, cells of max r / 4: each centre is kept within its own reach and
+    # dropped beyond ⌈r / cell⌉ + 1 cells along each axis, sooner than at the largest reach
+    reaches = rng.uniform(0.0, reach, len(centres))
+    reaches[:10] = 0.0
+    near = prepared.near(centres - prepared.centre, reaches)
+    cell = reaches.max() / 4.0
+    assert near[d <= reaches].all()
+    assert not near[d > np.sqrt(3.0) * (reaches + 2.0 * cell)].any()
+    assert near.mean() < 0.7 * prepared.near(centres - prepared.centre, reach).mean()
+    assert not near[:10].any()
+    assert prepared.near(np.zeros((0, 3)), reaches[:0]).shape == (0,)
 
 
 def test_sphere_clearance_equals_a_brute_force_minimum():

@@ -72,6 +72,10 @@ def test_quaternions_match_scipy_and_roundtrip():
     R = np.concatenate(
         [so3.random_rotmat(500, rng), Rotation.from_rotvec(_edge_rotvecs(rng)).as_matrix()]
     )
+    # each of Shepperd's four formulas (largest of tr R and the diagonal) is exercised
+    diagonal = R[:, [0, 1, 2], [0, 1, 2]]
+    branch = np.argmax(np.column_stack([diagonal.sum(axis=1), diagonal]), axis=1)
+    assert set(branch) == {0, 1, 2, 3}
     q = so3.rotmat_to_quat(R)
     assert np.all(q[:, 3] >= 0)
     np.testing.assert_allclose(np.linalg.norm(q, axis=-1), 1.0, atol=1e-15)

@@ -384,6 +384,17 @@ def _sha256(path: Path) -> str:
     return hashlib.sha256(path.read_bytes()).hexdigest()
 
 
+def _mesh_source(urdf: PandaHandURDF) -> dict[str, str]:
+    """The URDF and its hand / finger collision meshes (names and sha256) an asset was fitted to."""
+    return {
+        "urdf": _URDF,
+        "hand_collision_mesh": urdf.hand_mesh.name,
+        "hand_collision_mesh_sha256": _sha256(urdf.hand_mesh),
+        "finger_collision_mesh": urdf.finger_mesh.name,
+        "finger_collision_mesh_sha256": _sha256(urdf.finger_mesh),
+    }
+
+
 def _fit_stats(
     spheres: dict[str, np.ndarray], urdf: PandaHandURDF, params: FitParams, fit_coverage: dict
 ) -> dict[str, Any]:
@@ -473,13 +484,7 @@ def fit_panda_gripper(params: FitParams | None = None) -> dict[str, Any]:
         "approach, fingers along ±y); finger geometry is in the panda_leftfinger link frame and "
         "maps to the right finger by right_from_left. A finger at opening w sits at joint_origin "
         "+ (w/2)·axis in panda_hand.",
-        "source": {
-            "urdf": _URDF,
-            "hand_collision_mesh": urdf.hand_mesh.name,
-            "hand_collision_mesh_sha256": _sha256(urdf.hand_mesh),
-            "finger_collision_mesh": urdf.finger_mesh.name,
-            "finger_collision_mesh_sha256": _sha256(urdf.finger_mesh),
-        },
+        "source": _mesh_source(urdf),
         "constants": {
             "open_width": urdf.open_width,
             "max_finger_travel": urdf.max_finger_travel,
@@ -567,13 +572,7 @@ def panda_hull() -> dict[str, Any]:
         "finger vertices in the panda_leftfinger link frame, posed for both fingers by "
         "panda_gripper.json's finger_kinematics. PyBullet collides these hulls grown by its "
         "1 mm convex margin.",
-        "source": {
-            "urdf": _URDF,
-            "hand_collision_mesh": urdf.hand_mesh.name,
-            "hand_collision_mesh_sha256": _sha256(urdf.hand_mesh),
-            "finger_collision_mesh": urdf.finger_mesh.name,
-            "finger_collision_mesh_sha256": _sha256(urdf.finger_mesh),
-        },
+        "source": _mesh_source(urdf),
         "num_vertices": {"hand": len(hand), "finger": len(finger_link)},
         # 8 decimals (10 nm) keep every digit the .obj files state
         "hand_vertices": _rounded(hand, 8),

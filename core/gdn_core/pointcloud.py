@@ -253,3 +253,51 @@ def preprocess_points(
     if len(points) > max_candidates:
         points = points[_voxel_downsample_to(points, max_candidates)]
     return points[farthest_point_sampling(points, num_points)]
+
+
+def estimate_normals(points: np.ndarray, cell_size: float) -> np.ndarray:
+    """Unit surface normals (n, 3), sign arbitrary, from the covariance of each neighbourhood.
+
+    The neighbourhood of a point is every point in the 3 × 3 × 3 block of grid cells (side
+    cell_size) around its cell: per-cell moments (count, Σp, Σppᵀ) are summed over the block, so
+    the cost is O(n log n) with no per-point neighbour lists, and the points of one cell share
+    one normal. The normal is the covariance's eigenvector of smallest eigenvalue. Points whose
+    block holds fewer than 3 points have no defined normal and get (0, 0, 0).
+
+    Args:
+        points: (n, 3), n ≥ 1.
+        cell_size: > 0, in the points' unit (a block spans 3 cells).
+    """
+    points = _check_points(points).astype(np.float64)
+    if len(points) == 0:
+        raise ValueError("points is empty")
+    if not (np.isfinite(cell_size) and cell_size > 0):
+        raise ValueError(f"cell_size must be finite and > 0, got {cell_size}")
+    p = points - points.mean(axis=0)
+    key, dims = _cell_keys(p, cell_size)
+    cells, inverse = np.unique(key, return_inverse=True)
+    # per cell: [count, Σx, Σy, Σz, Σxx, Σxy, Σxz, Σyy, Σyz, Σzz]
+    i, j = np.triu_indices(3)
+    values = np.column_stack([np.ones(len(p)), p, p[:, i] * p[:, j]])
+    moments = np.stack(
+        [np.bincount(inverse, weights=values[:, c], minlength=len(cells)) for c in range(10)],
+        axis=1,
+    )
+    # the 27 neighbour keys of every occupied cell (the grid's 1-cell padding keeps them in range)
+    steps = (-1, 0, 1)
+    offsets = np.array(
+        [(dx * dims[1] + dy) * dims[2] + dz for dx in steps for dy in steps for dz in steps]
+    )
+    neighbours = cells[:, None] + offsets
+    at = np.minimum(np.searchsorted(cells, neighbours), len(cells) - 1)
+    found = cells[at] == neighbours
+    block = np.einsum("uk,ukc->uc", found.astype(np.float64), moments[at])  # (cells, 10)
+    count = block[:, 0]  # ≥ 1: a cell's own points are in its block
+    mean = block[:, 1:4] / count[:, None]
+    second = np.empty((len(cells), 3, 3))
+    second[:, i, j] = block[:, 4:]
+    second[:, j, i] = block[:, 4:]
+    cov = second / count[:, None, None] - mean[:, :, None] * mean[:, None, :]
+    cell_normals = np.linalg.eigh(cov)[1][:, :, 0]
+    cell_normals[count < 3] = 0.0
+    return cell_normals[inverse]

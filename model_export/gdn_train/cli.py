@@ -76,6 +76,27 @@ def evaluate(
     typer.echo(f"report in {out} ({report['wall_time_s']:.0f} s)")
 
 
+def rank_check(
+    model: Path = typer.Option(DEFAULT_MODEL, help="The GDN model folder."),
+    data: Path = typer.Option(Path("artifacts/data/default"), help="Dataset folder."),
+    objects: int = typer.Option(120, min=1, help="Random training-split objects."),
+    views: int = typer.Option(2, min=1, help="Random stored views per object."),
+    grasps: int = typer.Option(100, min=1, help="Grasps sampled per view."),
+    seed: int = typer.Option(0),
+    json_path: Path | None = typer.Option(None, "--json", help="Also write the rows here."),
+) -> None:
+    """Top-1 / top-10 success of the service's ranking, and of the score without each factor."""
+    import json
+
+    from gdn_train.ranking_check import RankCheckConfig, ablation, labelled_views, markdown
+
+    cfg = RankCheckConfig(str(model), str(data), "train", objects, views, grasps, seed)
+    rows = ablation(labelled_views(cfg), seed)
+    if json_path is not None:
+        json_path.write_text(json.dumps({"config": cfg.__dict__, "rows": rows}, indent=1))
+    typer.echo(markdown(rows))
+
+
 def bench(
     model: Path = typer.Option(DEFAULT_MODEL, help="The GDN model folder (with torch_state.pt)."),
     requests: int = typer.Option(200, min=10, help="Requests for the main latency figures."),

@@ -195,3 +195,48 @@ def test_preprocess_of_a_few_distinct_points_repeated_many_times():
     out = pc.preprocess_points(points, 1024)
     assert out.shape == (1024, 3)
     assert {tuple(p) for p in out} == {tuple(p) for p in base}
+
+
+def _naive_block_normals(points: np.ndarray, cell: float) -> np.ndarray:
+    """The smallest-eigenvalue direction of the points in each point's 3 × 3 × 3 cell block."""
+    lo = points.min(axis=0)
+    cells = np.floor((points - lo) / cell).astype(int)
+    out = np.zeros_like(points)
+    for a in range(len(points)):
+        block = points[np.all(np.abs(cells - cells[a]) <= 1, axis=1)]
+        if len(block) >= 3:
+            q = block - block.mean(axis=0)
+            out[a] = np.linalg.eigh(q.T @ q / len(block))[1][:, 0]
+    return out
+
+
+def test_normals_match_the_naive_block_covariance():
+    rng = np.random.default_rng(3)
+    points = rng.uniform(-0.05, 0.05, (300, 3))
+    fast = pc.estimate_normals(points, 0.02)
+    naive = _naive_block_normals(points - points.mean(axis=0), 0.02)
+    defined = np.linalg.norm(naive, axis=1) > 0
+    # the same axis up to sign (eigenvectors have none)
+    assert np.allclose(np.abs(np.sum(fast * naive, axis=1))[defined], 1.0, atol=1e-6)
+    assert np.all(fast[~defined] == 0.0)
+
+
+def test_normals_of_a_plane_and_a_sphere():
+    rng = np.random.default_rng(0)
+    plane = rng.uniform(-0.1, 0.1, (1024, 3))
+    plane[:, 2] = 0.3 * plane[:, 0]
+    expected = np.array([-0.3, 0.0, 1.0]) / np.linalg.norm([-0.3, 0.0, 1.0])
+    assert np.abs(pc.estimate_normals(plane, 0.01) @ expected).min() > 0.999
+    sphere = rng.normal(size=(2000, 3))
+    sphere *= 0.1 / np.linalg.norm(sphere, axis=1, keepdims=True)
+    radial = np.abs(np.sum(pc.estimate_normals(sphere, 0.01) * sphere / 0.1, axis=1))
+    assert np.percentile(radial, 5) > 0.98
+
+
+def test_normals_of_isolated_points_are_zero_and_bad_input_is_refused():
+    points = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
+    assert np.all(pc.estimate_normals(points, 0.01) == 0.0)
+    with pytest.raises(ValueError, match="cell_size"):
+        pc.estimate_normals(points, 0.0)
+    with pytest.raises(ValueError, match="empty"):
+        pc.estimate_normals(np.zeros((0, 3)), 0.01)

@@ -1,0 +1,119 @@
+"""`gdn rank-check`: does each factor of the service's ranking score earn its place?
+
+On training-split views (the test split is `gdn eval`'s: the ranking is tuned here, judged there),
+the shipped sampler (DDIM(10) + guidance K=3 M=2, through `gdn_service.sampling`) draws grasps,
+the dataset's physics test labels them, and the service's collision filter keeps those clear of
+the cloud. Over the kept grasps of each view, the ranked list's top-1 and top-10 success is
+reported for the full score, for the score without each factor, and for a random order, against
+the mean success of the kept grasps.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from itertools import combinations
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from tqdm import tqdm
+
+from gdn_core import frames
+
+
+@dataclass(frozen=True)
+class RankCheckConfig:
+    model: str = "models/gdn-default"
+    data: str = "artifacts/data/default"
+    split: str = "train"
+    objects: int = 120
+    views: int = 2
+    grasps: int = 100
+    seed: int = 0
+
+
+def labelled_views(cfg: RankCheckConfig, progress: bool = True) -> list[dict[str, Any]]:
+    """Per view: the model-frame cloud, the sampled grasps, their physics labels, the filter."""
+    from gdn_data import objects, physics
+    from gdn_service import filters
+    from gdn_service.model import GraspModel
+    from gdn_service.sampling import GuidanceSettings, SamplerSettings, sample_grasps
+
+    root = Path(cfg.data)
+    manifest = json.loads((root / "manifest.json").read_text())
+    protocol = physics.ProtocolParams(**manifest["config"]["protocol"])
+    model = GraspModel(cfg.model, threads=1)
+    settings = SamplerSettings("ddim", guidance=GuidanceSettings(inner_steps=2, extra_steps=3))
+    rng = np.random.default_rng(cfg.seed)
+    entries = [o for o in manifest["objects"] if o["split"] == cfg.split]
+    chosen = rng.choice(len(entries), size=min(cfg.objects, len(entries)), replace=False)
+    views = []
+    for k in tqdm(chosen, desc="rank-check objects", unit="obj", disable=not progress):
+        spec = objects.ObjectSpec.from_dict(entries[k])
+        with np.load(root / "objects" / f"{spec.object_id}.npz") as z:
+            view_points, view_T = z["view_points"], z["view_T_world_camera"]
+        with physics.GraspPhysics(protocol) as sim:
+            sim.load_object(objects.load_mesh(spec), parts=objects.load_convex_parts(spec))
+            for v in rng.choice(len(view_points), min(cfg.views, len(view_points)), replace=False):
+                points_camera = view_points[v].astype(np.float64)
+                T_camera_model = frames.model_frame_from_points(points_camera)
+                points_model = frames.transform_points(
+                    frames.invert_rigid(T_camera_model), points_camera
+                )
+                T_model_hand = sample_grasps(model, points_model, cfg.grasps, settings, rng)
+                T_obj_hand = view_T[v] @ T_camera_model @ T_model_hand
+                views.append(
+                    {
+                        "points": points_model,
+                        "T": T_model_hand,
+                        "success": sim.evaluate(T_obj_hand, seed=int(rng.integers(2**31))),
+                        "kept": filters.clear_of_cloud(T_model_hand, points_model),
+                    }
+                )
+    return views
+
+
+def ablation(views: list[dict[str, Any]], seed: int = 0) -> list[dict[str, Any]]:
+    """Rows {score, top1, top10, kept_mean} (means over views with a kept grasp): the full score,
+    each subset of its factors with one or more left out, and a random order."""
+    from gdn_service.ranking import TERMS, score_terms
+
+    subsets = [c for r in range(len(TERMS), 0, -1) for c in combinations(TERMS, r)]
+    names = [" × ".join(c) for c in subsets] + ["random order"]
+    results: dict[str, list[tuple[float, float, float]]] = {n: [] for n in names}
+    rng = np.random.default_rng(seed)
+    for view in views:
+        kept = np.flatnonzero(view["kept"])
+        if not len(kept):
+            continue
+        terms = score_terms(view["T"][kept], view["points"])
+        ok = view["success"][kept].astype(float)
+        scores = [np.prod([terms[t] for t in c], axis=0) for c in subsets]
+        for name, score in zip(names, [*scores, rng.random(len(kept))], strict=True):
+            order = np.argsort(-score, kind="stable")
+            results[name].append((ok[order[0]], ok[order[:10]].mean(), ok.mean()))
+    rows = []
+    for name, values in results.items():
+        a = np.array(values)
+        rows.append(
+            {
+                "score": name,
+                "views": len(a),
+                "top1": float(a[:, 0].mean()),
+                "top10": float(a[:, 1].mean()),
+                "kept_mean": float(a[:, 2].mean()),
+            }
+        )
+    return rows
+
+
+def markdown(rows: list[dict[str, Any]]) -> str:
+    lines = [
+        "| score | top-1 | top-10 | mean of the kept grasps | views |",
+        "|---|---|---|---|---|",
+    ]
+    for r in rows:
+        figures = f"{r['top1']:.1%} | {r['top10']:.1%} | {r['kept_mean']:.1%}"
+        lines.append(f"| {r['score']} | {figures} | {r['views']} |")
+    return "\n".join(lines) + "\n"

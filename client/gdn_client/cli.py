@@ -16,6 +16,9 @@ def pick(
     ),
     poses: int = typer.Option(5, min=1, help="Trials (random stable poses) per category."),
     seed: int = typer.Option(0),
+    num_grasps: int = typer.Option(
+        1000, min=1, help="Grasps the service samples per trial (most reach the table)."
+    ),
     sampler: str = typer.Option("ddim", help="ddim or ddpm."),
     guidance: bool = typer.Option(True, help="Collision-cost guidance."),
     gui: bool = typer.Option(False, help="Open PyBullet's window."),
@@ -35,8 +38,8 @@ def pick(
     chosen = [c.strip() for c in categories.split(",") if c.strip()]
     cfg = PickConfig(
         categories=CAT10 if chosen == ["cat10"] else tuple(chosen),
-        poses=poses, seed=seed, sampler=sampler, guidance=guidance, out=str(out), gui=gui,
-        compare_floating=compare_floating,
+        poses=poses, seed=seed, num_grasps=num_grasps, sampler=sampler, guidance=guidance,
+        out=str(out), gui=gui, compare_floating=compare_floating,
     )  # fmt: skip
     if url is None:
         from gdn_service.settings import ServiceSettings

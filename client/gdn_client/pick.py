@@ -34,7 +34,10 @@ class PickConfig:
     categories: tuple[str, ...] = CAT10
     poses: int = 5  # trials per category (scene seeds 0 … poses − 1)
     seed: int = 0
-    num_grasps: int = 100
+    # The model learnt grasps of floating objects, from every side: on a table most of them reach
+    # into it (92 of 100 on a lying shampoo bottle). 1000 (the service's limit) leaves the ranking
+    # enough on the free side: 14 / 25 picks on five categories against 6 / 25 with 100.
+    num_grasps: int = 1000
     top_k: int = 20  # the ranked list the robot goes down
     max_attempts: int = 20
     sampler: str = "ddim"

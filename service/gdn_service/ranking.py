@@ -10,11 +10,12 @@ instead of squeezing it out sideways), and when the open gripper keeps clear of 
 - clearance = 0.5 + 0.5 · min(1, d / 1 cm), d the smallest gap between a gripper sphere and a
   point (0 in contact).
 
-Each term earns its place on 240 training-split views (DDIM(10) + guidance grasps labelled by the
-dataset's physics test; the test split is left to `gdn eval`): top-1 success of the ranked list
-90.8 % → 66.2 % without clearance, 76.2 % without support, 80.0 % without antipodal, against
-45.1 % for the mean grasp. A term for the points' centring between the fingers (in an earlier
-score) added nothing once antipodal was in (93.3 % without it). MODEL.md has the table.
+Each factor earns its place (`gdn rank-check`: 240 views of 120 random training-split objects,
+DDIM(10) + guidance grasps labelled by the dataset's physics test; the test split is left to
+`gdn eval`): top-1 success of the ranked list 94.6 %, 88.8 % without clearance, 84.2 % without
+antipodal, 82.1 % without support, against 45.0 % for the mean kept grasp. A factor for the
+points' centring between the fingers (in an earlier score) added nothing once antipodal was in.
+MODEL.md has the table.
 """
 
 from __future__ import annotations

@@ -28,14 +28,6 @@ PARTS = ("hand", "left", "right")
 DATA = json.loads(resources.files("gdn_core").joinpath("assets/panda_gripper.json").read_text())
 
 
-def _random_poses(rng: np.random.Generator, shape: tuple[int, ...]) -> np.ndarray:
-    q, _ = np.linalg.qr(rng.normal(size=(*shape, 3, 3)))
-    q *= np.sign(np.linalg.det(q))[..., None, None]  # proper rotations
-    T = np.zeros((*shape, 4, 4))
-    T[..., :3, :3], T[..., :3, 3], T[..., 3, 3] = q, rng.normal(size=(*shape, 3)), 1.0
-    return T
-
-
 def _homogeneous(pos, quat) -> np.ndarray:
     T = np.eye(4)
     T[:3, :3] = np.reshape(p.getMatrixFromQuaternion(quat), (3, 3))
@@ -147,9 +139,9 @@ def test_control_points_sit_on_the_finger_pads(width):
         assert _distance_to_surface(other, cp[k]) > width - 0.001, k
 
 
-def test_symmetric_control_points_are_the_grasp_turned_half_way_about_the_approach():
+def test_symmetric_control_points_are_the_grasp_turned_half_way_about_the_approach(random_poses):
     rng = np.random.default_rng(1)
-    T, width = _random_poses(rng, (6,)), rng.uniform(0.0, gripper.OPEN_WIDTH, size=6)
+    T, width = random_poses(rng, (6,)), rng.uniform(0.0, gripper.OPEN_WIDTH, size=6)
     turn = np.diag([-1.0, -1.0, 1.0, 1.0])  # Rz(π)
     np.testing.assert_allclose(
         gripper.control_points_symmetric(T, width), gripper.control_points(T @ turn, width),
@@ -158,9 +150,9 @@ def test_symmetric_control_points_are_the_grasp_turned_half_way_about_the_approa
     assert not np.allclose(gripper.control_points_symmetric(T), gripper.control_points(T))
 
 
-def test_batched_fk_equals_a_per_pose_loop():
+def test_batched_fk_equals_a_per_pose_loop(random_poses):
     rng = np.random.default_rng(2)
-    T, width = _random_poses(rng, (4, 3)), rng.uniform(0.0, gripper.OPEN_WIDTH, size=(4, 3))
+    T, width = random_poses(rng, (4, 3)), rng.uniform(0.0, gripper.OPEN_WIDTH, size=(4, 3))
     hand, finger = np.array(DATA["hand_spheres"])[:, :3], np.array(DATA["finger_spheres"])[:, :3]
     mirror = np.diag([-1.0, -1.0, 1.0])
     batched = gripper.sphere_centres(T, width)

@@ -20,14 +20,6 @@ HULL = json.loads(resources.files("gdn_core").joinpath("assets/panda_hull.json")
 BULLET_MARGIN = 0.001  # m, gUrdfDefaultCollisionMargin: PyBullet grows each URDF mesh hull by it
 
 
-def _random_poses(rng: np.random.Generator, shape: tuple[int, ...]) -> np.ndarray:
-    q, _ = np.linalg.qr(rng.normal(size=(*shape, 3, 3)))
-    q *= np.sign(np.linalg.det(q))[..., None, None]  # proper rotations
-    T = np.zeros((*shape, 4, 4))
-    T[..., :3, :3], T[..., :3, 3], T[..., 3, 3] = q, rng.normal(size=(*shape, 3)), 1.0
-    return T
-
-
 def test_lowest_hull_vertex_is_pybullets_lowest_contact_less_its_margin():
     """Random arm configurations and openings above a plane: per link, PyBullet's distance to the
     plane is the lowest hull vertex's height minus Bullet's 1 mm margin (GJK to ~20 µm here)."""
@@ -131,9 +123,9 @@ def test_hull_and_spheres_tops_along_the_approach():
         assert spheres - top == pytest.approx(0.0049, abs=1e-4)
 
 
-def test_batched_hull_vertices_equal_a_per_pose_loop():
+def test_batched_hull_vertices_equal_a_per_pose_loop(random_poses):
     rng = np.random.default_rng(3)
-    T = _random_poses(rng, (4, 3))
+    T = random_poses(rng, (4, 3))
     widths = rng.uniform(0.0, gripper.OPEN_WIDTH, size=(4, 3))
     batched = gripper.hull_vertices(T, widths)
     assert batched.shape == (4, 3, 102 + 2 * 18, 3)

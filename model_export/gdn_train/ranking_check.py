@@ -36,6 +36,7 @@ class RankCheckConfig:
 def labelled_views(cfg: RankCheckConfig, progress: bool = True) -> list[dict[str, Any]]:
     """Per view: the model-frame cloud, the sampled grasps, their physics labels, the filter."""
     from gdn_data import objects, physics
+    from gdn_data.loader import shard_paths
     from gdn_service import filters
     from gdn_service.model import GraspModel
     from gdn_service.sampling import GuidanceSettings, SamplerSettings, sample_grasps
@@ -46,7 +47,10 @@ def labelled_views(cfg: RankCheckConfig, progress: bool = True) -> list[dict[str
     model = GraspModel(cfg.model, threads=1)
     settings = SamplerSettings("ddim", guidance=GuidanceSettings(inner_steps=2, extra_steps=3))
     rng = np.random.default_rng(cfg.seed)
-    entries = [o for o in manifest["objects"] if o["split"] == cfg.split]
+    finished = {path.stem for path in shard_paths(root)}
+    entries = [
+        o for o in manifest["objects"] if o["split"] == cfg.split and o["object_id"] in finished
+    ]
     chosen = rng.choice(len(entries), size=min(cfg.objects, len(entries)), replace=False)
     views = []
     for k in tqdm(chosen, desc="rank-check objects", unit="obj", disable=not progress):
@@ -109,11 +113,13 @@ def ablation(views: list[dict[str, Any]], seed: int = 0) -> list[dict[str, Any]]
 
 
 def markdown(rows: list[dict[str, Any]]) -> str:
-    lines = [
-        "| score | top-1 | top-10 | mean of the kept grasps | views |",
-        "|---|---|---|---|---|",
+    from gdn_train.metrics import markdown_table
+
+    columns = [
+        ("score", "score", ""),
+        ("top1", "top-1", ".1%"),
+        ("top10", "top-10", ".1%"),
+        ("kept_mean", "mean of the kept grasps", ".1%"),
+        ("views", "views", "d"),
     ]
-    for r in rows:
-        figures = f"{r['top1']:.1%} | {r['top10']:.1%} | {r['kept_mean']:.1%}"
-        lines.append(f"| {r['score']} | {figures} | {r['views']} |")
-    return "\n".join(lines) + "\n"
+    return markdown_table(rows, columns)

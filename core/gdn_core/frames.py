@@ -75,6 +75,18 @@ def model_frame_from_points(points_camera: np.ndarray) -> np.ndarray:
     return T
 
 
+def points_camera_to_model(points_camera: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The preprocessed cloud in the model frame, the frame every model sees.
+
+    Args:
+        points_camera: (n, 3) the preprocessed cloud in the camera frame.
+    Returns:
+        points_model (n, 3) and T_camera_model (4, 4) (`model_frame_from_points`).
+    """
+    T_camera_model = model_frame_from_points(points_camera)
+    return transform_points(invert_rigid(T_camera_model), points_camera), T_camera_model
+
+
 def rigidity_error(T: np.ndarray) -> tuple[float, float]:
     """How far a 4×4 is from a rigid transform: (max |RᵀR − I|, |det R − 1|), bottom row aside."""
     T = np.asarray(T, dtype=np.float64)

@@ -79,12 +79,11 @@ def view_in_model_frame(
     record: ObjectRecord, view: int
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(points_model (P, 3), T_model_obj (4, 4), T_camera_model (4, 4)) for one stored view."""
-    points_camera = record.view_points[view].astype(np.float64)
-    T_camera_model = frames.model_frame_from_points(points_camera)
-    T_model_camera = frames.invert_rigid(T_camera_model)
-    T_camera_obj = frames.invert_rigid(record.view_T_world_camera[view])
-    points_model = frames.transform_points(T_model_camera, points_camera)
-    return points_model, T_model_camera @ T_camera_obj, T_camera_model
+    points_model, T_camera_model = frames.points_camera_to_model(
+        record.view_points[view].astype(np.float64)
+    )
+    T_model_obj = frames.invert_rigid(record.view_T_world_camera[view] @ T_camera_model)
+    return points_model, T_model_obj, T_camera_model
 
 
 class GraspBatchSampler:

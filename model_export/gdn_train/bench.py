@@ -128,7 +128,7 @@ def _throughput(url: str, body: dict, clients: int, seconds: float) -> dict[str,
 
 def run_bench(model_dir: Path, requests: int = 200, quick: bool = False) -> dict[str, Any]:
     """Every figure of the module docstring; `quick` shrinks the counts (for tests)."""
-    from gdn_core.frames import invert_rigid, model_frame_from_points, transform_points
+    from gdn_core.frames import points_camera_to_model
     from gdn_core.pointcloud import preprocess_points
     from gdn_train.reference import TorchReference
 
@@ -163,8 +163,7 @@ def run_bench(model_dir: Path, requests: int = 200, quick: bool = False) -> dict
     # the torch-eager reference: the same cloud, settings and grasp count, in process
     reference = TorchReference(model_dir, threads=1)
     cloud = preprocess_points(points, reference.cfg.model.num_points)
-    T_cm = model_frame_from_points(cloud)
-    cloud_model = transform_points(invert_rigid(T_cm), cloud)
+    cloud_model, _ = points_camera_to_model(cloud)
     settings = SamplerSettings(guidance=GuidanceSettings(inner_steps=2, extra_steps=3))
     ref = []
     for k in range(max(3, n // 10)):

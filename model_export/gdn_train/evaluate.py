@@ -143,10 +143,8 @@ def evaluate_object(entry: dict[str, Any], cfg: EvalConfig) -> list[dict[str, An
     with physics.GraspPhysics(protocol) as sim:
         sim.load_object(mesh, parts=objects.load_convex_parts(spec))
         for v in views:
-            points_camera = view_points[v].astype(np.float64)
-            T_camera_model = frames.model_frame_from_points(points_camera)
-            points_model = frames.transform_points(
-                frames.invert_rigid(T_camera_model), points_camera
+            points_model, T_camera_model = frames.points_camera_to_model(
+                view_points[v].astype(np.float64)
             )
             T_obj_model = view_T[v] @ T_camera_model
             reference = sample_equal_size(successes, cfg.grasps, rng)

@@ -60,10 +60,8 @@ def labelled_views(cfg: RankCheckConfig, progress: bool = True) -> list[dict[str
         with physics.GraspPhysics(protocol) as sim:
             sim.load_object(objects.load_mesh(spec), parts=objects.load_convex_parts(spec))
             for v in rng.choice(len(view_points), min(cfg.views, len(view_points)), replace=False):
-                points_camera = view_points[v].astype(np.float64)
-                T_camera_model = frames.model_frame_from_points(points_camera)
-                points_model = frames.transform_points(
-                    frames.invert_rigid(T_camera_model), points_camera
+                points_model, T_camera_model = frames.points_camera_to_model(
+                    view_points[v].astype(np.float64)
                 )
                 T_model_hand = sample_grasps(model, points_model, cfg.grasps, settings, rng)
                 T_obj_hand = view_T[v] @ T_camera_model @ T_model_hand

@@ -392,8 +392,9 @@ def dataset_record(root: Path) -> dict[str, Any]:
 
 def _resume_key(config: dict) -> dict:
     """The part of a config a resumed run must share: all but how long to train."""
-    # how long to train and how often to log or save: free to change between runs
-    free = ("steps", "max_minutes", "threads", "checkpoint_every", "log_every")
+    # how long to train, how often to log or save, and where the run lives (a run folder may be
+    # moved): free to change between runs
+    free = ("steps", "max_minutes", "threads", "checkpoint_every", "log_every", "out")
     train = {k: v for k, v in config["train"].items() if k not in free}
     return {"model": config["model"], "train": train}
 

@@ -28,8 +28,8 @@ def test_transform_points_matches_homogeneous_product():
 def test_model_frame_centres_the_cloud_and_keeps_camera_orientation():
     rng = np.random.default_rng(2)
     p = rng.normal(loc=[0.1, -0.2, 0.7], scale=0.05, size=(300, 3))
-    T_camera_model = frames.model_frame_from_points(p)
-    p_model = frames.transform_points(frames.invert_rigid(T_camera_model), p)
+    p_model, T_camera_model = frames.points_camera_to_model(p)
+    np.testing.assert_allclose(frames.transform_points(T_camera_model, p_model), p, atol=1e-12)
     np.testing.assert_allclose(p_model.mean(axis=0), 0.0, atol=1e-12)
     np.testing.assert_array_equal(T_camera_model[:3, :3], np.eye(3))
 

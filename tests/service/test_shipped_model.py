@@ -39,9 +39,7 @@ def test_the_service_default_is_a_complete_gdn_model(shipped):
 def test_onnx_agrees_with_the_shipped_torch_weights(shipped, view):
     reference = TorchReference(DEFAULT_MODEL_DIR)
     cloud = shipped.preprocess(view)
-    cloud_model = frames.transform_points(
-        frames.invert_rigid(frames.model_frame_from_points(cloud)), cloud
-    )
+    cloud_model, _ = frames.points_camera_to_model(cloud)
     z_onnx = shipped.encode(cloud_model[None])
     z_torch = reference.encode(cloud_model).numpy()
     assert np.abs(z_onnx - z_torch).max() < 1e-4
@@ -56,8 +54,7 @@ def test_onnx_agrees_with_the_shipped_torch_weights(shipped, view):
 
 def test_grasps_gather_around_the_object(shipped, view):
     cloud = shipped.preprocess(view)
-    T_camera_model = frames.model_frame_from_points(cloud)
-    cloud_model = frames.transform_points(frames.invert_rigid(T_camera_model), cloud)
+    cloud_model, _ = frames.points_camera_to_model(cloud)
     T = sample_grasps(shipped, cloud_model, 64, SamplerSettings(), np.random.default_rng(1))
     centres = T[:, :3, 3] + gripper.GRASP_CENTRE_Z * T[:, :3, 2]
     # a trained model puts its grasp centres on the object (the cloud spans ~±5 cm here),

@@ -145,14 +145,15 @@ def test_sigterm_checkpoints_the_current_step_and_the_rerun_goes_on(
 
 
 def test_raising_steps_extends_a_finished_run(small_dataset, tmp_path, tiny_config):
-    """A user trains longer by raising train.steps: 4 steps, then 8 in the same out, ends
-    where 8 steps in one go do."""
+    """A user trains longer by raising train.steps: 4 steps, then 8 in the same (moved) run
+    folder, ends where 8 steps in one go do."""
     settings = dict(checkpoint_every=4, log_every=2, objects_per_batch=4, grasps_per_object=8)
     straight = train(
         tiny_config(small_dataset, tmp_path / "straight", steps=8, **settings), "cpu", False
     )
-    out = tmp_path / "extended"
-    train(tiny_config(small_dataset, out, steps=4, **settings), "cpu", False)
+    first, out = tmp_path / "first", tmp_path / "extended"
+    train(tiny_config(small_dataset, first, steps=4, **settings), "cpu", False)
+    first.rename(out)  # a run folder may be moved between runs
     train(tiny_config(small_dataset, out, steps=8, **settings), "cpu", False)
     _assert_same_state(_checkpoint(out), _checkpoint(straight))
 

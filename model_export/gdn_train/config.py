@@ -64,10 +64,26 @@ class TrainConfig:
     objects_per_batch: int = 32
     grasps_per_object: int = 32
     learning_rate: float = 3e-4
+    # From this step on the learning rate falls linearly, to 0 after the last step (None: constant).
+    lr_decay_start: int | None = None
     ema_decay: float = 0.999
     checkpoint_every: int = 500
     log_every: int = 50
     threads: int | None = None  # torch CPU threads (None: torch's default)
+
+    def __post_init__(self) -> None:
+        if self.lr_decay_start is not None and not 0 <= self.lr_decay_start < self.steps:
+            raise ValueError(
+                f"train.lr_decay_start must lie in [0, steps = {self.steps}), "
+                f"got {self.lr_decay_start}"
+            )
+
+    def learning_rate_at(self, step: int) -> float:
+        """The learning rate of the update after `step` updates (0 ≤ step < steps)."""
+        start = self.lr_decay_start
+        if start is None or step < start:
+            return self.learning_rate
+        return self.learning_rate * (self.steps - step) / (self.steps - start)
 
 
 @dataclass(frozen=True)

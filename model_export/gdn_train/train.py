@@ -40,7 +40,7 @@ from gdn_core.pointnet_groups import pointnet_groups
 from gdn_core.schedule import cosine_schedule
 from gdn_data.loader import GraspBatch, GraspBatchSampler, ObjectRecord, load_records, shard_paths
 from gdn_train import diffusion as tdiff
-from gdn_train.config import Config, ModelConfig
+from gdn_train.config import Config, ModelConfig, TrainConfig
 from gdn_train.network import PointNetEncoder, build_generator
 from gdn_train.so3 import rotmat_to_sixd
 
@@ -282,6 +282,7 @@ def train(cfg: Config, device_name: str = "auto", progress: bool = True) -> Path
         ckpt = torch.load(ckpt_path, map_location=device, weights_only=False)
         if _resume_key(ckpt["config"]) != _resume_key(cfg.to_dict()):
             raise ValueError(f"{ckpt_path} was trained with another config; use another out")
+        _check_learning_rates_so_far(ckpt["config"]["train"], tc, ckpt["step"])
         if ckpt["world_size"] != world:
             raise ValueError(
                 f"{ckpt_path} was trained on {ckpt['world_size']} processes, this run has {world}"
@@ -345,6 +346,8 @@ def train(cfg: Config, device_name: str = "auto", progress: bool = True) -> Path
         loss = net(batch, torch_gen)
         optimiser.zero_grad(set_to_none=True)
         loss.backward()
+        for group in optimiser.param_groups:
+            group["lr"] = tc.learning_rate_at(step)
         optimiser.step()
         ema.update(model, step)
         step += 1
@@ -392,11 +395,36 @@ def dataset_record(root: Path) -> dict[str, Any]:
 
 def _resume_key(config: dict) -> dict:
     """The part of a config a resumed run must share: all but how long to train."""
-    # how long to train, how often to log or save, and where the run lives (a run folder may be
-    # moved): free to change between runs
-    free = ("steps", "max_minutes", "threads", "checkpoint_every", "log_every", "out")
+    # how long to train (and when to cool down: `_check_learning_rates_so_far`), how often to log
+    # or save, and where the run lives (a run folder may be moved): free to change between runs
+    free = (
+        "steps",
+        "lr_decay_start",
+        "max_minutes",
+        "threads",
+        "checkpoint_every",
+        "log_every",
+        "out",
+    )
     train = {k: v for k, v in config["train"].items() if k not in free}
     return {"model": config["model"], "train": train}
+
+
+def _check_learning_rates_so_far(trained: dict[str, Any], tc: TrainConfig, step: int) -> None:
+    """A resumed run may change steps and lr_decay_start only where the learning rates of the
+    `step` updates already made stay what they were (so it ends where one straight run would)."""
+    before = TrainConfig(
+        **{k: trained.get(k, getattr(tc, k)) for k in ("learning_rate", "steps", "lr_decay_start")}
+    )
+    changed = next(
+        (s for s in range(step) if before.learning_rate_at(s) != tc.learning_rate_at(s)), None
+    )
+    if changed is not None:
+        raise ValueError(
+            f"the run has made {step} updates, and from update {changed} on this config's "
+            f"learning rates differ from the ones it was trained with (steps {before.steps}, "
+            f"lr_decay_start {before.lr_decay_start}); keep those, or use another out"
+        )
 
 
 def _gather_rng_states(

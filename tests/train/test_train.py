@@ -13,7 +13,7 @@ import pytest
 import torch
 
 from gdn_train import train as train_module
-from gdn_train.config import MODEL_KINDS
+from gdn_train.config import MODEL_KINDS, TrainConfig
 from gdn_train.export import load_trained
 from gdn_train.train import CHECKPOINT, EMA, train
 
@@ -156,6 +156,37 @@ def test_raising_steps_extends_a_finished_run(small_dataset, tmp_path, tiny_conf
     first.rename(out)  # a run folder may be moved between runs
     train(tiny_config(small_dataset, out, steps=8, **settings), "cpu", False)
     _assert_same_state(_checkpoint(out), _checkpoint(straight))
+
+
+def test_the_learning_rate_cools_down_linearly_to_zero():
+    tc = TrainConfig(steps=10, learning_rate=1e-3, lr_decay_start=6)
+    rates = [tc.learning_rate_at(s) for s in range(10)]
+    np.testing.assert_allclose(rates, [1e-3] * 6 + [1e-3 * k / 4 for k in (4, 3, 2, 1)])
+    assert TrainConfig(steps=10).learning_rate_at(9) == TrainConfig().learning_rate
+    for bad in (-1, 10, 11):
+        with pytest.raises(ValueError, match="lr_decay_start"):
+            TrainConfig(steps=10, lr_decay_start=bad)
+
+
+def test_a_cool_down_set_on_resume_ends_where_a_straight_run_does(
+    small_dataset, tmp_path, tiny_config
+):
+    """A run started without a cool-down and given one before it begins is the straight run with
+    it; once it has begun, steps and lr_decay_start are fixed."""
+    settings = dict(checkpoint_every=4, log_every=2, objects_per_batch=4, grasps_per_object=8)
+    cooled = dict(steps=8, lr_decay_start=5, **settings)
+    straight = train(tiny_config(small_dataset, tmp_path / "straight", **cooled), "cpu", False)
+    out = tmp_path / "resumed"
+    train(tiny_config(small_dataset, out, steps=4, **settings), "cpu", False)
+    train(tiny_config(small_dataset, out, **cooled), "cpu", False)
+    resumed = _checkpoint(out)
+    _assert_same_state(resumed, _checkpoint(straight))
+    # the optimiser made its last update at the last rate: 1/3 of the base
+    base = tiny_config(small_dataset, out, **cooled).train.learning_rate
+    assert resumed["optimiser"]["param_groups"][0]["lr"] == pytest.approx(base / 3)
+    for changed in (dict(cooled, steps=12), dict(cooled, lr_decay_start=6)):
+        with pytest.raises(ValueError, match="learning rates differ"):
+            train(tiny_config(small_dataset, out, **changed), "cpu", False)
 
 
 def test_resume_refuses_another_model_or_optimiser(small_dataset, tmp_path, tiny_config):

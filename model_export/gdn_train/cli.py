@@ -70,10 +70,16 @@ def evaluate(
         workers=workers,
         methods=paper_methods(model, euclidean, cvae, full=guidance_grid),
     )
-    report = run_evaluation(cfg)
+    # finished objects are kept in OUT/rows: rerunning an interrupted evaluation goes on from there
+    report = run_evaluation(cfg, rows_dir=out / "rows")
     table = write_report(report, out, json_path)
     typer.echo(table.read_text())
-    typer.echo(f"report in {out} ({report['wall_time_s']:.0f} s)")
+    resumed = f", {report['resumed_objects']} objects from an earlier run"
+    typer.echo(
+        f"report in {out} ({report['wall_time_s']:.0f} s"
+        + (resumed if report["resumed_objects"] else "")
+        + ")"
+    )
 
 
 def rank_check(

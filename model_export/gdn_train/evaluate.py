@@ -10,10 +10,16 @@ object frame (T_obj_hand = T_obj_camera · T_camera_model · T_model_hand) and a
 - collision: the open gripper penetrating the full mesh (`gdn_train.metrics`).
 The ground-truth row is the dataset's successful grasps, resampled and re-simulated with another
 seed (its EMD is between two independent resamplings).
+
+An object's rows depend only on the protocol, the methods, the models' files and the object's
+shard (each object draws from its own seeded stream), so a long evaluation resumes: with a
+`rows_dir`, every finished object's rows are saved there and a rerun of the same evaluation
+evaluates only the objects still missing.
 """
 
 from __future__ import annotations
 
+import hashlib
 import json
 import math
 import multiprocessing as mp
@@ -186,30 +192,105 @@ def evaluate_object(entry: dict[str, Any], cfg: EvalConfig) -> list[dict[str, An
     return rows
 
 
-def _worker(args: tuple[dict[str, Any], EvalConfig]) -> list[dict[str, Any]]:
-    return evaluate_object(*args)
+def _worker(args: tuple[dict[str, Any], EvalConfig]) -> tuple[str, list[dict[str, Any]]]:
+    return args[0]["object_id"], evaluate_object(*args)
 
 
-def run_evaluation(cfg: EvalConfig, progress: bool = True) -> dict[str, Any]:
-    """Evaluate every method on the test objects; returns the report (see `summarise_rows`)."""
+def _sha256_file(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def rows_key(cfg: EvalConfig) -> str:
+    """What every object's rows depend on besides its own shard: the protocol, the methods and
+    their models' files (not which objects are chosen, nor the worker count)."""
+    protocol = {
+        k: v for k, v in asdict(cfg).items() if k not in ("workers", "objects_per_category")
+    }
+    manifest = json.loads((Path(cfg.data) / "manifest.json").read_text())
+    for d in {m.model_dir for m in cfg.methods if m.model_dir is not None}:
+        if not Path(d).is_dir():
+            raise ValueError(f"model folder {d} does not exist")
+    models = {
+        d: {p.name: _sha256_file(p) for p in sorted(Path(d).iterdir()) if p.is_file()}
+        for d in sorted({m.model_dir for m in cfg.methods if m.model_dir is not None})
+    }
+    blob = {"protocol": protocol, "dataset": manifest["config"], "models": models}
+    return hashlib.sha256(json.dumps(blob, sort_keys=True, default=str).encode()).hexdigest()
+
+
+class _SavedRows:
+    """Finished objects' rows under rows_dir/<key>/<object_id>.json, each with its shard's hash."""
+
+    def __init__(self, rows_dir: Path, cfg: EvalConfig):
+        self.folder = rows_dir / rows_key(cfg)[:16]
+        self.shards = Path(cfg.data) / "objects"
+
+    def load(self, object_id: str) -> list[dict[str, Any]] | None:
+        path = self.folder / f"{object_id}.json"
+        if not path.exists():
+            return None
+        saved = json.loads(path.read_text())
+        if saved["shard_sha256"] != _sha256_file(self.shards / f"{object_id}.npz"):
+            return None  # the object was regenerated since
+        return saved["rows"]
+
+    def save(self, object_id: str, rows: list[dict[str, Any]]) -> None:
+        self.folder.mkdir(parents=True, exist_ok=True)
+        shard = _sha256_file(self.shards / f"{object_id}.npz")
+        tmp = self.folder / f".{object_id}.json.tmp"
+        tmp.write_text(json.dumps({"shard_sha256": shard, "rows": rows}))
+        os.replace(tmp, self.folder / f"{object_id}.json")
+
+
+def run_evaluation(
+    cfg: EvalConfig, progress: bool = True, rows_dir: Path | None = None
+) -> dict[str, Any]:
+    """Evaluate every method on the test objects; returns the report (see `summarise_rows`).
+
+    With rows_dir, finished objects are saved there as they finish, and objects saved by an
+    earlier run of the same evaluation are not evaluated again (report["resumed_objects"]).
+    """
     if not cfg.methods:
         raise ValueError("no methods to evaluate")
     entries = _test_objects(cfg)
-    workers = cfg.workers or os.cpu_count() or 1
-    jobs = [(e, cfg) for e in entries]
+    saved = _SavedRows(rows_dir, cfg) if rows_dir is not None else None
     rows: list[dict[str, Any]] = []
+    todo = []
+    for e in entries:
+        done = saved.load(e["object_id"]) if saved is not None else None
+        if done is None:
+            todo.append(e)
+        else:
+            rows += done
+    workers = cfg.workers or os.cpu_count() or 1
+    jobs = [(e, cfg) for e in todo]
     t0 = time.perf_counter()
-    bar = tqdm(total=len(jobs), desc="eval objects", unit="obj", disable=not progress)
+    bar = tqdm(
+        total=len(entries),
+        initial=len(entries) - len(todo),
+        desc="eval objects",
+        unit="obj",
+        disable=not progress,
+    )
+
+    def finished(object_id: str, part: list[dict[str, Any]]) -> None:
+        nonlocal rows
+        rows += part
+        if saved is not None:
+            saved.save(object_id, part)
+        bar.update(1)
+
     if workers == 1:
         for job in jobs:
-            rows += _worker(job)
-            bar.update(1)
+            finished(*_worker(job))
     else:
         with mp.get_context("spawn").Pool(workers) as pool:
-            for part in pool.imap_unordered(_worker, jobs):
-                rows += part
-                bar.update(1)
+            for result in pool.imap_unordered(_worker, jobs):
+                finished(*result)
     bar.close()
+    # the report's order must not depend on which objects finished first
+    order = {e["object_id"]: k for k, e in enumerate(entries)}
+    rows.sort(key=lambda r: order[r["object_id"]])
     report = summarise_rows(rows, [m.name for m in cfg.methods])
     report["config"] = {
         **{k: v for k, v in asdict(cfg).items() if k != "methods"},
@@ -218,7 +299,8 @@ def run_evaluation(cfg: EvalConfig, progress: bool = True) -> dict[str, Any]:
             for m in cfg.methods
         ],
     }
-    report["wall_time_s"] = time.perf_counter() - t0
+    report["wall_time_s"] = time.perf_counter() - t0  # this run's: resumed objects cost nothing
+    report["resumed_objects"] = len(entries) - len(todo)
     report["rows"] = rows
     return report
 

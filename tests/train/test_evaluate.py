@@ -3,6 +3,7 @@ shipped model's table comes from cannot rot. Success is re-simulated, not assume
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import subprocess
 import sys
@@ -71,6 +72,47 @@ def test_the_report_files(report, tmp_path):
     saved = json.loads((tmp_path / "all.json").read_text())
     assert len(saved["rows"]) == len(report["rows"])
     assert saved["config"]["methods"][3]["settings"]["guidance"]["inner_steps"] == 2
+
+
+def test_an_interrupted_evaluation_resumes_from_its_saved_objects(
+    small_dataset, exported_models, tmp_path
+):
+    cfg = EvalConfig(
+        data=str(small_dataset),
+        views=1,
+        grasps=4,
+        objects_per_category=1,
+        workers=1,
+        methods=(
+            Method(GROUND_TRUTH),
+            Method("ddim", str(exported_models["gdn"]), SamplerSettings()),
+        ),
+    )
+    rows_dir = tmp_path / "rows"
+    first = run_evaluation(cfg, progress=False, rows_dir=rows_dir)
+    saved = sorted(rows_dir.glob("*/*.json"))
+    assert first["resumed_objects"] == 0 and len(saved) == len(
+        {r["object_id"] for r in first["rows"]}
+    )
+    # as if interrupted: one object's rows never written; another's marked to see it is reused
+    saved[0].unlink()
+    marked = json.loads(saved[1].read_text())
+    marked["rows"][0]["success"] = -1.0
+    saved[1].write_text(json.dumps(marked))
+    second = run_evaluation(cfg, progress=False, rows_dir=rows_dir)
+    assert second["resumed_objects"] == len(saved) - 1
+    expected = [dict(r) for r in first["rows"]]
+    k = next(i for i, r in enumerate(expected) if r["object_id"] == saved[1].stem)
+    expected[k]["success"] = -1.0
+
+    def untimed(rows):  # as JSON text: NaN (no kept grasp) equals NaN
+        return json.dumps([{key: v for key, v in r.items() if key != "sample_s"} for r in rows])
+
+    # the re-evaluated object came out as before: each object has its own seeded stream
+    assert untimed(second["rows"]) == untimed(expected)
+    # another protocol does not reuse them
+    other = run_evaluation(dataclasses.replace(cfg, grasps=3), progress=False, rows_dir=rows_dir)
+    assert other["resumed_objects"] == 0
 
 
 def test_gdn_eval_command(small_dataset, exported_models, tmp_path):

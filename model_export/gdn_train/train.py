@@ -413,8 +413,10 @@ def _resume_key(config: dict) -> dict:
 def _check_learning_rates_so_far(trained: dict[str, Any], tc: TrainConfig, step: int) -> None:
     """A resumed run may change steps and lr_decay_start only where the learning rates of the
     `step` updates already made stay what they were (so it ends where one straight run would)."""
-    before = TrainConfig(
-        **{k: trained.get(k, getattr(tc, k)) for k in ("learning_rate", "steps", "lr_decay_start")}
+    before = TrainConfig(  # a run from before lr_decay_start existed had a constant rate
+        learning_rate=trained["learning_rate"],
+        steps=trained["steps"],
+        lr_decay_start=trained.get("lr_decay_start"),
     )
     changed = next(
         (s for s in range(step) if before.learning_rate_at(s) != tc.learning_rate_at(s)), None

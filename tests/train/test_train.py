@@ -187,6 +187,15 @@ def test_a_cool_down_set_on_resume_ends_where_a_straight_run_does(
     for changed in (dict(cooled, steps=12), dict(cooled, lr_decay_start=6)):
         with pytest.raises(ValueError, match="learning rates differ"):
             train(tiny_config(small_dataset, out, **changed), "cpu", False)
+    # a checkpoint from before the option existed had a constant rate: a cool-down starting
+    # before its last update is refused (at update 2 it still runs at the full rate; 3 is 5/6)
+    old = tmp_path / "old"
+    train(tiny_config(small_dataset, old, steps=4, **settings), "cpu", False)
+    ckpt = _checkpoint(old)
+    del ckpt["config"]["train"]["lr_decay_start"]
+    torch.save(ckpt, old / CHECKPOINT)
+    with pytest.raises(ValueError, match="from update 3 on"):
+        train(tiny_config(small_dataset, old, steps=8, lr_decay_start=2, **settings), "cpu", False)
 
 
 def test_resume_refuses_another_model_or_optimiser(small_dataset, tmp_path, tiny_config):

@@ -207,12 +207,13 @@ def rows_key(cfg: EvalConfig) -> str:
         k: v for k, v in asdict(cfg).items() if k not in ("workers", "objects_per_category")
     }
     manifest = json.loads((Path(cfg.data) / "manifest.json").read_text())
-    for d in {m.model_dir for m in cfg.methods if m.model_dir is not None}:
+    model_dirs = sorted({m.model_dir for m in cfg.methods if m.model_dir is not None})
+    for d in model_dirs:
         if not Path(d).is_dir():
             raise ValueError(f"model folder {d} does not exist")
     models = {
         d: {p.name: _sha256_file(p) for p in sorted(Path(d).iterdir()) if p.is_file()}
-        for d in sorted({m.model_dir for m in cfg.methods if m.model_dir is not None})
+        for d in model_dirs
     }
     blob = {"protocol": protocol, "dataset": manifest["config"], "models": models}
     return hashlib.sha256(json.dumps(blob, sort_keys=True, default=str).encode()).hexdigest()
@@ -274,8 +275,7 @@ def run_evaluation(
     )
 
     def finished(object_id: str, part: list[dict[str, Any]]) -> None:
-        nonlocal rows
-        rows += part
+        rows.extend(part)
         if saved is not None:
             saved.save(object_id, part)
         bar.update(1)

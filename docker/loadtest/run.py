@@ -54,7 +54,7 @@ from pathlib import Path
 from typing import Any
 
 import gevent
-from locustfile import benchmark_request, user_class
+from locustfile import CONNECT_TIMEOUT_S, benchmark_request, user_class
 from outcomes import (
     OK,
     RECOVERY_TOLERANCE,
@@ -158,25 +158,27 @@ def tree_cpu_s(pid: int) -> float:
     return total
 
 
-def machine_busy_s() -> float:
-    """CPU seconds all cores spent busy since boot (user, nice, system, irq, softirq)."""
+def machine_cpu_s() -> tuple[float, float]:
+    """CPU seconds since boot all cores spent busy (user, nice, system, irq, softirq), and
+    stolen (a virtual machine's cores running another guest: the host is contended)."""
     cpu = Path("/proc/stat").read_text().split("\n", 1)[0].split()[1:]
-    return sum(int(cpu[i]) for i in (0, 1, 2, 5, 6)) / CLOCK_TICKS
+    return sum(int(cpu[i]) for i in (0, 1, 2, 5, 6)) / CLOCK_TICKS, int(cpu[7]) / CLOCK_TICKS
 
 
 class CpuMeter:
-    """Cores kept busy over a phase: by the server, by this load generator, by the machine."""
+    """Cores kept busy over a phase: by the server, by this load generator, by the machine; and
+    the cores' time stolen by the host."""
 
     def __init__(self, server: LocalServer):
         self.pid = server.proc.pid
         self.t0 = time.monotonic()
-        self.start = (tree_cpu_s(self.pid), time.process_time(), machine_busy_s())
+        self.start = (tree_cpu_s(self.pid), time.process_time(), *machine_cpu_s())
 
     def cores(self) -> dict[str, float]:
         wall = time.monotonic() - self.t0
-        now = (tree_cpu_s(self.pid), time.process_time(), machine_busy_s())
+        now = (tree_cpu_s(self.pid), time.process_time(), *machine_cpu_s())
         used = [(b - a) / wall for a, b in zip(self.start, now, strict=True)]
-        return {"server": used[0], "load_generator": used[1], "machine": used[2]}
+        return dict(zip(("server", "load_generator", "machine", "stolen"), used, strict=True))
 
 
 @contextmanager
@@ -329,7 +331,13 @@ def run_recovery_and_sigterm(
             gevent.sleep(0.01)
         exited = time.monotonic()
         rc = server.proc.poll()
-        gevent.sleep(1.0)  # the clients keep trying: connections are refused now
+        # the clients keep trying (connections are refused now) until every request sent has
+        # an outcome: on a contended host a reset or refusal can take a while to be seen;
+        # whatever is still unanswered after the connect timeout is lost
+        settled = time.monotonic() + max(1.0, CONNECT_TIMEOUT_S)
+        gevent.sleep(1.0)
+        while recorder.sent > len(recorder.records) and time.monotonic() < settled:
+            gevent.sleep(0.05)
         pending = recorder.sent - len(recorder.records)
     before = [r for r in recorder.records if r.start < signalled]
     recovered = recovery_time(before, overload_end, steady["p50_ms"])
@@ -537,6 +545,19 @@ def table_rows(r: dict[str, Any]) -> list[tuple[str, str, str]]:
             f"≤ {RSS_LIMIT_MB:.0f} MB per worker",
         ),
         ("recovery to ≤ 1.2 × steady p50", rec, f"≤ {RECOVERY_TARGET_S:.0f} s"),
+        (
+            "CPU cores stolen by the host",
+            ", ".join(
+                f"{name} {c.get('stolen', math.nan):.2f}"
+                for name, c in (
+                    ("capacity", cap["steps"][-1]["cores"]),
+                    ("steady", st["cores"]),
+                    ("overload", ov["cores"]),
+                    ("recovery", rc["cores"]),
+                )
+            ),
+            "",
+        ),
         (
             "CPU cores busy: server / other processes",
             ", ".join(

@@ -25,7 +25,6 @@ trimesh and scipy are imported inside the functions: `gdn_core` stays NumPy-only
 
 from __future__ import annotations
 
-import hashlib
 import json
 import re
 import xml.etree.ElementTree as ET
@@ -34,6 +33,8 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
+
+from gdn_core.digest import file_sha256
 
 if TYPE_CHECKING:
     import trimesh
@@ -380,18 +381,14 @@ def _fit_part(
     return np.c_[np.round(centres[chosen], 6), np.ceil(radii * 1e6) / 1e6]
 
 
-def _sha256(path: Path) -> str:
-    return hashlib.sha256(path.read_bytes()).hexdigest()
-
-
 def _mesh_source(urdf: PandaHandURDF) -> dict[str, str]:
     """The URDF and its hand / finger collision meshes (names and sha256) an asset was fitted to."""
     return {
         "urdf": _URDF,
         "hand_collision_mesh": urdf.hand_mesh.name,
-        "hand_collision_mesh_sha256": _sha256(urdf.hand_mesh),
+        "hand_collision_mesh_sha256": file_sha256(urdf.hand_mesh),
         "finger_collision_mesh": urdf.finger_mesh.name,
-        "finger_collision_mesh_sha256": _sha256(urdf.finger_mesh),
+        "finger_collision_mesh_sha256": file_sha256(urdf.finger_mesh),
     }
 
 

@@ -70,6 +70,9 @@ class TrainConfig:
     checkpoint_every: int = 500
     log_every: int = 50
     threads: int | None = None  # torch CPU threads (None: torch's default)
+    # A run's checkpoint.pt whose weights (and EMA) start this run, with a fresh optimiser and
+    # this config's schedule from step 0: a second cycle of training (the same model and data).
+    init_from: str | None = None
 
     def __post_init__(self) -> None:
         if self.lr_decay_start is not None and not 0 <= self.lr_decay_start < self.steps:

@@ -34,6 +34,7 @@ import numpy as np
 from tqdm import tqdm
 
 from gdn_core import frames
+from gdn_core.digest import file_sha256
 
 GROUND_TRUTH = "ground truth"
 
@@ -196,10 +197,6 @@ def _worker(args: tuple[dict[str, Any], EvalConfig]) -> tuple[str, list[dict[str
     return args[0]["object_id"], evaluate_object(*args)
 
 
-def _sha256_file(path: Path) -> str:
-    return hashlib.sha256(path.read_bytes()).hexdigest()
-
-
 def rows_key(cfg: EvalConfig) -> str:
     """What every object's rows depend on besides its own shard: the protocol, the methods and
     their models' files (not which objects are chosen, nor the worker count)."""
@@ -212,7 +209,7 @@ def rows_key(cfg: EvalConfig) -> str:
         if not Path(d).is_dir():
             raise ValueError(f"model folder {d} does not exist")
     models = {
-        d: {p.name: _sha256_file(p) for p in sorted(Path(d).iterdir()) if p.is_file()}
+        d: {p.name: file_sha256(p) for p in sorted(Path(d).iterdir()) if p.is_file()}
         for d in model_dirs
     }
     blob = {"protocol": protocol, "dataset": manifest["config"], "models": models}
@@ -231,13 +228,13 @@ class _SavedRows:
         if not path.exists():
             return None
         saved = json.loads(path.read_text())
-        if saved["shard_sha256"] != _sha256_file(self.shards / f"{object_id}.npz"):
+        if saved["shard_sha256"] != file_sha256(self.shards / f"{object_id}.npz"):
             return None  # the object was regenerated since
         return saved["rows"]
 
     def save(self, object_id: str, rows: list[dict[str, Any]]) -> None:
         self.folder.mkdir(parents=True, exist_ok=True)
-        shard = _sha256_file(self.shards / f"{object_id}.npz")
+        shard = file_sha256(self.shards / f"{object_id}.npz")
         tmp = self.folder / f".{object_id}.json.tmp"
         tmp.write_text(json.dumps({"shard_sha256": shard, "rows": rows}))
         os.replace(tmp, self.folder / f"{object_id}.json")

@@ -111,6 +111,8 @@ def build_metadata(cfg: Config, ckpt: dict[str, Any], dataset: dict[str, Any]) -
             "world_size": int(ckpt["world_size"]),
             "torch_version": ckpt["torch_version"],
             "final_loss": ckpt["history"][-1][1] if ckpt["history"] else None,
+            # the run this one started from (train.init_from): its steps and time come on top
+            "init": ckpt.get("init"),
             "exported": dt.datetime.now(dt.UTC).isoformat(timespec="seconds"),
             "host": platform.node(),
         },

@@ -9,6 +9,10 @@
    the same as an uninterrupted run on the same device;
 4. a loss curve (PNG) and a held-out loss on fixed test-split batches at each checkpoint.
 
+`train.init_from` starts a run from another run's checkpoint (its weights and EMA, a fresh Adam
+and this config's schedule from step 0): a second cycle of training; the new run records which
+checkpoint (sha256) and how many steps it started from, and so does its exported model.
+
 SIGTERM or SIGINT (a single process) makes the loop checkpoint after its current step and
 raise `TrainingInterruptedError`, so no step is lost and a rerun continues from there (`gdn
 train` then exits 128 + the signal's number: `gdn train … && gdn export …` exports no partial run).
@@ -36,6 +40,7 @@ import torch
 from torch import Tensor, nn
 from tqdm import tqdm
 
+from gdn_core.digest import file_sha256
 from gdn_core.pointnet_groups import pointnet_groups
 from gdn_core.schedule import cosine_schedule
 from gdn_data.loader import GraspBatch, GraspBatchSampler, ObjectRecord, load_records, shard_paths
@@ -277,7 +282,10 @@ def train(cfg: Config, device_name: str = "auto", progress: bool = True) -> Path
     rng = np.random.default_rng([tc.seed, rank])
     torch_gen = torch.Generator(device=device).manual_seed(tc.seed * 1000 + rank)
     step, elapsed, history = 0, 0.0, []
+    init = None  # the run this one started from (train.init_from)
     ckpt_path = out / CHECKPOINT
+    if not ckpt_path.exists() and tc.init_from is not None:
+        init = _start_from(Path(tc.init_from), cfg, dataset, model, ema, device)
     if ckpt_path.exists():
         ckpt = torch.load(ckpt_path, map_location=device, weights_only=False)
         if _resume_key(ckpt["config"]) != _resume_key(cfg.to_dict()):
@@ -296,6 +304,7 @@ def train(cfg: Config, device_name: str = "auto", progress: bool = True) -> Path
         rng.bit_generator.state = ckpt["numpy_rng"][rank]
         torch_gen.set_state(ckpt["torch_rng"][rank].cpu())
         step, elapsed, history = ckpt["step"], ckpt["elapsed_s"], ckpt["history"]
+        init = ckpt.get("init")
     net: nn.Module = model
     if world > 1:
         from torch.nn.parallel import DistributedDataParallel
@@ -327,6 +336,7 @@ def train(cfg: Config, device_name: str = "auto", progress: bool = True) -> Path
                 "world_size": world,
                 "dataset": dataset,
                 "torch_version": torch.__version__,
+                "init": init,
             },
             tmp,
         )
@@ -374,6 +384,33 @@ def train(cfg: Config, device_name: str = "auto", progress: bool = True) -> Path
 
         dist.destroy_process_group()
     return out
+
+
+def _start_from(
+    path: Path, cfg: Config, dataset: dict[str, Any], model: nn.Module, ema: EMA, device
+) -> dict[str, Any]:
+    """Load train.init_from's weights and EMA into `model` and `ema`; returns what the new run
+    records about it (its file's sha256, its steps and wall time, and what it started from)."""
+    if not path.is_file():
+        raise ValueError(f"train.init_from: {path} is not a checkpoint file")
+    start = torch.load(path, map_location=device, weights_only=False)
+    if start["config"]["model"] != cfg.to_dict()["model"]:
+        raise ValueError(f"train.init_from: {path} is another model ([model] differs)")
+    if start["dataset"]["hash"] != dataset["hash"]:
+        raise ValueError(
+            f"train.init_from: {path} was trained on dataset {start['dataset']['hash'][:12]}, "
+            f"this run's is {dataset['hash'][:12]}"
+        )
+    model.load_state_dict(start["model"])
+    ema.module.load_state_dict(start["ema"])
+    return {
+        "path": str(path),
+        "sha256": file_sha256(path),
+        "steps": int(start["step"]),
+        "wall_time_s": float(start["elapsed_s"]),
+        "config": start["config"],
+        "init": start.get("init"),
+    }
 
 
 def dataset_record(root: Path) -> dict[str, Any]:

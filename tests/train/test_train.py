@@ -12,9 +12,10 @@ import numpy as np
 import pytest
 import torch
 
+from gdn_core.digest import file_sha256
 from gdn_train import train as train_module
 from gdn_train.config import MODEL_KINDS, TrainConfig
-from gdn_train.export import load_trained
+from gdn_train.export import build_metadata, load_trained
 from gdn_train.train import CHECKPOINT, EMA, train
 
 
@@ -196,6 +197,43 @@ def test_a_cool_down_set_on_resume_ends_where_a_straight_run_does(
     torch.save(ckpt, old / CHECKPOINT)
     with pytest.raises(ValueError, match="from update 3 on"):
         train(tiny_config(small_dataset, old, steps=8, lr_decay_start=2, **settings), "cpu", False)
+
+
+def test_a_run_started_from_another_begins_with_its_weights(
+    small_dataset, tmp_path, tiny_runs, tiny_config
+):
+    """train.init_from: a fresh optimiser and schedule over another run's weights; with a zero
+    learning rate the weights stay the other run's exactly. The start is recorded (and kept
+    when the run resumes, and exported); another model or a missing file is refused."""
+    start = tiny_runs["gdn"] / CHECKPOINT
+    settings = dict(checkpoint_every=2, log_every=1, objects_per_batch=4, grasps_per_object=8)
+    cfg = tiny_config(
+        small_dataset, tmp_path / "second", steps=2, learning_rate=0.0, init_from=str(start),
+        **settings,
+    )  # fmt: skip
+    train(cfg, "cpu", False)
+    first, second = _checkpoint(tiny_runs["gdn"]), _checkpoint(tmp_path / "second")
+    for name, value in first["model"].items():
+        assert torch.equal(second["model"][name], value), name
+    assert second["step"] == 2 and len(second["optimiser"]["state"]) > 0
+    recorded = second["init"]
+    assert recorded["sha256"] == file_sha256(start)
+    assert recorded["steps"] == first["step"] and recorded["config"] == first["config"]
+    train(dataclasses.replace(cfg, train=dataclasses.replace(cfg.train, steps=4)), "cpu", False)
+    resumed = _checkpoint(tmp_path / "second")
+    assert resumed["step"] == 4 and resumed["init"] == recorded
+    metadata = build_metadata(cfg, resumed, resumed["dataset"])
+    assert metadata["training"]["init"]["sha256"] == recorded["sha256"]
+
+    wider = dataclasses.replace(cfg.model, hidden=32)
+    with pytest.raises(ValueError, match="another model"):
+        train(dataclasses.replace(cfg, model=wider, train=dataclasses.replace(
+            cfg.train, out=str(tmp_path / "wider"))), "cpu", False)  # fmt: skip
+    missing = dataclasses.replace(
+        cfg.train, out=str(tmp_path / "missing"), init_from=str(tmp_path / "none.pt")
+    )
+    with pytest.raises(ValueError, match="not a checkpoint file"):
+        train(dataclasses.replace(cfg, train=missing), "cpu", False)
 
 
 def test_resume_refuses_another_model_or_optimiser(small_dataset, tmp_path, tiny_config):

@@ -500,6 +500,12 @@ def table_rows(r: dict[str, Any]) -> list[tuple[str, str, str]]:
     adm, cap = ov["admitted"], r["capacity"]
     ramp = ", ".join(f"{s['users']}: {s['requests_per_s']:.2f}" for s in cap["steps"])
     rec = "never" if rc["recovery_s"] is None else f"{rc['recovery_s']:.2f} s"
+    cores = (
+        ("capacity", cap["steps"][-1]["cores"]),
+        ("steady", st["cores"]),
+        ("overload", ov["cores"]),
+        ("recovery", rc["cores"]),
+    )
     return [
         ("capacity (closed loop, users: req/s)", f"{cap['requests_per_s']:.2f} req/s ({ramp})", ""),
         (
@@ -547,27 +553,14 @@ def table_rows(r: dict[str, Any]) -> list[tuple[str, str, str]]:
         ("recovery to ≤ 1.2 × steady p50", rec, f"≤ {RECOVERY_TARGET_S:.0f} s"),
         (
             "CPU cores stolen by the host",
-            ", ".join(
-                f"{name} {c.get('stolen', math.nan):.2f}"
-                for name, c in (
-                    ("capacity", cap["steps"][-1]["cores"]),
-                    ("steady", st["cores"]),
-                    ("overload", ov["cores"]),
-                    ("recovery", rc["cores"]),
-                )
-            ),
+            ", ".join(f"{name} {c.get('stolen', math.nan):.2f}" for name, c in cores),
             "",
         ),
         (
             "CPU cores busy: server / other processes",
             ", ".join(
                 f"{name} {c['server']:.2f} / {c['machine'] - c['server'] - c['load_generator']:.2f}"
-                for name, c in (
-                    ("capacity", cap["steps"][-1]["cores"]),
-                    ("steady", st["cores"]),
-                    ("overload", ov["cores"]),
-                    ("recovery", rc["cores"]),
-                )
+                for name, c in cores
             ),
             f"of {r['cpus']}",
         ),

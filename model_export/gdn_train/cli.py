@@ -108,13 +108,14 @@ def bench(
     requests: int = typer.Option(200, min=10, help="Requests for the main latency figures."),
     quick: bool = typer.Option(False, help="Small counts (a smoke run, not figures)."),
     json_path: Path | None = typer.Option(None, "--json", help="Write every figure here."),
-    markdown: Path | None = typer.Option(
-        Path("BENCHMARKS.md"), help="Write the BENCHMARKS.md table here ('' to skip)."
+    markdown: str = typer.Option(
+        "BENCHMARKS.md", help="Write the BENCHMARKS.md table here ('' to skip)."
     ),
 ) -> None:
     """Latency, throughput, memory and start-up of the service over HTTP vs torch eager."""
     from gdn_train.bench import benchmarks_markdown, run_bench, write_outputs
 
     result = run_bench(model, requests, quick)
-    write_outputs(result, json_path, markdown if markdown and str(markdown) else None)
+    # a str, not a Path: Path("") is "." (the folder), so '' could not mean "skip"
+    write_outputs(result, json_path, Path(markdown) if markdown else None)
     typer.echo(benchmarks_markdown(result))

@@ -4,12 +4,22 @@ from __future__ import annotations
 
 import json
 
-from gdn_train.bench import benchmarks_markdown, run_bench
+from gdn_train.bench import benchmarks_markdown
 
 
-def test_quick_bench_measures_every_figure(exported_models, tmp_path):
-    result = run_bench(exported_models["gdn"], quick=True)
-    json.dumps(result)  # serialisable as written by --json
+def test_quick_bench_measures_every_figure(exported_models, tmp_path, monkeypatch):
+    """Through the command line: --json writes every figure, --markdown '' writes no table."""
+    from typer.testing import CliRunner
+
+    from gdn_core.cli import app
+
+    monkeypatch.chdir(tmp_path)  # where a default BENCHMARKS.md would land
+    out = tmp_path / "bench.json"
+    args = ["bench", "--quick", "--model", str(exported_models["gdn"]), "--json", str(out)]
+    invoked = CliRunner().invoke(app, [*args, "--markdown", ""])
+    assert invoked.exit_code == 0, invoked.output
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["bench.json"]
+    result = json.loads(out.read_text())
     for key in ("ddim10_guided", "ddpm100_guided", "torch_reference_sampling"):
         assert result[key]["p50"] > 0 and result[key]["p99"] >= result[key]["p50"]
     assert result["throughput_2_workers"]["errors"] == 0

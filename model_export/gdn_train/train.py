@@ -284,8 +284,6 @@ def train(cfg: Config, device_name: str = "auto", progress: bool = True) -> Path
     step, elapsed, history = 0, 0.0, []
     init = None  # the run this one started from (train.init_from)
     ckpt_path = out / CHECKPOINT
-    if not ckpt_path.exists() and tc.init_from is not None:
-        init = _start_from(Path(tc.init_from), cfg, dataset, model, ema, device)
     if ckpt_path.exists():
         ckpt = torch.load(ckpt_path, map_location=device, weights_only=False)
         if _resume_key(ckpt["config"]) != _resume_key(cfg.to_dict()):
@@ -305,6 +303,8 @@ def train(cfg: Config, device_name: str = "auto", progress: bool = True) -> Path
         torch_gen.set_state(ckpt["torch_rng"][rank].cpu())
         step, elapsed, history = ckpt["step"], ckpt["elapsed_s"], ckpt["history"]
         init = ckpt.get("init")
+    elif tc.init_from is not None:  # a new run: start from the other run's weights
+        init = _start_from(Path(tc.init_from), cfg, dataset, model, ema, device)
     net: nn.Module = model
     if world > 1:
         from torch.nn.parallel import DistributedDataParallel

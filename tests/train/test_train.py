@@ -208,9 +208,13 @@ def test_a_run_started_from_another_begins_with_its_weights(
     start = tiny_runs["gdn"] / CHECKPOINT
     settings = dict(checkpoint_every=2, log_every=1, objects_per_batch=4, grasps_per_object=8)
     cfg = tiny_config(
-        small_dataset, tmp_path / "second", steps=2, learning_rate=0.0, init_from=str(start),
+        small_dataset,
+        tmp_path / "second",
+        steps=2,
+        learning_rate=0.0,
+        init_from=str(start),
         **settings,
-    )  # fmt: skip
+    )
     train(cfg, "cpu", False)
     first, second = _checkpoint(tiny_runs["gdn"]), _checkpoint(tmp_path / "second")
     for name, value in first["model"].items():
@@ -225,10 +229,13 @@ def test_a_run_started_from_another_begins_with_its_weights(
     metadata = build_metadata(cfg, resumed, resumed["dataset"])
     assert metadata["training"]["init"]["sha256"] == recorded["sha256"]
 
-    wider = dataclasses.replace(cfg.model, hidden=32)
+    wider = dataclasses.replace(
+        cfg,
+        model=dataclasses.replace(cfg.model, hidden=32),
+        train=dataclasses.replace(cfg.train, out=str(tmp_path / "wider")),
+    )
     with pytest.raises(ValueError, match="another model"):
-        train(dataclasses.replace(cfg, model=wider, train=dataclasses.replace(
-            cfg.train, out=str(tmp_path / "wider"))), "cpu", False)  # fmt: skip
+        train(wider, "cpu", False)
     missing = dataclasses.replace(
         cfg.train, out=str(tmp_path / "missing"), init_from=str(tmp_path / "none.pt")
     )

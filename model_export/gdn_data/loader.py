@@ -3,6 +3,12 @@
 Each object of a batch is seen through one of its stored views; its grasps are expressed in that
 camera's frame and then in the model frame (`gdn_core.frames.model_frame_from_points`: camera
 orientation, origin at the mean of the preprocessed cloud), exactly as the service will build it.
+
+With `roll_about_optical_axis`, each view is also turned by a uniform random angle about the
+camera's optical axis (model z), points and grasps together: the cloud a camera rolled about that
+axis would have seen (a roll keeps the camera centre and the visible surface; centring at the mean
+commutes with it). PointNet++ neighbourhoods depend only on distances, so they are the unrolled
+view's.
 """
 
 from __future__ import annotations
@@ -86,17 +92,32 @@ def view_in_model_frame(
     return points_model, T_model_obj, T_camera_model
 
 
+def roll_about_optical_axis(angle: float) -> np.ndarray:
+    """T_model_rolled (4, 4): a rotation by `angle` (radians) about the model frame's z axis,
+    which is the camera's optical axis (the model frame has the camera's orientation)."""
+    c, s = np.cos(angle), np.sin(angle)
+    T = np.eye(4)
+    T[:2, :2] = [[c, -s], [s, c]]
+    return T
+
+
 class GraspBatchSampler:
-    """Samples B objects (with ≥ 1 success) × G successful grasps, a random view per object."""
+    """Samples B objects (with ≥ 1 success) × G successful grasps, a random view per object
+    (with `roll_about_optical_axis`: rolled by a uniform random angle, see the module's doc)."""
 
     def __init__(
-        self, records: list[ObjectRecord], objects_per_batch: int = 32, grasps_per_object: int = 32
+        self,
+        records: list[ObjectRecord],
+        objects_per_batch: int = 32,
+        grasps_per_object: int = 32,
+        roll_about_optical_axis: bool = False,
     ):
         self.records = [r for r in records if r.labels.any()]
         if not self.records:
             raise ValueError("no object with a successful grasp: nothing to train on")
         self.objects_per_batch = objects_per_batch
         self.grasps_per_object = grasps_per_object
+        self.roll_about_optical_axis = roll_about_optical_axis
 
     def sample(self, rng: np.random.Generator) -> GraspBatch:
         B, G = self.objects_per_batch, self.grasps_per_object
@@ -109,6 +130,12 @@ class GraspBatchSampler:
             p_model, T_model_obj, T_camera_model = view_in_model_frame(rec, v)
             succ = rec.successes
             pick = rng.choice(len(succ), size=G, replace=len(succ) < G)
+            if self.roll_about_optical_axis:
+                # the view from the camera rolled by the angle: the model frame turns with it
+                T_rolled_model = roll_about_optical_axis(rng.uniform(0.0, 2.0 * np.pi)).T
+                p_model = p_model @ T_rolled_model[:3, :3].T
+                T_model_obj = T_rolled_model @ T_model_obj
+                T_camera_model = T_camera_model @ frames.invert_rigid(T_rolled_model)
             points.append(p_model.astype(np.float32))
             poses.append(T_model_obj @ succ[pick])
             T_cm.append(T_camera_model)

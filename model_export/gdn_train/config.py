@@ -73,6 +73,9 @@ class TrainConfig:
     # A run's checkpoint.pt whose weights (and EMA) start this run, with a fresh optimiser and
     # this config's schedule from step 0: a second cycle of training (the same model and data).
     init_from: str | None = None
+    # Turn each training view by a uniform random angle about the camera's optical axis, points
+    # and grasps together (`gdn_data.loader`): more views of each object for free.
+    roll_augmentation: bool = False
 
     def __post_init__(self) -> None:
         if self.lr_decay_start is not None and not 0 <= self.lr_decay_start < self.steps:

@@ -270,7 +270,10 @@ def train(cfg: Config, device_name: str = "auto", progress: bool = True) -> Path
     train_records = load_records(Path(tc.data), split="train")
     if not train_records:
         raise ValueError(f"{tc.data} has no training objects")
-    sampler = GraspBatchSampler(train_records, tc.objects_per_batch, tc.grasps_per_object)
+    sampler = GraspBatchSampler(
+        train_records, tc.objects_per_batch, tc.grasps_per_object, tc.roll_augmentation
+    )
+    # the held-out batches stay unrolled: the loss on views like the service's
     held_out = _held_out_batches(load_records(Path(tc.data), split="test"), cfg, tc.seed)
     cache = GroupCache(cfg.model)
 

@@ -81,8 +81,11 @@ def test_views_are_partial_and_see_only_front_faces(small_dataset, records):
             assert np.mean(facing < 0) > 0.97, rec.object_id
 
 
-def test_loader_batches_are_in_the_model_frame(records):
-    sampler = loader.GraspBatchSampler(records, objects_per_batch=4, grasps_per_object=8)
+@pytest.mark.parametrize("roll", [False, True])
+def test_loader_batches_are_in_the_model_frame(records, roll):
+    sampler = loader.GraspBatchSampler(
+        records, objects_per_batch=4, grasps_per_object=8, roll_about_optical_axis=roll
+    )
     batch = sampler.sample(np.random.default_rng(0))
     assert batch.points.shape == (4, generate.PRESETS["small"].num_points, 3)
     np.testing.assert_allclose(batch.points.mean(axis=1), 0.0, atol=1e-5)
@@ -96,6 +99,66 @@ def test_loader_batches_are_in_the_model_frame(records):
         for T in T_obj_hand:
             err = np.abs(rec.successes - T).reshape(len(rec.successes), -1).max(axis=1)
             assert err.min() < 1e-6
+        # the points are the camera-frame cloud, whether or not the view was rolled
+        np.testing.assert_allclose(
+            frames.transform_points(batch.T_camera_model[b], batch.points[b].astype(float)),
+            rec.view_points[v],
+            atol=1e-5,
+        )
+
+
+def test_rolled_views_turn_about_the_optical_axis_only(records):
+    sampler = loader.GraspBatchSampler(
+        records, objects_per_batch=8, grasps_per_object=4, roll_about_optical_axis=True
+    )
+    batch = sampler.sample(np.random.default_rng(3))
+    by_id = {r.object_id: r for r in records}
+    angles = []
+    for k, object_id in enumerate(batch.object_ids):
+        points, _, T_camera_model = loader.view_in_model_frame(
+            by_id[object_id], batch.view_indices[k]
+        )
+        R_rolled_model = batch.T_camera_model[k][:3, :3].T @ T_camera_model[:3, :3]
+        np.testing.assert_allclose(R_rolled_model[2], [0.0, 0.0, 1.0], atol=1e-9)
+        angles.append(np.arctan2(R_rolled_model[1, 0], R_rolled_model[0, 0]))
+        # depth along the optical axis is kept; the rest turns about it
+        np.testing.assert_allclose(batch.points[k, :, 2], points[:, 2], atol=1e-6)
+        np.testing.assert_allclose(batch.points[k], points @ R_rolled_model.T, atol=1e-5)
+    assert np.ptp(angles) > 1.0  # an angle per view, not one for the batch
+
+
+def _is_farthest_point_sample(points: np.ndarray, order: np.ndarray, tol: float) -> bool:
+    """Naive check: every pick is, within tol metres, the farthest point from the picks before."""
+    d = np.linalg.norm(points - points[order[0]], axis=1)
+    for j in order[1:]:
+        if d[j] < d.max() - tol:
+            return False
+        d = np.minimum(d, np.linalg.norm(points - points[j], axis=1))
+    return True
+
+
+def test_a_views_pointnet_groups_hold_for_its_rolled_copies(records):
+    # The training loop caches each view's neighbourhoods and uses them for its rolled copies:
+    # a roll keeps every distance, up to rounding (which can flip a near-tie of the farthest
+    # point sampling: then the rolled cloud's own sampling differs, and both are valid).
+    from gdn_core.pointnet_groups import pointnet_groups
+    from gdn_train.config import ModelConfig
+
+    levels = ModelConfig().grouping_levels()
+    rng = np.random.default_rng(0)
+    for rec in records:
+        points, _, _ = loader.view_in_model_frame(rec, 0)
+        groups = pointnet_groups(points.astype(np.float32), levels)
+        T = loader.roll_about_optical_axis(rng.uniform(0.0, 2.0 * np.pi))
+        current = (points @ T[:3, :3].T).astype(np.float32).astype(np.float64)
+        for level, (centroid_idx, neighbour_idx) in zip(levels, groups, strict=True):
+            assert _is_farthest_point_sample(current, centroid_idx, tol=1e-6), rec.object_id
+            centroids = current[centroid_idx]
+            inside = np.linalg.norm(current[None] - centroids[:, None], axis=-1) <= level.radius
+            gap = np.linalg.norm(current[neighbour_idx] - centroids[:, None], axis=-1)
+            has_any = inside.any(axis=1)
+            assert np.all(gap[has_any] <= level.radius + 1e-6), rec.object_id
+            current = centroids
 
 
 def test_generation_resumes_and_is_deterministic(small_dataset, tmp_path):

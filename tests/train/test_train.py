@@ -248,9 +248,29 @@ def test_resume_refuses_another_model_or_optimiser(small_dataset, tmp_path, tiny
     train(cfg, "cpu", progress=False)
     wider = dataclasses.replace(cfg, model=dataclasses.replace(cfg.model, hidden=32))
     faster = dataclasses.replace(cfg, train=dataclasses.replace(cfg.train, learning_rate=1e-2))
-    for other in (wider, faster):
+    rolled = dataclasses.replace(cfg, train=dataclasses.replace(cfg.train, roll_augmentation=True))
+    for other in (wider, faster, rolled):
         with pytest.raises(ValueError, match="another config"):
             train(other, "cpu", progress=False)
+
+
+def test_roll_augmentation_rolls_the_training_views_not_the_held_out_ones(
+    small_dataset, tmp_path, tiny_config, monkeypatch
+):
+    samplers = []
+    original = train_module.GraspBatchSampler
+
+    def recording(*args, **kwargs):
+        samplers.append(original(*args, **kwargs))
+        return samplers[-1]
+
+    monkeypatch.setattr(train_module, "GraspBatchSampler", recording)
+    cfg = tiny_config(
+        small_dataset, tmp_path / "run", steps=2, checkpoint_every=2, roll_augmentation=True
+    )
+    train(cfg, "cpu", progress=False)
+    by_split = {s.records[0].split: s.roll_about_optical_axis for s in samplers}
+    assert by_split == {"train": True, "test": False}
 
 
 # ---------------------------------------------------------------- learning
@@ -327,6 +347,19 @@ def test_to_toml_round_trips_through_the_loader(tmp_path, tiny_config):
     path = tmp_path / "c.toml"
     path.write_text(_to_toml(cfg.to_dict()))
     assert load_config(path) == cfg
+
+
+@pytest.mark.parametrize(
+    "path", sorted((Path(__file__).parents[2] / "configs").glob("*.toml")), ids=lambda p: p.name
+)
+def test_every_shipped_config_loads(path):
+    # a key misspelt in a config must fail here, not hours into a training run
+    from gdn_train.config import load_config
+
+    cfg = load_config(path)
+    if cfg.train.init_from is not None:  # a later cycle starts from an earlier config's run
+        earlier = [load_config(p).train.out for p in path.parent.glob("*.toml")]
+        assert str(Path(cfg.train.init_from).parent) in earlier
 
 
 def test_gdn_train_command(small_dataset, tmp_path, tiny_config):

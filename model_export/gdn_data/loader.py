@@ -93,8 +93,9 @@ def view_in_model_frame(
 
 
 def roll_about_optical_axis(angle: float) -> np.ndarray:
-    """T_model_rolled (4, 4): a rotation by `angle` (radians) about the model frame's z axis,
-    which is the camera's optical axis (the model frame has the camera's orientation)."""
+    """T_frame_rolled (4, 4): a rotation by `angle` (radians) about z, the optical axis of the
+    camera frame and of the model frame (which has the camera's orientation). A camera rolled
+    by `angle` sees the points p_camera as T_camera_rolled⁻¹ · p_camera."""
     c, s = np.cos(angle), np.sin(angle)
     T = np.eye(4)
     T[:2, :2] = [[c, -s], [s, c]]

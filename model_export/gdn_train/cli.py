@@ -53,6 +53,9 @@ def evaluate(
     guidance_grid: bool = typer.Option(
         True, help="All K ∈ {0,1,3} × M ∈ {1,2,3} guidance rows (else only K=3, M=2)."
     ),
+    camera_roll: float = typer.Option(
+        0.0, help="Degrees: see every view from its camera rolled about the optical axis."
+    ),
     workers: int = typer.Option(0, help="Worker processes (0: one per core)."),
     seed: int = typer.Option(0),
     out: Path = typer.Option(Path("artifacts/eval"), help="Folder for results.md and plots."),
@@ -69,6 +72,7 @@ def evaluate(
         seed=seed,
         workers=workers,
         methods=paper_methods(model, euclidean, cvae, full=guidance_grid),
+        camera_roll_deg=camera_roll,
     )
     # finished objects are kept in OUT/rows: rerunning an interrupted evaluation goes on from there
     report = run_evaluation(cfg, rows_dir=out / "rows")

@@ -58,6 +58,9 @@ class EvalConfig:
     seed: int = 0
     workers: int = 0  # 0: one per core
     methods: tuple[Method, ...] = field(default_factory=tuple)
+    # every view seen from its camera rolled by this much about the optical axis (a camera
+    # turned on its side: 90); the dataset's cameras and the training views are upright
+    camera_roll_deg: float = 0.0
 
 
 def paper_methods(
@@ -125,6 +128,21 @@ def _model(model_dir: str) -> Any:
     return _MODELS[model_dir]
 
 
+def view_for_evaluation(
+    points_camera: np.ndarray, T_obj_camera: np.ndarray, camera_roll_deg: float = 0.0
+) -> tuple[np.ndarray, np.ndarray]:
+    """(points_model (P, 3), T_obj_model (4, 4)) of a stored view (P, 3) seen from its camera
+    (4, 4) rolled by `camera_roll_deg` about the optical axis."""
+    from gdn_data.loader import roll_about_optical_axis
+
+    T_camera_rolled = roll_about_optical_axis(math.radians(camera_roll_deg))
+    points_rolled = frames.transform_points(
+        frames.invert_rigid(T_camera_rolled), np.asarray(points_camera, dtype=np.float64)
+    )
+    points_model, T_rolled_model = frames.points_camera_to_model(points_rolled)
+    return points_model, T_obj_camera @ T_camera_rolled @ T_rolled_model
+
+
 def evaluate_object(entry: dict[str, Any], cfg: EvalConfig) -> list[dict[str, Any]]:
     """Per-view rows (object, view, method, success, collision, EMD, sampling time)."""
     from gdn_data import objects, physics
@@ -150,10 +168,9 @@ def evaluate_object(entry: dict[str, Any], cfg: EvalConfig) -> list[dict[str, An
     with physics.GraspPhysics(protocol) as sim:
         sim.load_object(mesh, parts=objects.load_convex_parts(spec))
         for v in views:
-            points_model, T_camera_model = frames.points_camera_to_model(
-                view_points[v].astype(np.float64)
+            points_model, T_obj_model = view_for_evaluation(
+                view_points[v], view_T[v], cfg.camera_roll_deg
             )
-            T_obj_model = view_T[v] @ T_camera_model
             reference = sample_equal_size(successes, cfg.grasps, rng)
             for k, method in enumerate(cfg.methods):
                 t0 = time.perf_counter()

@@ -261,8 +261,11 @@ components:
             minItems: 4
           - type: 'null'
           title: Camera Pose
-          description: T_base_camera, 4 × 4 row-major rigid transform; default identity
-            (the points are then already in the base frame).
+          description: 'T_base_camera, 4 × 4 row-major rigid transform; default identity
+            (the points are then already in the base frame). The base frame''s +z
+            points up: the model sees the cloud from the camera rolled upright about
+            its optical axis (any roll gives the same grasps), and the table filter
+            measures heights along +z.'
         num_grasps:
           type: integer
           minimum: 1.0

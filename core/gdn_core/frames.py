@@ -3,9 +3,11 @@
 Frames (a transform `T_a_b` maps points expressed in frame b into frame a):
 - `base`   the robot base (world) frame; the service answers in it.
 - `camera` the depth camera's optical frame (OpenCV: x right, y down, z forward).
-- `model`  the frame the network sees: the camera's orientation, origin at the mean of the
-           preprocessed (downsampled) cloud. Training and the service both build it with
-           `model_frame_from_points`, so a model never sees a frame the service does not build.
+- `model`  the frame the network sees: the camera's optical axis as z, the camera rolled
+           upright about it (x level, y pointing down as far as it can: `upright_camera_rotation`),
+           origin at the mean of the preprocessed (downsampled) cloud. Training and the service
+           both build it with `model_frame_from_points`, so a model never sees a frame the service
+           does not build; a model's metadata names it (`MODEL_FRAME`).
 - `hand`   the `panda_hand` link of pybullet_data's franka_panda/panda.urdf (+z approach,
            fingers along ±y, grasp centre at z = 0.105 m).
 - `obj`    an object's mesh frame (dataset only).
@@ -14,6 +16,18 @@ Frames (a transform `T_a_b` maps points expressed in frame b into frame a):
 from __future__ import annotations
 
 import numpy as np
+
+# The base (world) frame's +z points up, against gravity: the model frame is levelled with it,
+# and the table filter measures heights along it (`gdn_service.filters`).
+UP_BASE = np.array([0.0, 0.0, 1.0])
+# The frame `model_frame_from_points` builds. A model's metadata records the frame it was trained
+# in, and the service refuses a model trained in another (`gdn_service.model`).
+MODEL_FRAME = (
+    "upright-camera/1: z the camera's optical axis, x level (⊥ base +z), y = z × x; origin at the "
+    "mean of the preprocessed camera-frame cloud; grasps are T_model_hand of panda_hand"
+)
+# Below this |z × up| (the optical axis within ~0.06° of vertical) no roll is upright.
+_VERTICAL_TOLERANCE = 1e-3
 
 
 def _check_transform(T: np.ndarray, name: str) -> None:
@@ -59,11 +73,52 @@ def transform_points(T_a_b: np.ndarray, points_b: np.ndarray) -> np.ndarray:
     return points_b @ T_a_b[:3, :3].T + T_a_b[:3, 3]
 
 
-def model_frame_from_points(points_camera: np.ndarray) -> np.ndarray:
-    """T_camera_model: the camera's orientation, origin at the mean of the given points.
+def level_axes(z_base: np.ndarray, up_base: np.ndarray = UP_BASE) -> np.ndarray:
+    """R_base_frame (3, 3) of the roll-free frame whose z axis is `z_base`: x = z × up (level),
+    y = z × x (pointing down as far as it can), as a camera on a tripod (`gdn_data.views`).
+
+    Args:
+        z_base: (3,) the z axis in the base frame.
+        up_base: (3,) unit up direction (default `UP_BASE`).
+    Raises:
+        ValueError: for a z axis within ~0.06° of up or down, where no roll is level.
+    """
+    z = np.asarray(z_base, dtype=np.float64)
+    if z.shape != (3,) or not np.linalg.norm(z) > 0.0:
+        raise ValueError(f"z_base must be a non-zero vector of shape (3,), got {z.shape}")
+    z = z / np.linalg.norm(z)
+    x = np.cross(z, np.asarray(up_base, dtype=np.float64))
+    if np.linalg.norm(x) < _VERTICAL_TOLERANCE:
+        raise ValueError("the z axis is parallel to up: no roll of it is level")
+    x /= np.linalg.norm(x)
+    return np.stack([x, np.cross(z, x), z], axis=1)
+
+
+def upright_camera_rotation(T_base_camera: np.ndarray) -> np.ndarray:
+    """R_camera_upright (3, 3): the camera rolled about its optical axis until it is upright.
+
+    The dataset's cameras are upright (`gdn_data.views`), so a model trained on their views sees
+    the same frame from a camera at any roll: a wrist camera, or one mounted on its side. A camera
+    looking straight up or down has no upright roll and keeps its own (identity).
+
+    Args:
+        T_base_camera: (4, 4) the camera's pose in the base frame (+z up, `UP_BASE`).
+    """
+    T_base_camera = np.asarray(T_base_camera, dtype=np.float64)
+    _check_transform(T_base_camera, "T_base_camera")
+    R_base_camera = T_base_camera[:3, :3]
+    if np.linalg.norm(np.cross(R_base_camera[:, 2], UP_BASE)) < _VERTICAL_TOLERANCE:
+        return np.eye(3)
+    return R_base_camera.T @ level_axes(R_base_camera[:, 2])
+
+
+def model_frame_from_points(points_camera: np.ndarray, T_base_camera: np.ndarray) -> np.ndarray:
+    """T_camera_model: the camera rolled upright (`upright_camera_rotation`), origin at the mean of
+    the given points (`MODEL_FRAME`).
 
     Args:
         points_camera: (n, 3) the preprocessed cloud in the camera frame.
+        T_base_camera: (4, 4) the camera's pose in the base (world) frame, +z up.
     Returns:
         (4, 4).
     """
@@ -71,19 +126,23 @@ def model_frame_from_points(points_camera: np.ndarray) -> np.ndarray:
     if points_camera.ndim != 2 or points_camera.shape[1] != 3 or len(points_camera) == 0:
         raise ValueError(f"points_camera must have shape (n ≥ 1, 3), got {points_camera.shape}")
     T = np.eye(4)
+    T[:3, :3] = upright_camera_rotation(T_base_camera)
     T[:3, 3] = points_camera.mean(axis=0)
     return T
 
 
-def points_camera_to_model(points_camera: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def points_camera_to_model(
+    points_camera: np.ndarray, T_base_camera: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
     """The preprocessed cloud in the model frame, the frame every model sees.
 
     Args:
         points_camera: (n, 3) the preprocessed cloud in the camera frame.
+        T_base_camera: (4, 4) the camera's pose in the base (world) frame, +z up.
     Returns:
         points_model (n, 3) and T_camera_model (4, 4) (`model_frame_from_points`).
     """
-    T_camera_model = model_frame_from_points(points_camera)
+    T_camera_model = model_frame_from_points(points_camera, T_base_camera)
     return transform_points(invert_rigid(T_camera_model), points_camera), T_camera_model
 
 

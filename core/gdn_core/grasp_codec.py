@@ -1,7 +1,7 @@
 """How a grasp pose is laid out as a network vector: written once, for training and the service.
 
-Poses are `T_model_hand` (`gdn_core.frames.model_frame_from_points`: the camera's axes, origin at
-the cloud's mean). Translations (and the cloud's points) are divided by the model's
+Poses are `T_model_hand` (`gdn_core.frames.model_frame_from_points`: the camera rolled upright,
+origin at the cloud's mean). Translations (and the cloud's points) are divided by the model's
 `translation_scale` (its metadata) so they fall in [−1, 1].
 
 Layouts, by the model's `rotation` metadata:

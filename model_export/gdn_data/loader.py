@@ -1,14 +1,15 @@
 """Training batches the way the paper trains: B objects × G successful grasps, one view each.
 
 Each object of a batch is seen through one of its stored views; its grasps are expressed in that
-camera's frame and then in the model frame (`gdn_core.frames.model_frame_from_points`: camera
-orientation, origin at the mean of the preprocessed cloud), exactly as the service will build it.
+camera's frame and then in the model frame (`gdn_core.frames.model_frame_from_points`: the camera
+rolled upright, origin at the mean of the preprocessed cloud), exactly as the service will build
+it. The dataset's cameras are upright already, so their model frames have their orientation.
 
-With `roll_about_optical_axis`, each view is also turned by a uniform random angle about the
-camera's optical axis (model z), points and grasps together: the cloud a camera rolled about that
-axis would have seen (a roll keeps the camera centre and the visible surface; centring at the mean
-commutes with it). PointNet++ neighbourhoods depend only on distances, so they are the unrolled
-view's.
+With `roll_about_optical_axis`, each view's model frame is also turned by a uniform random angle
+about the optical axis (model z), points and grasps together: the frame of a camera rolled about
+that axis (a roll keeps the camera centre and the visible surface; centring at the mean commutes
+with it) had the model frame not been rolled upright. PointNet++ neighbourhoods depend only on
+distances, so they are the unrolled view's.
 """
 
 from __future__ import annotations
@@ -86,7 +87,7 @@ def view_in_model_frame(
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(points_model (P, 3), T_model_obj (4, 4), T_camera_model (4, 4)) for one stored view."""
     points_model, T_camera_model = frames.points_camera_to_model(
-        record.view_points[view].astype(np.float64)
+        record.view_points[view].astype(np.float64), record.view_T_world_camera[view]
     )
     T_model_obj = frames.invert_rigid(record.view_T_world_camera[view] @ T_camera_model)
     return points_model, T_model_obj, T_camera_model
@@ -94,8 +95,8 @@ def view_in_model_frame(
 
 def roll_about_optical_axis(angle: float) -> np.ndarray:
     """T_frame_rolled (4, 4): a rotation by `angle` (radians) about z, the optical axis of the
-    camera frame and of the model frame (which has the camera's orientation). A camera rolled
-    by `angle` sees the points p_camera as T_camera_rolled⁻¹ · p_camera."""
+    camera frame and of the model frame. A camera rolled by `angle` sees the points p_camera as
+    T_camera_rolled⁻¹ · p_camera."""
     c, s = np.cos(angle), np.sin(angle)
     T = np.eye(4)
     T[:2, :2] = [[c, -s], [s, c]]

@@ -24,7 +24,7 @@ from dataclasses import dataclass
 import numpy as np
 import trimesh
 
-from gdn_core.frames import invert_rigid, transform_points
+from gdn_core.frames import invert_rigid, level_axes, transform_points
 
 # Below this |cos| between a ray and the face it hits, the ray runs along the face: the plane
 # intersection is ill-conditioned and a real sensor returns nothing there either.
@@ -168,7 +168,8 @@ class DepthNoise:
 
 
 def look_at(eye: np.ndarray, target: np.ndarray, up: np.ndarray = (0.0, 0.0, 1.0)) -> np.ndarray:
-    """T_world_camera (4, 4) of a roll-free camera at eye whose optical axis passes through target.
+    """T_world_camera (4, 4) of a roll-free camera at eye whose optical axis passes through target
+    (`gdn_core.frames.level_axes`).
 
     Raises ValueError when the optical axis is (nearly) parallel to up: the roll is undefined.
     """
@@ -176,14 +177,8 @@ def look_at(eye: np.ndarray, target: np.ndarray, up: np.ndarray = (0.0, 0.0, 1.0
     z = target - eye
     if np.linalg.norm(z) < 1e-9:
         raise ValueError("eye and target coincide")
-    z /= np.linalg.norm(z)
-    x = np.cross(z, up)
-    if np.linalg.norm(x) < 1e-6 * np.linalg.norm(up):
-        raise ValueError("the optical axis is parallel to up; the camera roll is undefined")
-    x /= np.linalg.norm(x)
-    y = np.cross(z, x)  # = image down; points away from up
     T = np.eye(4)
-    T[:3, 0], T[:3, 1], T[:3, 2], T[:3, 3] = x, y, z, eye
+    T[:3, :3], T[:3, 3] = level_axes(z, up / np.linalg.norm(up)), eye
     return T
 
 

@@ -163,7 +163,7 @@ def run_bench(model_dir: Path, requests: int = 200, quick: bool = False) -> dict
     # the torch-eager reference: the same cloud, settings and grasp count, in process
     reference = TorchReference(model_dir, threads=1)
     cloud = preprocess_points(points, reference.cfg.model.num_points)
-    cloud_model, _ = points_camera_to_model(cloud)
+    cloud_model, _ = points_camera_to_model(cloud, T_world_camera)
     settings = SamplerSettings(guidance=GuidanceSettings(inner_steps=2, extra_steps=3))
     ref = []
     for k in range(max(3, n // 10)):

@@ -139,8 +139,9 @@ def view_for_evaluation(
     points_rolled = frames.transform_points(
         frames.invert_rigid(T_camera_rolled), np.asarray(points_camera, dtype=np.float64)
     )
-    points_model, T_rolled_model = frames.points_camera_to_model(points_rolled)
-    return points_model, T_obj_camera @ T_camera_rolled @ T_rolled_model
+    T_obj_rolled = T_obj_camera @ T_camera_rolled
+    points_model, T_rolled_model = frames.points_camera_to_model(points_rolled, T_obj_rolled)
+    return points_model, T_obj_rolled @ T_rolled_model
 
 
 def evaluate_object(entry: dict[str, Any], cfg: EvalConfig) -> list[dict[str, Any]]:

@@ -21,7 +21,7 @@ from typing import Any
 import torch
 from torch import nn
 
-from gdn_core import gripper
+from gdn_core import frames, gripper
 from gdn_core.model_metadata import FORMAT_VERSION, METADATA_KEY, metadata_to_json
 from gdn_core.schedule import cosine_schedule
 from gdn_train.config import Config, config_from_dict
@@ -93,10 +93,7 @@ def build_metadata(cfg: Config, ckpt: dict[str, Any], dataset: dict[str, Any]) -
         "num_points": m.num_points,
         "preprocess": {"num_points": m.num_points, "max_candidates": 4096, "seed": 0},
         "translation_scale": float(m.translation_scale),
-        "model_frame": (
-            "gdn_core.frames.model_frame_from_points: the camera's axes, origin at the mean of "
-            "the preprocessed camera-frame cloud; grasps are T_model_hand of panda_hand"
-        ),
+        "model_frame": frames.MODEL_FRAME,
         "grouping": [level.to_metadata() for level in m.grouping_levels()],
         "diffusion": diffusion,
         "latent_dim": m.latent_dim if m.kind == "cvae" else None,

@@ -61,7 +61,7 @@ def labelled_views(cfg: RankCheckConfig, progress: bool = True) -> list[dict[str
             sim.load_object(objects.load_mesh(spec), parts=objects.load_convex_parts(spec))
             for v in rng.choice(len(view_points), min(cfg.views, len(view_points)), replace=False):
                 points_model, T_camera_model = frames.points_camera_to_model(
-                    view_points[v].astype(np.float64)
+                    view_points[v].astype(np.float64), view_T[v]
                 )
                 T_model_hand = sample_grasps(model, points_model, cfg.grasps, settings, rng)
                 T_obj_hand = view_T[v] @ T_camera_model @ T_model_hand

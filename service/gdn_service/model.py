@@ -12,6 +12,7 @@ from typing import Any
 
 import numpy as np
 
+from gdn_core import frames
 from gdn_core.model_metadata import METADATA_KEY, metadata_from_json
 from gdn_core.pointcloud import preprocess_points
 from gdn_core.pointnet_groups import GroupingLevel, batch_pointnet_groups
@@ -47,6 +48,12 @@ class GraspModel:
         gen_meta = self.generator.get_modelmeta().custom_metadata_map.get(METADATA_KEY)
         if gen_meta is None or metadata_from_json(gen_meta) != self.metadata:
             raise ValueError(f"{model_dir}: the generator's metadata differs from the encoder's")
+        if self.metadata["model_frame"] != frames.MODEL_FRAME:
+            # a model sees clouds only in the frame it was trained in (gdn_core.frames)
+            raise ValueError(
+                f"{model_dir} was trained in the model frame {self.metadata['model_frame']!r}; "
+                f"this version builds {frames.MODEL_FRAME!r}: export the run again (gdn export)"
+            )
         self.model_dir = model_dir
         self.kind: str = self.metadata["model_kind"]
         self.rotation: str = self.metadata["rotation"]

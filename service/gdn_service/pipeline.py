@@ -85,7 +85,9 @@ class GraspPipeline:
             points_camera = points_camera[keep]
         # 3. preprocess: voxel + farthest-point downsampling to the model's point count
         cloud_camera = self.model.preprocess(points_camera)
-        points_model, T_camera_model = frames.points_camera_to_model(cloud_camera)
+        points_model, T_camera_model = frames.points_camera_to_model(
+            cloud_camera, checked.T_base_camera
+        )
         T_base_model = checked.T_base_camera @ T_camera_model
         t_pre = time.perf_counter()
         # 4.–5. encode, denoise, guide

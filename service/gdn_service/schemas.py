@@ -114,7 +114,9 @@ class GraspRequest(_Strict):
     camera_pose: Matrix4 | None = Field(
         None,
         description="T_base_camera, 4 × 4 row-major rigid transform; default identity (the "
-        "points are then already in the base frame).",
+        "points are then already in the base frame). The base frame's +z points up: the model "
+        "sees the cloud from the camera rolled upright about its optical axis (any roll gives "
+        "the same grasps), and the table filter measures heights along +z.",
     )
     num_grasps: Int = Field(100, ge=1, description="Candidates sampled (max: the service's).")
     top_k: Int = Field(10, ge=1, description="How many ranked grasps to return (≤ num_grasps).")

@@ -127,6 +127,15 @@ def test_rolled_views_turn_about_the_optical_axis_only(records):
     assert np.ptp(angles) > 1.0  # an angle per view, not one for the batch
 
 
+def test_the_datasets_cameras_are_upright(records):
+    # so a view's model frame has its camera's orientation (gdn_core.frames.MODEL_FRAME)
+    for rec in records:
+        for T_world_camera in rec.view_T_world_camera:
+            np.testing.assert_allclose(
+                frames.upright_camera_rotation(T_world_camera), np.eye(3), atol=1e-12
+            )
+
+
 def _is_farthest_point_sample(points: np.ndarray, order: np.ndarray, tol: float) -> bool:
     """Naive check: every pick is, within tol metres, the farthest point from the picks before."""
     d = np.linalg.norm(points - points[order[0]], axis=1)

@@ -13,7 +13,8 @@ import httpx
 import numpy as np
 import pytest
 
-from gdn_core.frames import invert_rigid
+from gdn_core.frames import invert_rigid, transform_points
+from gdn_core.so3 import rotvec_to_rotmat
 from gdn_data.loader import load_records
 
 
@@ -84,15 +85,12 @@ def test_grasps_are_rigid_sorted_and_counted(server, view):
     }
 
 
-def test_the_camera_pose_moves_every_grasp_rigidly(server, view):
+def test_moving_the_camera_on_a_level_plane_moves_every_grasp_rigidly(server, view):
+    # a turn about the base's +z and a shift keep "up": the same model frame, moved
     points, T = view
-    rng = np.random.default_rng(0)
-    axis = rng.normal(size=3)
-    from gdn_core.so3 import rotvec_to_rotmat
-
-    T2 = np.eye(4)
-    T2[:3, :3] = rotvec_to_rotmat(0.7 * axis / np.linalg.norm(axis))
-    T2[:3, 3] = [0.3, -0.2, 0.5]
+    M = np.eye(4)
+    M[:3, :3] = rotvec_to_rotmat(np.array([0.0, 0.0, 0.7]))
+    M[:3, 3] = [0.3, -0.2, 0.5]
     common = {
         "points": points.tolist(),
         "num_grasps": 30,
@@ -101,11 +99,30 @@ def test_the_camera_pose_moves_every_grasp_rigidly(server, view):
         "table": {"filter": False},
     }
     a = _post(server, {**common, "camera_pose": T.tolist()}).json()["grasps"]
-    b = _post(server, {**common, "camera_pose": T2.tolist()}).json()["grasps"]
+    b = _post(server, {**common, "camera_pose": (M @ T).tolist()}).json()["grasps"]
     assert len(a) == len(b) > 0
-    moved = T2 @ invert_rigid(T)
     for ga, gb in zip(a, b, strict=True):
-        assert np.allclose(moved @ np.array(ga["pose"]), np.array(gb["pose"]), atol=1e-6)
+        assert np.allclose(M @ np.array(ga["pose"]), np.array(gb["pose"]), atol=1e-6)
+
+
+def test_a_camera_rolled_about_its_optical_axis_gets_the_same_grasps(server, view):
+    # the model frame is the camera rolled upright: a camera turned on its side (its cloud
+    # turned with it) sees the grasps an upright one sees
+    points, T = view
+    common = {"num_grasps": 30, "top_k": 30, "seed": 11, "table": {"filter": False}}
+    a = _post(server, {**common, "points": points.tolist(), "camera_pose": T.tolist()})
+    for angle in (np.pi / 2, np.pi, -0.4):
+        T_camera_rolled = np.eye(4)
+        T_camera_rolled[:3, :3] = rotvec_to_rotmat(np.array([0.0, 0.0, angle]))
+        rolled = transform_points(invert_rigid(T_camera_rolled), points)
+        b = _post(
+            server,
+            {**common, "points": rolled.tolist(), "camera_pose": (T @ T_camera_rolled).tolist()},
+        )
+        poses_a = [g["pose"] for g in a.json()["grasps"]]
+        poses_b = [g["pose"] for g in b.json()["grasps"]]
+        assert len(poses_a) == len(poses_b) > 0
+        np.testing.assert_allclose(poses_b, poses_a, atol=1e-5)
 
 
 def test_same_seed_same_grasps_and_b64_equals_json(server, view):

@@ -24,8 +24,8 @@ def shipped():
 def view():
     from gdn_train.bench import bench_view
 
-    points, _, _ = bench_view()
-    return points
+    points, T_world_camera, _ = bench_view()
+    return points, T_world_camera
 
 
 def test_the_service_default_is_a_complete_gdn_model(shipped):
@@ -38,8 +38,8 @@ def test_the_service_default_is_a_complete_gdn_model(shipped):
 
 def test_onnx_agrees_with_the_shipped_torch_weights(shipped, view):
     reference = TorchReference(DEFAULT_MODEL_DIR)
-    cloud = shipped.preprocess(view)
-    cloud_model, _ = frames.points_camera_to_model(cloud)
+    cloud = shipped.preprocess(view[0])
+    cloud_model, _ = frames.points_camera_to_model(cloud, view[1])
     z_onnx = shipped.encode(cloud_model[None])
     z_torch = reference.encode(cloud_model).numpy()
     assert np.abs(z_onnx - z_torch).max() < 1e-4
@@ -53,8 +53,8 @@ def test_onnx_agrees_with_the_shipped_torch_weights(shipped, view):
 
 
 def test_grasps_gather_around_the_object(shipped, view):
-    cloud = shipped.preprocess(view)
-    cloud_model, _ = frames.points_camera_to_model(cloud)
+    cloud = shipped.preprocess(view[0])
+    cloud_model, _ = frames.points_camera_to_model(cloud, view[1])
     T = sample_grasps(shipped, cloud_model, 64, SamplerSettings(), np.random.default_rng(1))
     centres = T[:, :3, 3] + gripper.GRASP_CENTRE_Z * T[:, :3, 2]
     # a trained model puts its grasp centres on the object (the cloud spans ~±5 cm here),

@@ -131,26 +131,21 @@ def test_an_interrupted_evaluation_resumes_from_its_saved_objects(
     assert other["resumed_objects"] == 0
 
 
-def test_a_rolled_camera_sees_the_same_points_turned_about_its_optical_axis(records_small):
+def test_a_rolled_camera_sees_the_same_model_frame_cloud(records_small):
     rec = records_small[0]
     upright, T_obj_model = view_for_evaluation(rec.view_points[0], rec.view_T_world_camera[0])
-    turned, T_obj_turned = view_for_evaluation(
-        rec.view_points[0], rec.view_T_world_camera[0], camera_roll_deg=90.0
-    )
     world = frames.transform_points(rec.view_T_world_camera[0], rec.view_points[0].astype(float))
-    # the same object-frame points, from the same camera centre, along the same optical axis
     np.testing.assert_allclose(frames.transform_points(T_obj_model, upright), world, atol=1e-9)
-    np.testing.assert_allclose(frames.transform_points(T_obj_turned, turned), world, atol=1e-9)
-    np.testing.assert_allclose(T_obj_turned[:3, 2], T_obj_model[:3, 2], atol=1e-12)
-    # …seen turned by 90° about it: the camera's x axis is where its y axis was
-    np.testing.assert_allclose(T_obj_turned[:3, 0], T_obj_model[:3, 1], atol=1e-12)
-    np.testing.assert_allclose(turned[:, 0], upright[:, 1], atol=1e-9)
-    np.testing.assert_allclose(turned[:, 1], -upright[:, 0], atol=1e-9)
+    for roll in (90.0, 180.0, -30.0):
+        turned, T_obj_turned = view_for_evaluation(
+            rec.view_points[0], rec.view_T_world_camera[0], camera_roll_deg=roll
+        )
+        # the model frame is the upright camera's, whatever the camera's roll
+        np.testing.assert_allclose(turned, upright, atol=1e-9)
+        np.testing.assert_allclose(T_obj_turned, T_obj_model, atol=1e-12)
 
 
-def test_a_camera_roll_changes_the_models_rows_not_the_ground_truths(
-    small_dataset, exported_models
-):
+def test_a_camera_roll_leaves_every_row_as_it_was(small_dataset, exported_models):
     from gdn_train.evaluate import _test_objects, evaluate_object
 
     cfg = EvalConfig(
@@ -166,10 +161,9 @@ def test_a_camera_roll_changes_the_models_rows_not_the_ground_truths(
     upright = evaluate_object(entry, cfg)
     rolled = evaluate_object(entry, dataclasses.replace(cfg, camera_roll_deg=90.0))
     assert [r["method"] for r in rolled] == [GROUND_TRUTH, "ddim"]
-    for key in ("success", "collision", "emd"):
-        assert rolled[0][key] == upright[0][key], key
-    # the model sees another cloud (the same surface, turned), so it samples other grasps
-    assert rolled[1]["emd"] != upright[1]["emd"]
+    for a, b in zip(upright, rolled, strict=True):
+        assert a["success"] == b["success"] and a["collision"] == b["collision"]
+        assert abs(a["emd"] - b["emd"]) < 1e-6
     assert rows_key(cfg) != rows_key(dataclasses.replace(cfg, camera_roll_deg=90.0))
 
 

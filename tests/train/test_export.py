@@ -232,6 +232,11 @@ def test_grasp_model_refuses_mismatched_or_missing_metadata(exported_models, tmp
     _rewrite_metadata(folder / "denoiser.onnx", lambda m: None)
     with pytest.raises(ValueError, match="generator's metadata differs"):
         GraspModel(folder)
+    folder = copy("other_frame")
+    for graph in ("encoder.onnx", "denoiser.onnx"):
+        _rewrite_metadata(folder / graph, lambda m: m | {"model_frame": "camera axes"})
+    with pytest.raises(ValueError, match="trained in the model frame 'camera axes'"):
+        GraspModel(folder)
     folder = copy("no_encoder_metadata")
     _rewrite_metadata(folder / "encoder.onnx", lambda m: None)
     with pytest.raises(ValueError, match="carries no"):

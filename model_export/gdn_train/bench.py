@@ -105,7 +105,11 @@ def _throughput(url: str, body: dict, clients: int, seconds: float) -> dict[str,
     lock = threading.Lock()
 
     def loop(k: int) -> None:
-        with httpx.Client(base_url=url, timeout=60) as client:
+        # A connection per request: the kernel hands each new connection to whichever worker
+        # accepts first, and a kept-alive one stays there, so 4 kept-alive clients could all
+        # share one of the 2 workers (LOADTEST.md, "Found and fixed"; session 7's first bench:
+        # 7.9 req/s, about one worker's 1 / p50).
+        with httpx.Client(base_url=url, timeout=60, headers={"Connection": "close"}) as client:
             i = 0
             while time.perf_counter() < stop:
                 r = client.post("/v1/grasps", json={**body, "seed": 1000 * k + i})

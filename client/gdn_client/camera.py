@@ -12,13 +12,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from gdn_core.frames import invert_rigid
+from gdn_core.frames import invert_rigid, roll_about_optical_axis
 from gdn_data.views import Intrinsics, depth_to_points, look_at
 
 
 @dataclass(frozen=True)
 class CameraConfig:
-    """A pinhole RGB-D camera at `eye` looking at `target`, roll-free about world `up`."""
+    """A pinhole RGB-D camera at `eye` looking at `target`, roll-free about world `up`, then
+    turned by `roll_deg` about its optical axis (a camera on its side: 90)."""
 
     eye: tuple[float, float, float] = (1.05, 0.0, 0.45)
     target: tuple[float, float, float] = (0.55, 0.0, 0.03)
@@ -28,11 +29,13 @@ class CameraConfig:
     fov_y_deg: float = 45.0
     near: float = 0.05
     far: float = 3.0
+    roll_deg: float = 0.0
 
     @property
     def T_base_camera(self) -> np.ndarray:
         """(4, 4) the camera's optical frame (OpenCV) in the base frame."""
-        return look_at(np.array(self.eye), np.array(self.target), np.array(self.up))
+        T_base_upright = look_at(np.array(self.eye), np.array(self.target), np.array(self.up))
+        return T_base_upright @ roll_about_optical_axis(np.radians(self.roll_deg))
 
     @property
     def intrinsics(self) -> Intrinsics:

@@ -24,6 +24,9 @@ def pick(
     gui: bool = typer.Option(False, help="Open PyBullet's window."),
     out: Path = typer.Option(Path("artifacts/pick"), help="PNGs (one per trial) and the GIF."),
     json_path: Path | None = typer.Option(None, "--json", help="Every trial and success_rate."),
+    camera_roll: float = typer.Option(
+        0.0, help="Degrees: the scene camera turned about its optical axis (on its side: 90)."
+    ),
     compare_floating: bool = typer.Option(
         False,
         "--compare-floating",
@@ -39,7 +42,7 @@ def pick(
     cfg = PickConfig(
         categories=CAT10 if chosen == ["cat10"] else tuple(chosen),
         poses=poses, seed=seed, num_grasps=num_grasps, sampler=sampler, guidance=guidance,
-        out=str(out), gui=gui, compare_floating=compare_floating,
+        out=str(out), gui=gui, compare_floating=compare_floating, camera_roll_deg=camera_roll,
     )  # fmt: skip
     if url is None:
         from gdn_service.settings import ServiceSettings

@@ -19,6 +19,7 @@ from typing import Any
 import numpy as np
 from tqdm import tqdm
 
+from gdn_client.camera import CameraConfig
 from gdn_client.executor import pick
 from gdn_client.floating_check import compare_floating
 from gdn_client.pictures import record_pick_gif, render_trial_png
@@ -48,6 +49,8 @@ class PickConfig:
     # Run the floating-hand test on every returned grasp and execute each one it holds: a
     # diagnosis of the executor's own failures, some seconds per grasp.
     compare_floating: bool = False
+    # the scene camera turned about its optical axis (`CameraConfig.roll_deg`)
+    camera_roll_deg: float = 0.0
 
 
 @contextmanager
@@ -62,7 +65,8 @@ def local_service(model_dir: Path | None = None, timeout: float = 60.0) -> Itera
 
 def run_trial(client: GraspClient, spec: Any, seed: int, cfg: PickConfig, out: Path) -> dict:
     """One pick: observe, request, execute down the list; a PNG of the trial."""
-    with PickScene(spec, seed=seed, gui=cfg.gui) as scene:
+    camera = CameraConfig(roll_deg=cfg.camera_roll_deg)
+    with PickScene(spec, seed=seed, gui=cfg.gui, camera=camera) as scene:
         obs = scene.observe()
         t0 = time.perf_counter()
         result = client.grasps(

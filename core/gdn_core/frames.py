@@ -73,6 +73,16 @@ def transform_points(T_a_b: np.ndarray, points_b: np.ndarray) -> np.ndarray:
     return points_b @ T_a_b[:3, :3].T + T_a_b[:3, 3]
 
 
+def roll_about_optical_axis(angle: float) -> np.ndarray:
+    """T_frame_rolled (4, 4): a rotation by `angle` (radians) about z, the optical axis of the
+    camera frame and of the model frame. A camera rolled by `angle` sees the points p_camera as
+    T_camera_rolled⁻¹ · p_camera."""
+    c, s = np.cos(angle), np.sin(angle)
+    T = np.eye(4)
+    T[:2, :2] = [[c, -s], [s, c]]
+    return T
+
+
 def level_axes(z_base: np.ndarray, up_base: np.ndarray = UP_BASE) -> np.ndarray:
     """R_base_frame (3, 3) of the roll-free frame whose z axis is `z_base`: x = z × up (level),
     y = z × x (pointing down as far as it can), as a camera on a tripod (`gdn_data.views`).

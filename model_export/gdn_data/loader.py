@@ -93,16 +93,6 @@ def view_in_model_frame(
     return points_model, T_model_obj, T_camera_model
 
 
-def roll_about_optical_axis(angle: float) -> np.ndarray:
-    """T_frame_rolled (4, 4): a rotation by `angle` (radians) about z, the optical axis of the
-    camera frame and of the model frame. A camera rolled by `angle` sees the points p_camera as
-    T_camera_rolled⁻¹ · p_camera."""
-    c, s = np.cos(angle), np.sin(angle)
-    T = np.eye(4)
-    T[:2, :2] = [[c, -s], [s, c]]
-    return T
-
-
 class GraspBatchSampler:
     """Samples B objects (with ≥ 1 success) × G successful grasps, a random view per object
     (with `roll_about_optical_axis`: rolled by a uniform random angle, see the module's doc)."""
@@ -134,7 +124,7 @@ class GraspBatchSampler:
             pick = rng.choice(len(succ), size=G, replace=len(succ) < G)
             if self.roll_about_optical_axis:
                 # the view from the camera rolled by the angle: the model frame turns with it
-                T_rolled_model = roll_about_optical_axis(rng.uniform(0.0, 2.0 * np.pi)).T
+                T_rolled_model = frames.roll_about_optical_axis(rng.uniform(0.0, 2.0 * np.pi)).T
                 p_model = p_model @ T_rolled_model[:3, :3].T
                 T_model_obj = T_rolled_model @ T_model_obj
                 T_camera_model = T_camera_model @ frames.invert_rigid(T_rolled_model)

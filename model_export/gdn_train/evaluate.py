@@ -133,9 +133,7 @@ def view_for_evaluation(
 ) -> tuple[np.ndarray, np.ndarray]:
     """(points_model (P, 3), T_obj_model (4, 4)) of a stored view (P, 3) seen from its camera
     (4, 4) rolled by `camera_roll_deg` about the optical axis."""
-    from gdn_data.loader import roll_about_optical_axis
-
-    T_camera_rolled = roll_about_optical_axis(math.radians(camera_roll_deg))
+    T_camera_rolled = frames.roll_about_optical_axis(math.radians(camera_roll_deg))
     points_rolled = frames.transform_points(
         frames.invert_rigid(T_camera_rolled), np.asarray(points_camera, dtype=np.float64)
     )

@@ -28,3 +28,28 @@ def test_observe_gives_object_surface_points_only(mug_scene):
     target, above = transform_points(T_camera_base, looked_at)
     np.testing.assert_allclose(points_to_pixels(target, obs.intrinsics), [159.5, 119.5], atol=1e-6)
     assert points_to_pixels(above, obs.intrinsics)[1] < 119.5 - 10
+
+
+def test_a_rolled_camera_turns_about_its_optical_axis_only(mug_spec, small_camera):
+    import dataclasses
+
+    from gdn_client.scene import PickScene
+
+    rolled_camera = dataclasses.replace(small_camera, roll_deg=90.0)
+    upright, rolled = small_camera.T_base_camera, rolled_camera.T_base_camera
+    # the same camera centre and optical axis; its x axis is where its y axis was
+    np.testing.assert_allclose(rolled[:3, 3], upright[:3, 3], atol=1e-12)
+    np.testing.assert_allclose(rolled[:3, 2], upright[:3, 2], atol=1e-12)
+    np.testing.assert_allclose(rolled[:3, 0], upright[:3, 1], atol=1e-12)
+    with PickScene(mug_spec, seed=3, camera=rolled_camera) as scene:
+        obs = scene.observe()
+        # what it sees is still the object's surface, through the rolled pose …
+        points = transform_points(obs.T_base_camera, obs.points_camera)
+        mesh = scene.object_mesh.copy()
+        mesh.apply_transform(scene.T_base_object())
+        assert np.median(np.abs(trimesh.proximity.signed_distance(mesh, points))) < 0.0015
+    # … and world up is now image left (-u), not image up
+    looked_at = np.array(rolled_camera.target) + np.array([[0.0, 0.0, 0.0], [0.0, 0.0, 0.05]])
+    target, above = transform_points(invert_rigid(rolled), looked_at)
+    u, v = points_to_pixels(above, obs.intrinsics)
+    assert u < points_to_pixels(target, obs.intrinsics)[0] - 10 and abs(v - 119.5) < 1.0

@@ -158,7 +158,7 @@ def test_a_views_pointnet_groups_hold_for_its_rolled_copies(records):
     for rec in records:
         points, _, _ = loader.view_in_model_frame(rec, 0)
         groups = pointnet_groups(points.astype(np.float32), levels)
-        T = loader.roll_about_optical_axis(rng.uniform(0.0, 2.0 * np.pi))
+        T = frames.roll_about_optical_axis(rng.uniform(0.0, 2.0 * np.pi))
         current = (points @ T[:3, :3].T).astype(np.float32).astype(np.float64)
         for level, (centroid_idx, neighbour_idx) in zip(levels, groups, strict=True):
             assert _is_farthest_point_sample(current, centroid_idx, tol=1e-6), rec.object_id

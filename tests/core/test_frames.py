@@ -114,3 +114,11 @@ def test_rigidity_error_flags_a_reflection():
 def test_bad_shapes_raise(shape):
     with pytest.raises(ValueError, match="shape"):
         frames.invert_rigid(np.zeros(shape))
+
+
+def test_roll_about_optical_axis_is_the_rotation_about_z():
+    for angle in (0.0, 0.3, np.pi / 2, -2.0):
+        T = frames.roll_about_optical_axis(angle)
+        np.testing.assert_allclose(T[:3, :3], so3.rotvec_to_rotmat(np.array([0, 0, angle])))
+        np.testing.assert_array_equal(T[3], [0, 0, 0, 1])
+        np.testing.assert_array_equal(T[:3, 3], 0.0)

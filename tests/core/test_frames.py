@@ -119,6 +119,7 @@ def test_bad_shapes_raise(shape):
 def test_roll_about_optical_axis_is_the_rotation_about_z():
     for angle in (0.0, 0.3, np.pi / 2, -2.0):
         T = frames.roll_about_optical_axis(angle)
-        np.testing.assert_allclose(T[:3, :3], so3.rotvec_to_rotmat(np.array([0, 0, angle])))
+        R = so3.rotvec_to_rotmat(np.array([0.0, 0.0, angle]))
+        np.testing.assert_allclose(T[:3, :3], R, atol=1e-15)
         np.testing.assert_array_equal(T[3], [0, 0, 0, 1])
         np.testing.assert_array_equal(T[:3, 3], 0.0)

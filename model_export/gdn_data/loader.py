@@ -124,10 +124,10 @@ class GraspBatchSampler:
             pick = rng.choice(len(succ), size=G, replace=len(succ) < G)
             if self.roll_about_optical_axis:
                 # the view from the camera rolled by the angle: the model frame turns with it
-                T_rolled_model = frames.roll_about_optical_axis(rng.uniform(0.0, 2.0 * np.pi)).T
-                p_model = p_model @ T_rolled_model[:3, :3].T
-                T_model_obj = T_rolled_model @ T_model_obj
-                T_camera_model = T_camera_model @ frames.invert_rigid(T_rolled_model)
+                T_model_rolled = frames.roll_about_optical_axis(rng.uniform(0.0, 2.0 * np.pi))
+                p_model = p_model @ T_model_rolled[:3, :3]  # p_rolled = R⁻¹ p_model, R⁻¹ = Rᵀ
+                T_model_obj = T_model_rolled.T @ T_model_obj  # a pure rotation: inverse = Rᵀ
+                T_camera_model = T_camera_model @ T_model_rolled
             points.append(p_model.astype(np.float32))
             poses.append(T_model_obj @ succ[pick])
             T_cm.append(T_camera_model)

@@ -19,8 +19,6 @@ from typing import Any
 import numpy as np
 from tqdm import tqdm
 
-from gdn_core import frames
-
 
 @dataclass(frozen=True)
 class RankCheckConfig:
@@ -40,6 +38,7 @@ def labelled_views(cfg: RankCheckConfig, progress: bool = True) -> list[dict[str
     from gdn_service import filters
     from gdn_service.model import GraspModel
     from gdn_service.sampling import GuidanceSettings, SamplerSettings, sample_grasps
+    from gdn_train.evaluate import view_for_evaluation
 
     root = Path(cfg.data)
     manifest = json.loads((root / "manifest.json").read_text())
@@ -60,11 +59,9 @@ def labelled_views(cfg: RankCheckConfig, progress: bool = True) -> list[dict[str
         with physics.GraspPhysics(protocol) as sim:
             sim.load_object(objects.load_mesh(spec), parts=objects.load_convex_parts(spec))
             for v in rng.choice(len(view_points), min(cfg.views, len(view_points)), replace=False):
-                points_model, T_camera_model = frames.points_camera_to_model(
-                    view_points[v].astype(np.float64), view_T[v]
-                )
+                points_model, T_obj_model = view_for_evaluation(view_points[v], view_T[v])
                 T_model_hand = sample_grasps(model, points_model, cfg.grasps, settings, rng)
-                T_obj_hand = view_T[v] @ T_camera_model @ T_model_hand
+                T_obj_hand = T_obj_model @ T_model_hand
                 views.append(
                     {
                         "points": points_model,

@@ -402,7 +402,8 @@ components:
           maximum: 1.0
           minimum: 0.0
           title: Temperature
-          description: DDPM low-temperature α scaling the step covariance.
+          description: 'Low-temperature α scaling the step covariance: DDPM''s, and
+            DDIM''s when eta > 0 (at eta = 0 DDIM adds no noise to scale).'
           default: 0.75
         eta:
           type: number

@@ -323,13 +323,16 @@ def ddim_step(
     eta: float = 0.0,
     guide: Guide | None = None,
     clip_t0: float | None = None,
+    temperature: float = 1.0,
 ) -> tuple[np.ndarray, np.ndarray]:
     """One DDIM jump from step i to i_prev < i (Song et al.), group-consistent on SO(3).
 
     σ = η √((1 − ᾱ_prev)/(1 − ᾱ_i)) √(1 − ᾱ_i/ᾱ_prev); with Ĝ_0 = predict_start(G_i, ε):
-    t_prev = √ᾱ_prev t̂_0 + √(1 − ᾱ_prev − σ²) ε_t + σ z and
-    R_prev = IGSO(3)(I, σ) · Exp(√(1 − ᾱ_prev − σ²) ε_R) · λ(√ᾱ_prev, R̂_0),
-    i.e. the forward marginal at i_prev re-applied to R̂_0 with the same noise direction.
+    t_prev = √ᾱ_prev t̂_0 + √(1 − ᾱ_prev − σ²) ε_t + √α σ z and
+    R_prev = IGSO(3)(I, √α σ) · Exp(√(1 − ᾱ_prev − σ²) ε_R) · λ(√ᾱ_prev, R̂_0),
+    i.e. the forward marginal at i_prev re-applied to R̂_0 with the same noise direction; α is
+    the paper's low temperature, scaling the jump's covariance σ² as in `ddpm_step` (at η = 1 a
+    jump of one step is `ddpm_step`'s, at any α).
 
     Args:
         t_i: (B, 3). R_i: (B, 3, 3). eps: (B, 6). i: in [1, N]. i_prev: in [0, i).
@@ -338,6 +341,7 @@ def ddim_step(
         guide: optional `guide(μ_t, μ_R, i, v) -> (μ_t, μ_R)` applied before the noise, with v
             the jump's posterior variance at η = 1, so guidance does not vanish at η = 0.
         clip_t0: optional bound of the normalised translation; see `clip_start_translation`.
+        temperature: α ∈ [0, 1] scaling the fresh noise's covariance (no effect at η = 0).
     Returns:
         t_prev (B, 3), R_prev (B, 3, 3).
     """
@@ -346,6 +350,8 @@ def ddim_step(
         raise ValueError(f"i_prev must lie in [0, {i}), got {i_prev}")
     if eta < 0.0:
         raise ValueError(f"eta must be ≥ 0, got {eta}")
+    if not 0.0 <= temperature <= 1.0:
+        raise ValueError(f"temperature must lie in [0, 1], got {temperature}")
     if eta > 0.0 and rng is None:
         raise ValueError("rng is required when eta > 0")
     # 1. the jump's noise level
@@ -366,10 +372,11 @@ def ddim_step(
     # 4. optional guidance shifts the mean
     if guide is not None:
         t_mean, R_mean = guide(t_mean, R_mean, i, variance)
-    if sigma == 0.0:
+    if sigma == 0.0 or temperature == 0.0:
         return t_mean, R_mean
-    # 5. fresh noise of standard deviation σ
-    return apply_step_noise(t_mean, R_mean, draw_step_noise(sigma, t_mean.shape[:-1], rng))
+    # 5. fresh noise of covariance α σ²
+    noise = draw_step_noise(np.sqrt(temperature) * sigma, t_mean.shape[:-1], rng)
+    return apply_step_noise(t_mean, R_mean, noise)
 
 
 def sample_prior(batch: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
@@ -424,6 +431,7 @@ def sample_ddim(
     eta: float = 0.0,
     guide: Guide | None = None,
     clip_t0: float | None = None,
+    temperature: float = 1.0,
 ) -> tuple[np.ndarray, np.ndarray]:
     """DDIM sampling over the subsequence `ddim_timesteps(N, num_inference_steps, kind)`.
 
@@ -434,7 +442,7 @@ def sample_ddim(
         eps_fn: `eps_fn(t (B, 3), R (B, 3, 3), i) -> (B, 6)`.
         t_N: (B, 3). R_N: (B, 3, 3), e.g. from `sample_prior`.
         num_inference_steps, kind: the subsequence, see `ddim_timesteps`.
-        eta, guide, clip_t0: as in `ddim_step`.
+        eta, guide, clip_t0, temperature: as in `ddim_step`.
     Returns:
         t_0 (B, 3), R_0 (B, 3, 3).
     """
@@ -446,5 +454,7 @@ def sample_ddim(
         # 2. predict the noise of the current sample
         eps = _call_eps(eps_fn, t, R, int(i))
         # 3. jump to i_prev
-        t, R = ddim_step(t, R, eps, int(i), int(i_prev), rng, schedule, eta, guide, clip_t0)
+        t, R = ddim_step(
+            t, R, eps, int(i), int(i_prev), rng, schedule, eta, guide, clip_t0, temperature
+        )
     return t, R

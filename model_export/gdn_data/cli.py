@@ -20,6 +20,11 @@ def generate(
     small: bool = typer.Option(
         False, "--small", help="CI preset: 22 objects, 80 candidates each, ~2 min on 2 cores."
     ),
+    preset: str = typer.Option(
+        "default",
+        help="default (600 objects) | small (as --small) | val (36 objects outside the default"
+        " dataset, for tuning sampler settings).",
+    ),
     out: Path | None = typer.Option(None, help="Dataset folder (default artifacts/data/<preset>)."),
     workers: int = typer.Option(0, help="Worker processes (0: one per core)."),
 ) -> None:
@@ -29,7 +34,13 @@ def generate(
     from gdn_data.generate import PRESETS, generate_dataset
     from gdn_data.stats import dataset_stats, format_stats
 
-    preset = "small" if small else "default"
+    if preset not in PRESETS:
+        raise typer.BadParameter(f"one of {sorted(PRESETS)}, got {preset!r}", param_hint="--preset")
+    if small and preset != "default":
+        raise typer.BadParameter(
+            "--small is --preset small; give one of them", param_hint="--small"
+        )
+    preset = "small" if small else preset
     root = _root(out, preset)
     t0 = time.perf_counter()
     generate_dataset(PRESETS[preset], root, workers or None)

@@ -45,11 +45,26 @@ class DatasetConfig:
     num_points: int = 1024  # preprocessed points stored per view (the model's input size)
     candidates: CandidateParams = field(default_factory=CandidateParams)
     protocol: physics.ProtocolParams = field(default_factory=physics.ProtocolParams)
+    # where the catalogue starts (`objects.build_object_catalogue`): the validation preset's
+    # objects come after the default's
+    first_index: int = 0
+    first_random: int = 0
 
     def to_dict(self) -> dict:
         d = asdict(self)
+        # added after the default dataset was hashed: recorded only when set, so the manifests
+        # (and hashes) of datasets that start at 0 are what they were
+        for name in ("first_index", "first_random"):
+            if d[name] == 0:
+                del d[name]
         d["gripper_version"] = gripper.GRIPPER_VERSION
         return d
+
+    def catalogue(self) -> list[objects.ObjectSpec]:
+        """This configuration's objects."""
+        return objects.build_object_catalogue(
+            self.per_category, self.n_random, self.seed, self.first_index, self.first_random
+        )
 
 
 PRESETS: dict[str, DatasetConfig] = {
@@ -64,6 +79,10 @@ PRESETS: dict[str, DatasetConfig] = {
         image_size=200,
         candidates=CandidateParams(num_candidates=80),
     ),
+    # Tuning sampler settings (`gdn eval --data artifacts/data/val --split all`): 3 new objects
+    # per procedural category and 6 random_urdfs meshes, none of them in the default dataset
+    # (train or test), generated and labelled like it.
+    "val": DatasetConfig(name="val", per_category=3, n_random=6, first_index=40, first_random=200),
 }
 
 
@@ -150,13 +169,19 @@ def write_manifest(config: DatasetConfig, root: Path, specs: list[objects.Object
 
 def generate_dataset(config: DatasetConfig, root: Path, workers: int | None = None) -> Path:
     """Generate (or resume) a dataset under root; returns root."""
-    specs = objects.build_object_catalogue(config.per_category, config.n_random, config.seed)
+    specs = config.catalogue()
     manifest = write_manifest(config, root, specs)
     out_dir = root / "objects"
     out_dir.mkdir(exist_ok=True)
     for stale in out_dir.glob(".*.tmp.npz"):  # half-written by an interrupted run
         stale.unlink()
-    todo = [s for s in specs if not (out_dir / f"{s.object_id}.npz").exists()]
+    # the test split first: evaluation (and `gdn eval` of a shipped model on a new machine) can
+    # start before the training split is done; the result does not depend on the order
+    split = {o["object_id"]: o["split"] for o in manifest["objects"]}
+    todo = sorted(
+        (s for s in specs if not (out_dir / f"{s.object_id}.npz").exists()),
+        key=lambda s: split[s.object_id] != "test",
+    )
     workers = workers or os.cpu_count() or 1
     desc = f"objects ({len(manifest['objects']) - len(todo)} done before)"
     jobs = [(s, config, out_dir) for s in todo]

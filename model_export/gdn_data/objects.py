@@ -1221,25 +1221,30 @@ def load_random_urdf_mesh(path: str, scale: float | None = None) -> trimesh.Trim
     return mesh
 
 
-def random_urdf_objects(n: int = 250, seed: int = 0) -> list[str]:
+def random_urdf_objects(n: int = 250, seed: int = 0, skip: int = 0) -> list[str]:
     """`n` usable random_urdfs objects (URDF paths relative to pybullet_data), sorted.
 
     The candidates are visited in a seeded permutation and the first `n` that pass
-    `random_urdf_rejection` are kept, so the subset depends only on `n`, `seed` and the installed
-    pybullet_data.
+    `random_urdf_rejection` after the first `skip` that pass are kept, so the subset depends only
+    on `n`, `seed`, `skip` and the installed pybullet_data; `skip = m` gives objects disjoint from
+    those of `skip = 0, n = m`.
     """
+    if n < 0 or skip < 0:
+        raise ValueError(f"n and skip must be non-negative, got {n}, {skip}")
     root = os.path.join(_pybullet_data_root(), "random_urdfs")
     names = sorted(
         d for d in os.listdir(root) if os.path.isfile(os.path.join(root, d, f"{d}.urdf"))
     )
     chosen = []
     for i in np.random.default_rng(seed).permutation(len(names)):
+        if len(chosen) == skip + n:
+            break
         path = f"random_urdfs/{names[i]}/{names[i]}.urdf"
         if not random_urdf_rejection(path):
             chosen.append(path)
-            if len(chosen) == n:
-                return sorted(chosen)
-    raise ValueError(f"only {len(chosen)} usable random_urdfs objects, {n} requested")
+    if len(chosen) < skip + n:
+        raise ValueError(f"only {len(chosen)} usable random_urdfs objects, {skip} + {n} requested")
+    return sorted(chosen[skip:])
 
 
 # ---------------------------------------------------------------------------------------------
@@ -1279,18 +1284,30 @@ class ObjectSpec:
 
 
 def build_object_catalogue(
-    per_category: int = 40, n_random: int = 250, seed: int = 0
+    per_category: int = 40,
+    n_random: int = 250,
+    seed: int = 0,
+    first_index: int = 0,
+    first_random: int = 0,
 ) -> list[ObjectSpec]:
-    """Every dataset object: `per_category` procedural objects of each CAT10 category (object i
-    uses generate_object seed `seed * 1_000_000 + i`) and `n_random` random_urdfs objects."""
-    if per_category < 0 or n_random < 0:
-        raise ValueError(f"counts must be non-negative, got {per_category}, {n_random}")
+    """Every dataset object: `per_category` procedural objects of each CAT10 category, indices
+    from `first_index` (object i uses generate_object seed `seed * 1_000_000 + i`), and `n_random`
+    random_urdfs objects after the first `first_random` usable ones (`random_urdf_objects`).
+
+    A catalogue with `first_index = per_category` and `first_random = n_random` of another one
+    (same seed) shares no object with it: the validation preset's objects follow the default's.
+    """
+    if min(per_category, n_random, first_index, first_random) < 0:
+        raise ValueError(
+            f"counts must be non-negative, got {per_category}, {n_random}, {first_index}, "
+            f"{first_random}"
+        )
     specs = [
         ObjectSpec(f"{category}_{i:03d}", category, seed=seed * 1_000_000 + i)
         for category in CATEGORIES
-        for i in range(per_category)
+        for i in range(first_index, first_index + per_category)
     ]
-    for path in random_urdf_objects(n_random, seed) if n_random else []:
+    for path in random_urdf_objects(n_random, seed, first_random) if n_random else []:
         folder = path.split("/")[1]
         specs.append(
             ObjectSpec(

@@ -50,6 +50,14 @@ def evaluate(
     objects_per_category: int | None = typer.Option(
         None, min=1, help="Evaluate only the first N test objects of each category."
     ),
+    split: str = typer.Option(
+        "test", help="test | train | all (all: a validation dataset such as --preset val's)."
+    ),
+    rows: str = typer.Option(
+        "paper",
+        help="paper: the paper's rows; ddim-noise: DDIM(10) + guidance over DDIM's η and "
+        "low temperature α (tuning, on a validation dataset).",
+    ),
     guidance_grid: bool = typer.Option(
         True, help="All K ∈ {0,1,3} × M ∈ {1,2,3} guidance rows (else only K=3, M=2)."
     ),
@@ -62,16 +70,34 @@ def evaluate(
     json_path: Path | None = typer.Option(None, "--json", help="Also write every number here."),
 ) -> None:
     """Success (physics), EMD and collision rate of each method on the test split."""
-    from gdn_train.evaluate import EvalConfig, paper_methods, run_evaluation, write_report
+    from gdn_train.evaluate import (
+        SPLITS,
+        EvalConfig,
+        ddim_noise_methods,
+        paper_methods,
+        run_evaluation,
+        write_report,
+    )
 
+    if split not in SPLITS:
+        raise typer.BadParameter(f"one of {SPLITS}, got {split!r}", param_hint="--split")
+    if rows == "paper":
+        methods = paper_methods(model, euclidean, cvae, full=guidance_grid)
+    elif rows == "ddim-noise":
+        if euclidean is not None or cvae is not None:
+            raise typer.BadParameter("the ddim-noise rows are GDN's only", param_hint="--rows")
+        methods = ddim_noise_methods(model)
+    else:
+        raise typer.BadParameter(f"paper or ddim-noise, got {rows!r}", param_hint="--rows")
     cfg = EvalConfig(
         data=str(data),
+        split=split,
         views=views,
         grasps=grasps,
         objects_per_category=objects_per_category,
         seed=seed,
         workers=workers,
-        methods=paper_methods(model, euclidean, cvae, full=guidance_grid),
+        methods=methods,
         camera_roll_deg=camera_roll,
     )
     # finished objects are kept in OUT/rows: rerunning an interrupted evaluation goes on from there

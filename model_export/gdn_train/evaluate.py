@@ -37,6 +37,7 @@ from gdn_core import frames
 from gdn_core.digest import file_sha256
 
 GROUND_TRUTH = "ground truth"
+SPLITS = ("test", "train", "all")
 
 
 @dataclass(frozen=True)
@@ -51,7 +52,7 @@ class Method:
 @dataclass(frozen=True)
 class EvalConfig:
     data: str = "artifacts/data/default"
-    split: str = "test"
+    split: str = "test"  # "test" | "train" | "all" (a validation dataset: every object)
     views: int = 5
     grasps: int = 100
     objects_per_category: int | None = None  # None: every object of the split
@@ -61,6 +62,10 @@ class EvalConfig:
     # every view seen from its camera rolled by this much about the optical axis (a camera
     # turned on its side: 90); the dataset's cameras and the training views are upright
     camera_roll_deg: float = 0.0
+
+    def __post_init__(self) -> None:
+        if self.split not in SPLITS:
+            raise ValueError(f"split must be one of {SPLITS}, got {self.split!r}")
 
 
 def paper_methods(
@@ -103,10 +108,44 @@ def paper_methods(
     return tuple(rows)
 
 
+DDIM_NOISE_GRID = (
+    (0.0, 1.0),
+    (0.5, 1.0),
+    (0.5, 0.5),
+    (1.0, 1.0),
+    (1.0, 0.75),
+    (1.0, 0.5),
+    (1.0, 0.25),
+)
+
+
+def ddim_noise_methods(gdn: Path) -> tuple[Method, ...]:
+    """Ground truth and the product's DDIM(10) + guidance (K=3, M=2) over (η, α) ∈
+    `DDIM_NOISE_GRID`: how much fresh noise the ten jumps add (η) and its low temperature (α)."""
+    from gdn_service.sampling import GuidanceSettings, SamplerSettings
+
+    rows = [Method(GROUND_TRUTH)]
+    for eta, alpha in DDIM_NOISE_GRID:
+        settings = SamplerSettings(
+            "ddim",
+            eta=eta,
+            temperature=alpha,
+            guidance=GuidanceSettings(inner_steps=2, extra_steps=3),
+        )
+        rows.append(
+            Method(f"GDN DDIM(10) η={eta:g} α={alpha:g} + guidance K=3 M=2", str(gdn), settings)
+        )
+    return tuple(rows)
+
+
 def _test_objects(cfg: EvalConfig) -> list[dict[str, Any]]:
     manifest = json.loads((Path(cfg.data) / "manifest.json").read_text())
     done = {p.stem for p in (Path(cfg.data) / "objects").glob("*.npz")}
-    chosen = [o for o in manifest["objects"] if o["split"] == cfg.split and o["object_id"] in done]
+    chosen = [
+        o
+        for o in manifest["objects"]
+        if cfg.split in (o["split"], "all") and o["object_id"] in done
+    ]
     if cfg.objects_per_category is not None:
         per: dict[str, list] = defaultdict(list)
         for o in chosen:

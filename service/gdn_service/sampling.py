@@ -53,7 +53,7 @@ class SamplerSettings:
     num_inference_steps: int = 10  # DDIM only
     timesteps: str = "quadratic"  # DDIM only
     eta: float = 0.0  # DDIM only
-    temperature: float = 1.0  # DDPM's low-temperature α
+    temperature: float = 1.0  # low-temperature α: DDPM's, and DDIM's when eta > 0
     clip_t0: float = 1.0  # bound of the predicted normalised translation
     guidance: GuidanceSettings | None = None
 
@@ -172,6 +172,7 @@ def _sample_gdn(
             settings.eta,
             guide,
             settings.clip_t0,
+            settings.temperature,
         )
     # K extra steps at i = 0: the start predicted at i = 1, guided again (if M > 0)
     for _ in range(g.extra_steps if g is not None else 0):
@@ -213,6 +214,8 @@ def describe(settings: SamplerSettings) -> str:
     """A short human-readable name, e.g. 'DDIM(10, quadratic) + guidance K=3 M=2'."""
     if settings.method == "ddim":
         name = f"DDIM({settings.num_inference_steps}, {settings.timesteps})"
+        if settings.eta > 0.0:
+            name += f" η={settings.eta:g} α={settings.temperature:g}"
     else:
         name = f"DDPM(α={settings.temperature:g})"
     g = settings.guidance

@@ -61,7 +61,11 @@ class SamplerOptions(_Options):
         "a value other than N is an error.",
     )
     temperature: float = Field(
-        0.75, ge=0.0, le=1.0, description="DDPM low-temperature α scaling the step covariance."
+        0.75,
+        ge=0.0,
+        le=1.0,
+        description="Low-temperature α scaling the step covariance: DDPM's, and DDIM's when "
+        "eta > 0 (at eta = 0 DDIM adds no noise to scale).",
     )
     eta: float = Field(0.0, ge=0.0, le=1.0, description="DDIM η (0: deterministic).")
 

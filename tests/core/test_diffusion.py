@@ -262,6 +262,45 @@ def test_ddim_eta_adds_noise_of_the_right_size():
     np.testing.assert_allclose(v.var(0), 2 * sigma**2, rtol=0.05)
 
 
+@pytest.mark.parametrize("temperature", [0.0, 0.3, 1.0])
+def test_ddim_temperature_scales_the_jump_covariance(temperature):
+    """α multiplies the fresh noise's covariance ασ² and leaves the mean (η = 0's jump) alone."""
+    rng = np.random.default_rng(12)
+    n, i, i_prev, eta = 20000, 30, 10, 0.8
+    t_i, R_i = np.zeros((n, 3)), np.tile(_rot([0.1, -0.2, 0.3]), (n, 1, 1))
+    eps = np.tile([0.3, -0.1, 0.2, 0.1, 0.0, -0.2], (n, 1))
+    calls = []
+
+    def spy(t_m, R_m, step, variance):
+        calls.append((t_m, R_m))
+        return t_m, R_m
+
+    t_s, R_s = d.ddim_step(t_i, R_i, eps, i, i_prev, rng, SCHED, eta, spy, None, temperature)
+    t_m, R_m = calls[0]
+    ab, ab_prev = SCHED.alpha_bars[i], SCHED.alpha_bars[i_prev]
+    var = temperature * eta**2 * (1 - ab_prev) / (1 - ab) * (1 - ab / ab_prev)
+    if temperature == 0.0:
+        np.testing.assert_array_equal(t_s, t_m)
+        np.testing.assert_array_equal(R_s, R_m)
+        return
+    np.testing.assert_allclose((t_s - t_m).var(0), var, rtol=0.04)
+    v = rotmat_to_rotvec(R_s @ np.swapaxes(R_m, -1, -2))  # left-multiplied noise
+    np.testing.assert_allclose(v.var(0), 2 * var, rtol=0.05)
+    # at η = 1 a one-step jump is ddpm_step's, temperature included
+    t_1, _ = d.ddim_step(
+        t_i, R_i, eps, i, i - 1, np.random.default_rng(3), SCHED, 1.0, None, None, temperature
+    )
+    t_2, _ = d.ddpm_step(t_i, R_i, eps, i, np.random.default_rng(3), SCHED, temperature)
+    np.testing.assert_allclose(t_1.var(0), t_2.var(0), rtol=0.05)
+    np.testing.assert_allclose(t_1.mean(0), t_2.mean(0), atol=0.01)
+
+
+def test_ddim_rejects_a_temperature_outside_0_1():
+    t, R = np.zeros((2, 3)), np.tile(np.eye(3), (2, 1, 1))
+    with pytest.raises(ValueError, match="temperature"):
+        d.ddim_step(t, R, np.zeros((2, 6)), 5, 2, None, SCHED, 0.0, None, None, 1.5)
+
+
 def test_zero_temperature_is_the_deterministic_mean_path():
     rng = np.random.default_rng(8)
     n = 300

@@ -198,3 +198,17 @@ def test_relabel_agreement_samples_at_least_the_asked_grasps(small_dataset):
     result = relabel_agreement(small_dataset, num_grasps=45, seed=3)
     assert result["objects"] == 4 and result["grasps"] >= 45  # ceil(45 / 4) = 12 each
     assert result["agreement"] >= 0.9
+
+
+def test_the_validation_preset_shares_no_object_with_the_default_dataset():
+    default, val = generate.PRESETS["default"], generate.PRESETS["val"]
+    d, v = default.catalogue(), val.catalogue()
+    assert len(v) == 3 * len(objects.CATEGORIES) + 6
+    assert {s.object_id for s in d}.isdisjoint(s.object_id for s in v)
+    assert {s.seed for s in d if s.seed is not None}.isdisjoint(s.seed for s in v)
+    assert {s.source for s in d if s.source}.isdisjoint(s.source for s in v if s.source)
+    # the same generator and labels: only the catalogue's size and start differ
+    differ = {k for k in val.to_dict() if val.to_dict()[k] != default.to_dict().get(k)}
+    assert differ == {"name", "per_category", "n_random", "first_index", "first_random"}
+    # datasets that start at 0 record no offsets: the default manifest (and hash) is unchanged
+    assert "first_index" not in default.to_dict() and "first_random" not in default.to_dict()

@@ -241,6 +241,22 @@ def test_catalogue_and_split(random_subset: list[str]) -> None:
         assert sum(grown[i] != split[i] for i in old) <= 5
 
 
+def test_catalogue_offsets_continue_the_catalogue(random_subset: list[str]) -> None:
+    """Starting at first_index / first_random is the tail of a longer catalogue: the validation
+    preset's objects follow the default's and share none of them."""
+    head = build_object_catalogue(per_category=40, n_random=200, seed=0)
+    tail = build_object_catalogue(per_category=3, n_random=50, first_index=40, first_random=200)
+    whole = build_object_catalogue(per_category=43, n_random=250, seed=0)
+    assert {s.object_id for s in head} | {s.object_id for s in tail} == {s.object_id for s in whole}
+    assert {s.object_id for s in head}.isdisjoint(s.object_id for s in tail)
+    assert set(random_urdf_objects(200)) | set(random_urdf_objects(50, skip=200)) == set(
+        random_subset
+    )
+    assert [s.seed for s in tail if s.category == "mug"] == [40, 41, 42]
+    with pytest.raises(ValueError, match="non-negative"):
+        build_object_catalogue(per_category=1, n_random=0, first_index=-1)
+
+
 def test_spec_round_trips_through_a_manifest_entry(random_subset: list[str]) -> None:
     for spec in build_object_catalogue(per_category=1, n_random=1):
         entry = json.loads(json.dumps(dict(spec.to_dict(), split="train")))

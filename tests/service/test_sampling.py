@@ -4,8 +4,8 @@ collision guidance that lowers the collision cost of a model's grasps."""
 import numpy as np
 import pytest
 
-from gdn_core import diffusion_euclidean
-from gdn_core.grasp_codec import sixd_vector_to_pose
+from gdn_core import diffusion, diffusion_euclidean
+from gdn_core.grasp_codec import pose_to_rotmat_input, sixd_vector_to_pose
 from gdn_core.guidance import collision_cost
 from gdn_data.loader import load_records, view_in_model_frame
 from gdn_service.model import GraspModel
@@ -107,6 +107,51 @@ def test_a_seed_fixes_the_samples(models, view, kind):
     ]
     np.testing.assert_array_equal(runs[0], runs[1])
     assert np.abs(runs[0] - runs[2]).max() > 1e-6
+
+
+def test_ddim_temperature_scales_only_the_fresh_noise(models, view):
+    """DDIM with η > 0 is stochastic; at α = 0 the prior alone fixes it, and α reaches the core
+    sampler (not only DDPM's)."""
+    model = models["gdn"]
+
+    def run(eta, alpha, prior_seed, noise_seed):
+        t, R = diffusion.sample_prior(5, np.random.default_rng(prior_seed))
+        eps_fn = _eps_fn(model, view)
+        t, R = diffusion.sample_ddim(
+            eps_fn,
+            t,
+            R,
+            np.random.default_rng(noise_seed),
+            model.schedule,
+            10,
+            "quadratic",
+            eta,
+            None,
+            1.0,
+            alpha,
+        )
+        return t, R
+
+    settings = SamplerSettings(eta=1.0, temperature=0.5)
+    T = sample_grasps(model, view, 5, settings, np.random.default_rng(9))
+    # sample_grasps draws the prior, then the jumps' noise, from the same generator
+    rng = np.random.default_rng(9)
+    t, R = diffusion.sample_prior(5, rng)
+    t, R = diffusion.sample_ddim(
+        _eps_fn(model, view), t, R, rng, model.schedule, 10, "quadratic", 1.0, None, 1.0, 0.5
+    )
+    np.testing.assert_allclose(T[:, :3, 3], t * model.translation_scale, atol=1e-12)
+    np.testing.assert_allclose(T[:, :3, :3], R, atol=1e-12)
+    cold = [run(1.0, 0.0, 3, s)[0] for s in (1, 2)]
+    np.testing.assert_array_equal(cold[0], cold[1])
+    warm = [run(1.0, 1.0, 3, s)[0] for s in (1, 2)]
+    assert np.abs(warm[0] - warm[1]).max() > 1e-3
+    assert describe(settings) == "DDIM(10, quadratic) η=1 α=0.5"
+
+
+def _eps_fn(model, view):
+    z_p = model.encode(view[None])
+    return lambda t, R, i: model.predict_noise(pose_to_rotmat_input(t, R), i, z_p)
 
 
 def test_guidance_without_inner_steps_changes_nothing(models, view):

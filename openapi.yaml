@@ -398,20 +398,25 @@ components:
           description: 'DDIM: denoising steps (default 10). DDPM always runs the model''s
             N steps; a value other than N is an error.'
         temperature:
-          type: number
-          maximum: 1.0
-          minimum: 0.0
+          anyOf:
+          - type: number
+            maximum: 1.0
+            minimum: 0.0
+          - type: 'null'
           title: Temperature
-          description: 'Low-temperature α scaling the step covariance: DDPM''s, and
-            DDIM''s when eta > 0 (at eta = 0 DDIM adds no noise to scale).'
-          default: 0.75
+          description: 'Low-temperature α scaling the step covariance (DDPM, and DDIM
+            when eta > 0). null: 0.5 for DDIM, tuned on the validation objects (MODEL.md);
+            0.75 for DDPM, the paper''s.'
         eta:
-          type: number
-          maximum: 1.0
-          minimum: 0.0
+          anyOf:
+          - type: number
+            maximum: 1.0
+            minimum: 0.0
+          - type: 'null'
           title: Eta
-          description: 'DDIM η (0: deterministic).'
-          default: 0.0
+          description: 'DDIM η: 0 deterministic, 1 each jump''s DDPM posterior variance.
+            null: 1 for GDN models (more successful grasps: MODEL.md), 0 for GDN-Euclidean,
+            which samples DDIM deterministically only.'
       additionalProperties: false
       type: object
       title: SamplerOptions

@@ -23,7 +23,8 @@ def generate(
     preset: str = typer.Option(
         "default",
         help="default (600 objects) | small (as --small) | val (36 objects outside the default"
-        " dataset, for tuning sampler settings).",
+        " dataset, for tuning sampler settings) | extra (800 more training objects, outside both:"
+        " train.extra_data).",
     ),
     out: Path | None = typer.Option(None, help="Dataset folder (default artifacts/data/<preset>)."),
     workers: int = typer.Option(0, help="Worker processes (0: one per core)."),

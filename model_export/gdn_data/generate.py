@@ -83,6 +83,11 @@ PRESETS: dict[str, DatasetConfig] = {
     # per procedural category and 6 random_urdfs meshes, none of them in the default dataset
     # (train or test), generated and labelled like it.
     "val": DatasetConfig(name="val", per_category=3, n_random=6, first_index=40, first_random=200),
+    # More training objects (`train.extra_data`): 40 per procedural category and 400 random_urdfs
+    # meshes after the default's and the validation preset's (about 2.5 h on 2 cores).
+    "extra": DatasetConfig(
+        name="extra", per_category=40, n_random=400, first_index=43, first_random=206
+    ),
 }
 
 

@@ -23,7 +23,7 @@ import httpx
 import numpy as np
 
 from gdn_service.local import LocalServer
-from gdn_service.sampling import GuidanceSettings, SamplerSettings
+from gdn_service.sampling import GuidanceSettings, service_sampler
 
 BENCH_REQUEST = {
     "num_grasps": 100,
@@ -168,7 +168,8 @@ def run_bench(model_dir: Path, requests: int = 200, quick: bool = False) -> dict
     reference = TorchReference(model_dir, threads=1)
     cloud = preprocess_points(points, reference.cfg.model.num_points)
     cloud_model, _ = points_camera_to_model(cloud, T_world_camera)
-    settings = SamplerSettings(guidance=GuidanceSettings(inner_steps=2, extra_steps=3))
+    # the service's default sampler (the requests above leave it out) and guidance (K=3, M=2)
+    settings = service_sampler("gdn", guidance=GuidanceSettings(inner_steps=2, extra_steps=3))
     ref = []
     for k in range(max(3, n // 10)):
         t0 = time.perf_counter()

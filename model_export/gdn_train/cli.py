@@ -55,8 +55,11 @@ def evaluate(
     ),
     rows: str = typer.Option(
         "paper",
-        help="paper: the paper's rows; ddim-noise: DDIM(10) + guidance over DDIM's η and "
-        "low temperature α (tuning, on a validation dataset).",
+        help="paper: the paper's rows; headline: those of the issue's targets (ground truth,"
+        " guided DDPM and DDIM, the service's sampler, the baselines); ddim-noise: DDIM(10) +"
+        " guidance over DDIM's η and "
+        "low temperature α; ddim-guidance: DDIM(10) at η = 1 over α and guidance K, M (both "
+        "for tuning, on a validation dataset).",
     ),
     guidance_grid: bool = typer.Option(
         True, help="All K ∈ {0,1,3} × M ∈ {1,2,3} guidance rows (else only K=3, M=2)."
@@ -73,7 +76,9 @@ def evaluate(
     from gdn_train.evaluate import (
         SPLITS,
         EvalConfig,
+        ddim_guidance_methods,
         ddim_noise_methods,
+        headline_methods,
         paper_methods,
         run_evaluation,
         write_report,
@@ -83,12 +88,17 @@ def evaluate(
         raise typer.BadParameter(f"one of {SPLITS}, got {split!r}", param_hint="--split")
     if rows == "paper":
         methods = paper_methods(model, euclidean, cvae, full=guidance_grid)
-    elif rows == "ddim-noise":
+    elif rows == "headline":
+        methods = headline_methods(model, euclidean, cvae)
+    elif rows in ("ddim-noise", "ddim-guidance"):
         if euclidean is not None or cvae is not None:
-            raise typer.BadParameter("the ddim-noise rows are GDN's only", param_hint="--rows")
-        methods = ddim_noise_methods(model)
+            raise typer.BadParameter(f"the {rows} rows are GDN's only", param_hint="--rows")
+        grid = ddim_noise_methods if rows == "ddim-noise" else ddim_guidance_methods
+        methods = grid(model)
     else:
-        raise typer.BadParameter(f"paper or ddim-noise, got {rows!r}", param_hint="--rows")
+        raise typer.BadParameter(
+            f"paper, headline, ddim-noise or ddim-guidance, got {rows!r}", param_hint="--rows"
+        )
     cfg = EvalConfig(
         data=str(data),
         split=split,

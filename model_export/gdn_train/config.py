@@ -57,6 +57,9 @@ class TrainConfig:
     """The optimisation: the paper's Adam 3e-4 on 32 objects × 32 grasps, plus an EMA."""
 
     data: str = "artifacts/data/default"
+    # More training data: every object of these datasets trains too (their own split is
+    # ignored); none may share an object with `data` (`gdn data generate --preset extra`).
+    extra_data: tuple[str, ...] = ()
     out: str = "artifacts/runs/gdn"
     seed: int = 0
     steps: int = 20000
@@ -70,8 +73,9 @@ class TrainConfig:
     checkpoint_every: int = 500
     log_every: int = 50
     threads: int | None = None  # torch CPU threads (None: torch's default)
-    # A run's checkpoint.pt whose weights (and EMA) start this run, with a fresh optimiser and
-    # this config's schedule from step 0: a second cycle of training (the same model and data).
+    # A run's checkpoint.pt, or an exported model folder (its torch_state.pt: the EMA weights),
+    # whose weights (and EMA) start this run, with a fresh optimiser and this config's schedule
+    # from step 0: another cycle of training (the same model and `data`; extra_data may differ).
     init_from: str | None = None
     # Turn each training view by a uniform random angle about the camera's optical axis, points
     # and grasps together (`gdn_data.loader`): more views of each object for free.

@@ -304,15 +304,17 @@ def ddim_step(
     generator: torch.Generator | None = None,
     guide: Guide | None = None,
     clip_t0: float | None = None,
+    temperature: float = 1.0,
 ) -> tuple[Tensor, Tensor]:
     """Twin of `gdn_core.diffusion.ddim_step`: the DDIM jump i → i_prev, group-consistent.
 
     Args:
         t_i: (B, 3). R_i: (B, 3, 3). eps: (B, 6). i: in [1, N]. i_prev: in [0, i).
         eta: η ≥ 0 (0 deterministic; `noise` and `generator` are then unused).
-        noise: optional (B, 6) of standard deviation σ, as `draw_step_noise` makes it.
+        noise: optional (B, 6) of standard deviation √α σ, as `draw_step_noise` makes it.
         guide: optional `guide(μ_t, μ_R, i, v) -> (μ_t, μ_R)`, v the jump's η = 1 variance.
         clip_t0: optional bound of the normalised translation (`clip_start_translation`).
+        temperature: α ∈ [0, 1] scaling the fresh noise's covariance.
     Returns:
         t_prev (B, 3), R_prev (B, 3, 3).
     """
@@ -321,6 +323,8 @@ def ddim_step(
         raise ValueError(f"i_prev must lie in [0, {i}), got {i_prev}")
     if eta < 0.0:
         raise ValueError(f"eta must be ≥ 0, got {eta}")
+    if not 0.0 <= temperature <= 1.0:
+        raise ValueError(f"temperature must lie in [0, 1], got {temperature}")
     # 1. the jump's noise level (in float64 Python scalars, as the NumPy twin)
     ab, ab_prev = float(sched.alpha_bars[i]), float(sched.alpha_bars[i_prev])
     variance = (1 - ab_prev) / (1 - ab) * (1 - ab / ab_prev)
@@ -337,7 +341,8 @@ def ddim_step(
     # 4. optional guidance shifts the mean
     if guide is not None:
         t_mean, R_mean = guide(t_mean, R_mean, i, variance)
-    if sigma == 0.0:
+    if sigma == 0.0 or temperature == 0.0:
         return t_mean, R_mean
-    # 5. fresh noise of standard deviation σ
-    return apply_step_noise(t_mean, R_mean, _noise_or_draw(noise, sigma, t_mean, generator))
+    # 5. fresh noise of covariance α σ²
+    std = temperature**0.5 * sigma
+    return apply_step_noise(t_mean, R_mean, _noise_or_draw(noise, std, t_mean, generator))

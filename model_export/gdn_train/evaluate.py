@@ -19,6 +19,7 @@ evaluates only the objects still missing.
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import json
 import math
@@ -73,28 +74,33 @@ def paper_methods(
 ) -> tuple[Method, ...]:
     """The paper's rows: ground truth, GDN-DDPM α ∈ {1, 0.75, 0.5}, GDN-DDIM(10, quadratic),
     GDN-DDPM(0.75) + guidance K ∈ {0, 1, 3} × M ∈ {1, 2, 3}, DDIM(10) + guidance (K=3, M=2),
-    GDN-Euclidean and the CVAE (when given). `full=False` keeps one guidance row per kind."""
-    from gdn_service.sampling import GuidanceSettings, SamplerSettings
+    GDN-Euclidean and the CVAE (when given); and the service's sampler, DDIM(10) with η = 1 at
+    α = 0.5 (`gdn_service.sampling.service_sampler`), alone and guided, and guided at α = 1.
+    `full=False` keeps one guidance row per kind."""
+    from gdn_service.sampling import GuidanceSettings, SamplerSettings, service_sampler
 
+    service = service_sampler("gdn")
     rows = [Method(GROUND_TRUTH)]
     for alpha in (1.0, 0.75, 0.5):
         rows.append(
             Method(f"GDN DDPM α={alpha:g}", str(gdn), SamplerSettings("ddpm", temperature=alpha))
         )
     rows.append(Method("GDN DDIM(10)", str(gdn), SamplerSettings("ddim")))
+    rows.append(Method(f"GDN DDIM(10) {_noise(service)}", str(gdn), service))
     grid = [(k, m) for k in (0, 1, 3) for m in (1, 2, 3)] if full else [(3, 2)]
     for k, m in grid:
         guided = SamplerSettings(
             "ddpm", temperature=0.75, guidance=GuidanceSettings(inner_steps=m, extra_steps=k)
         )
         rows.append(Method(f"GDN DDPM α=0.75 + guidance K={k} M={m}", str(gdn), guided))
+    k3m2 = GuidanceSettings(inner_steps=2, extra_steps=3)
     rows.append(
-        Method(
-            "GDN DDIM(10) + guidance K=3 M=2",
-            str(gdn),
-            SamplerSettings("ddim", guidance=GuidanceSettings(inner_steps=2, extra_steps=3)),
-        )
+        Method("GDN DDIM(10) + guidance K=3 M=2", str(gdn), SamplerSettings("ddim", guidance=k3m2))
     )
+    for alpha in (service.temperature, 1.0):
+        settings = dataclasses.replace(service, temperature=alpha, guidance=k3m2)
+        name = f"GDN DDIM(10) {_noise(settings)} + guidance K=3 M=2"
+        rows.append(Method(name, str(gdn), settings))
     if euclidean is not None:
         rows.append(
             Method(
@@ -119,6 +125,28 @@ DDIM_NOISE_GRID = (
 )
 
 
+HEADLINE = (
+    GROUND_TRUTH,
+    "GDN DDPM α=0.75 + guidance K=3 M=2",
+    "GDN DDIM(10) + guidance K=3 M=2",
+    "GDN DDIM(10) η=1 α=0.5 + guidance K=3 M=2",
+    "GDN-Euclidean DDPM α=0.75",
+    "CVAE",
+)
+
+
+def headline_methods(
+    gdn: Path, euclidean: Path | None = None, cvae: Path | None = None
+) -> tuple[Method, ...]:
+    """The rows of the issue's targets, for the full protocol at a fraction of its cost: ground
+    truth, the paper's guided DDPM and DDIM, the service's sampler guided, and the baselines."""
+    return tuple(m for m in paper_methods(gdn, euclidean, cvae) if m.name in HEADLINE)
+
+
+def _noise(settings: Any) -> str:
+    return f"η={settings.eta:g} α={settings.temperature:g}"
+
+
 def ddim_noise_methods(gdn: Path) -> tuple[Method, ...]:
     """Ground truth and the product's DDIM(10) + guidance (K=3, M=2) over (η, α) ∈
     `DDIM_NOISE_GRID`: how much fresh noise the ten jumps add (η) and its low temperature (α)."""
@@ -135,6 +163,30 @@ def ddim_noise_methods(gdn: Path) -> tuple[Method, ...]:
         rows.append(
             Method(f"GDN DDIM(10) η={eta:g} α={alpha:g} + guidance K=3 M=2", str(gdn), settings)
         )
+    return tuple(rows)
+
+
+DDIM_GUIDANCE_GRID = tuple(
+    (1.0, alpha, k, m)
+    for alpha in (0.75, 0.5)
+    for k, m in ((0, 1), (1, 1), (3, 1), (3, 2), (3, 3), (5, 2))
+)
+
+
+def ddim_guidance_methods(gdn: Path) -> tuple[Method, ...]:
+    """Ground truth and DDIM(10) at η = 1 over α and the guidance's K, M (`DDIM_GUIDANCE_GRID`)."""
+    from gdn_service.sampling import GuidanceSettings, SamplerSettings
+
+    rows = [Method(GROUND_TRUTH)]
+    for eta, alpha, k, m in DDIM_GUIDANCE_GRID:
+        settings = SamplerSettings(
+            "ddim",
+            eta=eta,
+            temperature=alpha,
+            guidance=GuidanceSettings(inner_steps=m, extra_steps=k),
+        )
+        name = f"GDN DDIM(10) η={eta:g} α={alpha:g} + guidance K={k} M={m}"
+        rows.append(Method(name, str(gdn), settings))
     return tuple(rows)
 
 

@@ -24,9 +24,7 @@ from gdn_service.sampling import GuidanceSettings, SamplerSettings
 from gdn_train import diffusion as tdiff
 from gdn_train.config import config_from_dict
 from gdn_train.so3 import rotvec_to_rotmat
-from gdn_train.train import GraspTrainer
-
-TORCH_STATE = "torch_state.pt"
+from gdn_train.train import TORCH_STATE, GraspTrainer
 
 
 class TorchReference:
@@ -111,10 +109,22 @@ class TorchReference:
             steps = ddim_timesteps(
                 self.sched.num_steps, settings.num_inference_steps, settings.timesteps
             )
+            ab = self.schedule_np.alpha_bars
             for i, i_prev in itertools.pairwise(steps):
+                eps = eps_fn(t, R, int(i))
+                # the NumPy sampler's draw, in its order: noise after the mean (σ > 0 only)
+                sigma = settings.eta * np.sqrt(
+                    (1 - ab[i_prev]) / (1 - ab[i]) * (1 - ab[i] / ab[i_prev])
+                )
+                std = np.sqrt(settings.temperature) * sigma
+                noise = (
+                    torch.as_tensor(np_diffusion.draw_step_noise(std, (n,), rng))
+                    if std > 0.0
+                    else None
+                )
                 t, R = tdiff.ddim_step(
-                    t, R, eps_fn(t, R, int(i)), int(i), int(i_prev), self.sched, settings.eta,
-                    guide=guide, clip_t0=settings.clip_t0,
+                    t, R, eps, int(i), int(i_prev), self.sched, settings.eta, noise,
+                    guide=guide, clip_t0=settings.clip_t0, temperature=settings.temperature,
                 )  # fmt: skip
         for _ in range(g.extra_steps if g is not None else 0):
             eps = tdiff.clip_start_translation(t, eps_fn(t, R, 1), 1, self.sched, settings.clip_t0)

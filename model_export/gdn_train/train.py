@@ -50,6 +50,7 @@ from gdn_train.network import PointNetEncoder, build_generator
 from gdn_train.so3 import rotmat_to_sixd
 
 CHECKPOINT = "checkpoint.pt"
+TORCH_STATE = "torch_state.pt"  # an exported model's torch weights (`gdn_train.reference`)
 
 
 @dataclass
@@ -268,6 +269,9 @@ def train(cfg: Config, device_name: str = "auto", progress: bool = True) -> Path
     # 1. data, and the record of it the exported model will carry
     dataset = dataset_record(Path(tc.data))
     train_records = load_records(Path(tc.data), split="train")
+    if tc.extra_data:
+        dataset["extra"] = [dataset_record(Path(root)) for root in tc.extra_data]
+        train_records += extra_training_records(Path(tc.data), [Path(r) for r in tc.extra_data])
     if not train_records:
         raise ValueError(f"{tc.data} has no training objects")
     sampler = GraspBatchSampler(
@@ -297,8 +301,10 @@ def train(cfg: Config, device_name: str = "auto", progress: bool = True) -> Path
                 f"{ckpt_path} was trained on {ckpt['world_size']} processes, this run has {world}"
                 " (the per-rank random streams would not continue)"
             )
-        if ckpt["dataset"]["hash"] != dataset["hash"]:
-            raise ValueError(f"{tc.data} changed since {ckpt_path} was written")
+        if ckpt["dataset"]["hash"] != dataset["hash"] or _extra_hashes(ckpt["dataset"]) != (
+            _extra_hashes(dataset)
+        ):
+            raise ValueError(f"{tc.data} or extra_data changed since {ckpt_path} was written")
         model.load_state_dict(ckpt["model"])
         ema.module.load_state_dict(ckpt["ema"])
         optimiser.load_state_dict(ckpt["optimiser"])
@@ -394,9 +400,13 @@ def _start_from(
 ) -> dict[str, Any]:
     """Load train.init_from's weights and EMA into `model` and `ema`; returns what the new run
     records about it (its file's sha256, its steps and wall time, and what it started from)."""
-    if not path.is_file():
-        raise ValueError(f"train.init_from: {path} is not a checkpoint file")
-    start = torch.load(path, map_location=device, weights_only=False)
+    if path.is_dir():
+        start = _exported_start(path, device)
+        path = path / TORCH_STATE
+    elif path.is_file():
+        start = torch.load(path, map_location=device, weights_only=False)
+    else:
+        raise ValueError(f"train.init_from: {path} is not a checkpoint file or a model folder")
     if start["config"]["model"] != cfg.to_dict()["model"]:
         raise ValueError(f"train.init_from: {path} is another model ([model] differs)")
     if start["dataset"]["hash"] != dataset["hash"]:
@@ -414,6 +424,66 @@ def _start_from(
         "config": start["config"],
         "init": start.get("init"),
     }
+
+
+def _exported_start(model_dir: Path, device) -> dict[str, Any]:
+    """An exported model folder as a start: its torch_state.pt's EMA weights (for the weights
+    and the EMA alike) and what its metadata.json says of its training."""
+    weights, meta = model_dir / TORCH_STATE, model_dir / "metadata.json"
+    if not weights.is_file() or not meta.is_file():
+        raise ValueError(
+            f"train.init_from: {model_dir} is not an exported model folder "
+            f"(it needs {TORCH_STATE} and metadata.json)"
+        )
+    state = torch.load(weights, map_location=device, weights_only=False)
+    training = json.loads(meta.read_text())["training"]
+    return {
+        "config": state["config"],
+        "model": state["ema"],
+        "ema": state["ema"],
+        "step": training["steps"],
+        "elapsed_s": training["wall_time_s"],
+        "dataset": json.loads(meta.read_text())["dataset"],
+        "init": training.get("init"),
+    }
+
+
+def _extra_hashes(record: dict[str, Any]) -> list[str]:
+    return [extra["hash"] for extra in record.get("extra", [])]
+
+
+def _object_identity(entry: dict[str, Any]) -> tuple:
+    """What makes two manifest entries the same object, whatever their ids."""
+    return (entry["category"], entry.get("seed"), entry.get("source"), entry.get("scale", 1.0))
+
+
+def extra_training_records(data: Path, extra: list[Path]) -> list[ObjectRecord]:
+    """Every finished object of the `extra` datasets, checked to share no object (by identity,
+    and no id) with `data` or with each other: a test object of `data` must never train, and
+    the training caches key objects by id."""
+
+    def entries(root: Path) -> dict[str, dict[str, Any]]:
+        manifest = json.loads((root / "manifest.json").read_text())
+        present = {p.stem for p in shard_paths(root)}
+        return {o["object_id"]: o for o in manifest["objects"] if o["object_id"] in present}
+
+    seen_ids = set(entries(data))
+    seen = {
+        _object_identity(o) for o in json.loads((data / "manifest.json").read_text())["objects"]
+    }
+    records = []
+    for root in extra:
+        found = entries(root)
+        shared = sorted(i for i, o in found.items() if i in seen_ids or _object_identity(o) in seen)
+        if shared:
+            raise ValueError(
+                f"train.extra_data: {root} shares {len(shared)} object(s) with the other "
+                f"datasets (e.g. {shared[0]}); extra data must be new objects"
+            )
+        seen_ids |= set(found)
+        seen |= {_object_identity(o) for o in found.values()}
+        records += load_records(root)
+    return records
 
 
 def dataset_record(root: Path) -> dict[str, Any]:

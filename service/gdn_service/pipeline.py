@@ -16,7 +16,7 @@ from gdn_core.pointcloud import remove_statistical_outliers
 from gdn_core.so3 import rotmat_to_quat
 from gdn_service import filters, ranking
 from gdn_service.model import GraspModel
-from gdn_service.sampling import GuidanceSettings, SamplerSettings, sample_grasps
+from gdn_service.sampling import GuidanceSettings, SamplerSettings, sample_grasps, service_sampler
 from gdn_service.schemas import Counts, Grasp, GraspRequest, GraspResponse, ModelInfo, Timings
 from gdn_service.settings import ServiceSettings
 from gdn_service.validate import CheckedRequest, check_request
@@ -32,8 +32,9 @@ def _model_sha256(model: GraspModel) -> str:
     return h.hexdigest()
 
 
-def sampler_settings(request: GraspRequest) -> SamplerSettings:
-    """The request's sampler and guidance options as `gdn_service.sampling` settings."""
+def sampler_settings(request: GraspRequest, model_kind: str) -> SamplerSettings:
+    """The request's sampler and guidance options as `gdn_service.sampling` settings, with the
+    service's defaults for what it leaves out (`sampling.service_sampler`)."""
     s, g = request.sampler, request.guidance
     guidance = (
         GuidanceSettings(
@@ -46,12 +47,13 @@ def sampler_settings(request: GraspRequest) -> SamplerSettings:
         if g.enabled
         else None
     )
-    return SamplerSettings(
-        method=s.method,
-        num_inference_steps=s.steps if s.steps is not None else 10,
-        eta=s.eta,
-        temperature=s.temperature,
-        guidance=guidance,
+    return service_sampler(
+        model_kind,
+        s.method,
+        s.eta,
+        s.temperature,
+        s.steps if s.steps is not None else 10,
+        guidance,
     )
 
 
@@ -94,7 +96,12 @@ class GraspPipeline:
         stage: dict[str, float] = {}
         rng = np.random.default_rng(request.seed)
         T_model_hand = sample_grasps(
-            self.model, points_model, request.num_grasps, sampler_settings(request), rng, stage
+            self.model,
+            points_model,
+            request.num_grasps,
+            sampler_settings(request, self.model.kind),
+            rng,
+            stage,
         )
         t_sampled = time.perf_counter()
         # 6. table filter, in the base frame

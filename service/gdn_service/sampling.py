@@ -23,6 +23,15 @@ from gdn_service.model import GraspModel
 
 METHODS = ("ddim", "ddpm")
 
+# The service's sampler when a request leaves η and α out (`service_sampler`). DDIM(10) with
+# each jump's full posterior noise (η = 1) at low temperature 0.5, guided (K = 3, M = 2): 88.1 and
+# 88.9 % success on the validation objects (two runs) against 74.1 % for deterministic DDIM
+# (η = 0), with EMD 0.45 against 0.46 and collisions 2.7 against 4.8 % (MODEL.md, "DDIM's
+# noise"). DDPM keeps the paper's α = 0.75. GDN-Euclidean samples DDIM deterministically only.
+SERVICE_DDIM_ETA = 1.0
+SERVICE_DDIM_TEMPERATURE = 0.5
+SERVICE_DDPM_TEMPERATURE = 0.75
+
 
 @dataclass(frozen=True)
 class GuidanceSettings:
@@ -47,7 +56,8 @@ class GuidanceSettings:
 
 @dataclass(frozen=True)
 class SamplerSettings:
-    """How to sample: DDIM(10, quadratic) by default, as the service does."""
+    """How to sample: deterministic DDIM(10, quadratic) by default (the service's own defaults
+    are `service_sampler`'s)."""
 
     method: str = "ddim"
     num_inference_steps: int = 10  # DDIM only
@@ -60,6 +70,28 @@ class SamplerSettings:
     def __post_init__(self) -> None:
         if self.method not in METHODS:
             raise ValueError(f"method must be one of {METHODS}, got {self.method!r}")
+
+
+def service_sampler(
+    model_kind: str,
+    method: str = "ddim",
+    eta: float | None = None,
+    temperature: float | None = None,
+    num_inference_steps: int = 10,
+    guidance: GuidanceSettings | None = None,
+) -> SamplerSettings:
+    """The service's sampler for a model kind: η and α where given, else the service defaults."""
+    if eta is None:
+        eta = SERVICE_DDIM_ETA if model_kind == "gdn" and method == "ddim" else 0.0
+    if temperature is None:
+        temperature = SERVICE_DDIM_TEMPERATURE if method == "ddim" else SERVICE_DDPM_TEMPERATURE
+    return SamplerSettings(
+        method=method,
+        num_inference_steps=num_inference_steps,
+        eta=eta,
+        temperature=temperature,
+        guidance=guidance,
+    )
 
 
 def _guide(cloud_model: np.ndarray, scale: float, g: GuidanceSettings) -> diffusion.Guide:

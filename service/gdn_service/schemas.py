@@ -60,14 +60,22 @@ class SamplerOptions(_Options):
         description="DDIM: denoising steps (default 10). DDPM always runs the model's N steps; "
         "a value other than N is an error.",
     )
-    temperature: float = Field(
-        0.75,
+    temperature: float | None = Field(
+        None,
         ge=0.0,
         le=1.0,
-        description="Low-temperature α scaling the step covariance: DDPM's, and DDIM's when "
-        "eta > 0 (at eta = 0 DDIM adds no noise to scale).",
+        description="Low-temperature α scaling the step covariance (DDPM, and DDIM when eta > 0). "
+        "null: 0.5 for DDIM, tuned on the validation objects (MODEL.md); 0.75 for DDPM, the "
+        "paper's.",
     )
-    eta: float = Field(0.0, ge=0.0, le=1.0, description="DDIM η (0: deterministic).")
+    eta: float | None = Field(
+        None,
+        ge=0.0,
+        le=1.0,
+        description="DDIM η: 0 deterministic, 1 each jump's DDPM posterior variance. null: 1 for "
+        "GDN models (more successful grasps: MODEL.md), 0 for GDN-Euclidean, which samples DDIM "
+        "deterministically only.",
+    )
 
 
 class GuidanceOptions(_Options):

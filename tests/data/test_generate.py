@@ -200,15 +200,21 @@ def test_relabel_agreement_samples_at_least_the_asked_grasps(small_dataset):
     assert result["agreement"] >= 0.9
 
 
-def test_the_validation_preset_shares_no_object_with_the_default_dataset():
-    default, val = generate.PRESETS["default"], generate.PRESETS["val"]
-    d, v = default.catalogue(), val.catalogue()
-    assert len(v) == 3 * len(objects.CATEGORIES) + 6
+@pytest.mark.parametrize("a, b", [("default", "val"), ("default", "extra"), ("val", "extra")])
+def test_the_presets_share_no_object(a, b):
+    """The validation and extra presets' objects follow the default's: no shared id, seed or
+    mesh, the same generator and labels (only the catalogue's size and start differ)."""
+    first, second = generate.PRESETS[a], generate.PRESETS[b]
+    d, v = first.catalogue(), second.catalogue()
+    assert len(v) == second.per_category * len(objects.CATEGORIES) + second.n_random
     assert {s.object_id for s in d}.isdisjoint(s.object_id for s in v)
     assert {s.seed for s in d if s.seed is not None}.isdisjoint(s.seed for s in v)
     assert {s.source for s in d if s.source}.isdisjoint(s.source for s in v if s.source)
-    # the same generator and labels: only the catalogue's size and start differ
-    differ = {k for k in val.to_dict() if val.to_dict()[k] != default.to_dict().get(k)}
-    assert differ == {"name", "per_category", "n_random", "first_index", "first_random"}
+    differ = {k for k in second.to_dict() if second.to_dict()[k] != first.to_dict().get(k)}
+    assert differ <= {"name", "per_category", "n_random", "first_index", "first_random"}
+
+
+def test_datasets_that_start_at_zero_record_no_offsets():
+    default = generate.PRESETS["default"]
     # datasets that start at 0 record no offsets: the default manifest (and hash) is unchanged
     assert "first_index" not in default.to_dict() and "first_random" not in default.to_dict()

@@ -198,5 +198,36 @@ def test_gdn_eval_command(small_dataset, exported_models, tmp_path):
         timeout=600,
     )
     assert result.returncode == 0, result.stderr[-2000:]
-    assert "GDN DDIM(10) + guidance K=3 M=2" in (out / "results.md").read_text()
+    table = (out / "results.md").read_text()
+    assert "GDN DDIM(10) + guidance K=3 M=2" in table
+    assert "GDN DDIM(10) η=1 α=0.5 + guidance K=3 M=2" in table  # the service's sampler
     assert json.loads((tmp_path / "r.json").read_text())["methods"][0]["method"] == GROUND_TRUTH
+
+
+def test_the_evaluated_service_row_is_the_services_sampler(exported_models):
+    """The rows named after the service's sampler sample as the service does by default, and
+    the headline rows are the paper rows of those names (one definition of each)."""
+    from gdn_service.pipeline import sampler_settings
+    from gdn_service.schemas import GraspRequest
+    from gdn_train.evaluate import headline_methods, paper_methods
+
+    gdn = exported_models["gdn"]
+    rows = {m.name: m for m in paper_methods(gdn)}
+    default = sampler_settings(GraspRequest(points=[[0.0, 0.0, 0.5]] * 64), "gdn")
+    assert rows["GDN DDIM(10) η=1 α=0.5 + guidance K=3 M=2"].settings == default
+    assert default.eta == 1.0 and default.temperature == 0.5
+    headline = headline_methods(gdn)
+    assert [m.name for m in headline] == [n for n in rows if n in {m.name for m in headline}]
+    assert all(rows[m.name] == m for m in headline)
+
+
+def test_a_validation_dataset_evaluates_every_object(small_dataset):
+    from gdn_train.evaluate import _test_objects
+
+    manifest = json.loads((small_dataset / "manifest.json").read_text())
+    every = EvalConfig(data=str(small_dataset), split="all")
+    assert len(_test_objects(every)) == len(manifest["objects"])
+    test = _test_objects(EvalConfig(data=str(small_dataset)))
+    assert {o["split"] for o in test} == {"test"}
+    with pytest.raises(ValueError, match="split"):
+        EvalConfig(data=str(small_dataset), split="validation")

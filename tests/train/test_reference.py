@@ -16,6 +16,9 @@ from gdn_train.reference import TorchReference
 SETTINGS = {
     "ddim": SamplerSettings(),
     "ddim guided K=3 M=2": SamplerSettings(guidance=GuidanceSettings(2, 3)),
+    "ddim η=1 α=0.5 guided K=3 M=2": SamplerSettings(
+        eta=1.0, temperature=0.5, guidance=GuidanceSettings(2, 3)
+    ),
     "ddpm α=0.75": SamplerSettings("ddpm", temperature=0.75),
     "ddpm guided": SamplerSettings("ddpm", temperature=0.75, guidance=GuidanceSettings(1, 1)),
 }
@@ -42,6 +45,8 @@ def test_same_seed_same_grasps(models, name):
     # must still agree.
     if name == "ddpm guided":
         assert np.median(dt) < 1e-4 and np.mean(dt < 1e-3) >= 0.6, np.quantile(dt, [0.5, 0.9])
+    elif "η=1" in name:  # ten noisy guided jumps amplify the float32 error less (0.3 mm seen)
+        assert np.median(dt) < 1e-5 and dt.max() < 1e-3, (np.median(dt), dt.max())
     else:
         assert dt.max() < 2e-4 and dR.max() < 2e-3, (dt.max(), dR.max())
 

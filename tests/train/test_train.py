@@ -379,3 +379,95 @@ def test_main_rejects_a_wrong_command_line(monkeypatch):
     monkeypatch.setattr(sys, "argv", ["gdn_train.train"])
     with pytest.raises(SystemExit, match="usage"):
         train_module.main()
+
+
+def _split_dataset(source: Path, root: Path, object_ids: list[str]) -> Path:
+    """`source` cut down to `object_ids`: its manifest's catalogue and its shards."""
+    import shutil
+
+    (root / "objects").mkdir(parents=True)
+    manifest = json.loads((source / "manifest.json").read_text())
+    manifest["objects"] = [o for o in manifest["objects"] if o["object_id"] in object_ids]
+    (root / "manifest.json").write_text(json.dumps(manifest))
+    for object_id in object_ids:
+        shutil.copy(source / "objects" / f"{object_id}.npz", root / "objects")
+    return root
+
+
+def test_extra_data_trains_on_every_object_and_refuses_shared_ones(
+    small_dataset, tmp_path, tiny_config, monkeypatch
+):
+    """train.extra_data: the extra datasets' objects join data's training split (the held-out
+    batches stay data's test split), their hashes are recorded and checked on resume, and an
+    extra dataset holding an object of `data` (a test object above all) is refused."""
+    manifest = json.loads((small_dataset / "manifest.json").read_text())
+    ids = [o["object_id"] for o in manifest["objects"]]
+    train_ids = [o["object_id"] for o in manifest["objects"] if o["split"] == "train"]
+    moved = train_ids[:3]
+    main = _split_dataset(small_dataset, tmp_path / "main", [i for i in ids if i not in moved])
+    extra = _split_dataset(small_dataset, tmp_path / "extra", moved)
+    records = train_module.extra_training_records(main, [extra])
+    assert sorted(r.object_id for r in records) == sorted(moved)
+    samplers = []  # the training sampler first, then the held-out batches'
+
+    class Recording(train_module.GraspBatchSampler):
+        def __init__(self, records, *args):
+            samplers.append([r.object_id for r in records])
+            super().__init__(records, *args)
+
+    monkeypatch.setattr(train_module, "GraspBatchSampler", Recording)
+    settings = dict(steps=2, checkpoint_every=2, log_every=1, objects_per_batch=4)
+    cfg = tiny_config(main, tmp_path / "run", extra_data=(str(extra),), **settings)
+    train(cfg, "cpu", False)
+    # what the run trained on: data's training split and every extra object
+    test_ids = [o["object_id"] for o in manifest["objects"] if o["split"] == "test"]
+    assert sorted(samplers[0]) == sorted(train_ids)
+    assert all(sorted(s) == sorted(test_ids) for s in samplers[1:])
+    recorded = _checkpoint(tmp_path / "run")["dataset"]
+    assert [e["hash"] for e in recorded["extra"]] == [train_module.dataset_record(extra)["hash"]]
+    assert recorded["hash"] == train_module.dataset_record(main)["hash"]
+    # a changed extra dataset stops a resume
+    (extra / "objects" / f"{moved[0]}.npz").unlink()
+    with pytest.raises(ValueError, match="extra_data changed"):
+        train(dataclasses.replace(cfg, train=dataclasses.replace(cfg.train, steps=4)), "cpu", False)
+    # an extra dataset may not hold an object of data: a test object would leak into training
+    test_id = next(o["object_id"] for o in manifest["objects"] if o["split"] == "test")
+    leaky = _split_dataset(small_dataset, tmp_path / "leaky", [test_id])
+    with pytest.raises(ValueError, match="shares 1 object"):
+        train_module.extra_training_records(main, [leaky])
+
+
+def test_a_run_can_start_from_an_exported_model_folder(
+    small_dataset, tmp_path, tiny_runs, exported_models, tiny_config
+):
+    """train.init_from = a model folder: its torch_state.pt (the EMA weights) starts the run,
+    for the weights and the EMA alike, and the start is recorded with the export's training."""
+    cfg = tiny_config(
+        small_dataset,
+        tmp_path / "from-export",
+        steps=1,
+        learning_rate=0.0,
+        checkpoint_every=1,
+        log_every=1,
+        objects_per_batch=4,
+        init_from=str(exported_models["gdn"]),
+    )
+    train(cfg, "cpu", False)
+    started = _checkpoint(tmp_path / "from-export")
+    exported_ema = _checkpoint(tiny_runs["gdn"])["ema"]
+    for name, value in exported_ema.items():
+        assert torch.equal(started["model"][name], value), name
+    recorded = started["init"]
+    assert recorded["sha256"] == file_sha256(exported_models["gdn"] / train_module.TORCH_STATE)
+    assert recorded["steps"] == _checkpoint(tiny_runs["gdn"])["step"]
+    with pytest.raises(ValueError, match="not an exported model folder"):
+        train(
+            dataclasses.replace(
+                cfg,
+                train=dataclasses.replace(
+                    cfg.train, out=str(tmp_path / "bad"), init_from=str(tmp_path)
+                ),
+            ),
+            "cpu",
+            False,
+        )

@@ -152,13 +152,18 @@ def _worker(args: tuple) -> dict:
     return process_object(spec, config, out_dir)
 
 
-def write_manifest(config: DatasetConfig, root: Path, specs: list[objects.ObjectSpec]) -> dict:
-    """Write (or check) the manifest: the catalogue `specs` of this configuration and its split."""
+def manifest_for(config: DatasetConfig, specs: list[objects.ObjectSpec]) -> dict:
+    """The manifest of a configuration: its config and the catalogue `specs` with their split."""
     split = objects.split_train_test(specs, config.test_fraction, config.seed)
-    manifest = {
+    return {
         "config": config.to_dict(),
         "objects": [dict(s.to_dict(), split=split[s.object_id]) for s in specs],
     }
+
+
+def write_manifest(config: DatasetConfig, root: Path, specs: list[objects.ObjectSpec]) -> dict:
+    """Write (or check) the manifest: the catalogue `specs` of this configuration and its split."""
+    manifest = manifest_for(config, specs)
     path = root / "manifest.json"
     if path.exists():
         old = json.loads(path.read_text())

@@ -1,7 +1,8 @@
 """`gdn bench`: the service's speed and memory over real HTTP, against the torch-eager reference.
 
 Setup (issue 5): one uvicorn worker with one intra-op thread, a real 1024-point partial view of
-a test-split object, 100 grasps, DDIM(10) + guidance (K = 3, M = 2) + table filter. Measured in
+a test-split object, 100 grasps, the service's default sampler (DDIM(10), η = 1, α = 0.5:
+`gdn_service.sampling.service_sampler`) + guidance (K = 3, M = 2) + table filter. Measured in
 one run: end-to-end latency (p50/p99), DDPM(100) latency, the torch-eager reference's sampling
 time on the same cloud and settings, the per-stage breakdown the service reports, throughput with
 2 workers, RSS per worker, start-to-ready time, and how latency grows with num_grasps and with the
@@ -23,7 +24,12 @@ import httpx
 import numpy as np
 
 from gdn_service.local import LocalServer
-from gdn_service.sampling import GuidanceSettings, service_sampler
+from gdn_service.sampling import (
+    SERVICE_DDIM_ETA,
+    SERVICE_DDIM_TEMPERATURE,
+    GuidanceSettings,
+    service_sampler,
+)
 
 BENCH_REQUEST = {
     "num_grasps": 100,
@@ -205,7 +211,12 @@ def benchmarks_markdown(r: dict[str, Any]) -> str:
     ref = r["torch_reference_sampling"]["p50"]
     rss = ", ".join(f"{m:.0f} MB" for m in r["rss_mb_2_workers"])
     rows = [
-        ("DDIM(10) + guidance K=3 M=2 + table, 100 grasps: p50", f"{g['p50']:.0f} ms", "≤ 50 ms"),
+        (
+            f"DDIM(10) η={SERVICE_DDIM_ETA:g} α={SERVICE_DDIM_TEMPERATURE:g} + guidance K=3 M=2"
+            " + table, 100 grasps: p50",
+            f"{g['p50']:.0f} ms",
+            "≤ 50 ms",
+        ),
         ("… p99", f"{g['p99']:.0f} ms", "≤ 80 ms"),
         ("DDPM(100) + guidance: p50", f"{p['p50']:.0f} ms", "≤ 300 ms"),
         ("torch-eager reference (sampling only): p50", f"{ref:.0f} ms", ""),

@@ -25,6 +25,7 @@ gradients, so the effective batch is world_size × B objects.
 from __future__ import annotations
 
 import copy
+import hashlib
 import json
 import math
 import os
@@ -409,16 +410,22 @@ def _start_from(
         raise ValueError(f"train.init_from: {path} is not a checkpoint file or a model folder")
     if start["config"]["model"] != cfg.to_dict()["model"]:
         raise ValueError(f"train.init_from: {path} is another model ([model] differs)")
-    if start["dataset"]["hash"] != dataset["hash"]:
+    same_bytes = start["dataset"]["hash"] == dataset["hash"]
+    if not same_bytes and not same_catalogue(start["dataset"], Path(dataset["path"])):
         raise ValueError(
-            f"train.init_from: {path} was trained on dataset {start['dataset']['hash'][:12]}, "
-            f"this run's is {dataset['hash'][:12]}"
+            f"train.init_from: {path} was trained on dataset {start['dataset']['hash'][:12]} "
+            f"({start['dataset']['name']}), another catalogue or split than this run's "
+            f"{dataset['hash'][:12]}"
         )
     model.load_state_dict(start["model"])
     ema.module.load_state_dict(start["ema"])
     return {
         "path": str(path),
         "sha256": file_sha256(path),
+        # the same catalogue and split, regenerated: the shards' bytes may differ across
+        # machines (PyBullet and the ray caster round differently)
+        "dataset_hash": start["dataset"]["hash"],
+        "same_dataset_bytes": same_bytes,
         "steps": int(start["step"]),
         "wall_time_s": float(start["elapsed_s"]),
         "config": start["config"],
@@ -486,6 +493,29 @@ def extra_training_records(data: Path, extra: list[Path]) -> list[ObjectRecord]:
     return records
 
 
+def same_catalogue(record: dict[str, Any], root: Path) -> bool:
+    """Whether the dataset at `root` has the catalogue and split of the one `record` describes
+    (a `dataset_record`): the same objects on the same side, whatever the shards' bytes.
+
+    Records from before `manifest_sha256` existed name their preset: the dataset at `root` must
+    then hold exactly the manifest that preset writes, and the record's object counts.
+    """
+    from gdn_data.generate import PRESETS, manifest_for
+
+    manifest_bytes = (root / "manifest.json").read_bytes()
+    if "manifest_sha256" in record:
+        return record["manifest_sha256"] == hashlib.sha256(manifest_bytes).hexdigest()
+    preset = PRESETS.get(record.get("name", ""))
+    if preset is None:
+        return False
+    expected = manifest_for(preset, preset.catalogue())
+    counts = [o["split"] for o in expected["objects"]]
+    return json.loads(manifest_bytes) == json.loads(json.dumps(expected)) and (
+        record.get("num_train_objects"),
+        record.get("num_test_objects"),
+    ) == (counts.count("train"), counts.count("test"))
+
+
 def dataset_record(root: Path) -> dict[str, Any]:
     """What a model records about its training data: path, name, hash, object counts (of the
     catalogue, and of the shards present: a run may start before generation has finished)."""
@@ -497,6 +527,7 @@ def dataset_record(root: Path) -> dict[str, Any]:
         "path": str(root),
         "name": manifest["config"]["name"],
         "hash": dataset_hash(Path(root)),
+        "manifest_sha256": hashlib.sha256((Path(root) / "manifest.json").read_bytes()).hexdigest(),
         "num_train_objects": splits.count("train"),
         "num_test_objects": splits.count("test"),
         "num_objects_present": len(shard_paths(Path(root))),

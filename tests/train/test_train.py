@@ -471,3 +471,40 @@ def test_a_run_can_start_from_an_exported_model_folder(
             "cpu",
             False,
         )
+
+
+def test_init_from_accepts_the_same_catalogue_regenerated(
+    small_dataset, tmp_path, tiny_runs, tiny_config
+):
+    """A dataset regenerated on another machine has the same catalogue and split but other
+    shard bytes: a run may start there from a model trained on the original (recorded); another
+    catalogue is refused, and records from before manifest_sha256 are matched by their preset."""
+    import shutil
+
+    regenerated = tmp_path / "regenerated"
+    shutil.copytree(small_dataset, regenerated)
+    shard = train_module.shard_paths(regenerated)[0]
+    with np.load(shard) as z:
+        arrays = {k: z[k] for k in z.files}
+    arrays["labels"] = ~arrays["labels"]
+    np.savez_compressed(shard, **arrays)
+    original = train_module.dataset_record(small_dataset)
+    assert train_module.dataset_record(regenerated)["hash"] != original["hash"]
+    settings = dict(steps=1, checkpoint_every=1, log_every=1, objects_per_batch=4)
+    start = str(tiny_runs["gdn"] / CHECKPOINT)
+    train(tiny_config(regenerated, tmp_path / "run", init_from=start, **settings), "cpu", False)
+    init = _checkpoint(tmp_path / "run")["init"]
+    assert init["same_dataset_bytes"] is False and init["dataset_hash"] == original["hash"]
+
+    manifest = json.loads((small_dataset / "manifest.json").read_text())
+    fewer = _split_dataset(
+        small_dataset, tmp_path / "fewer", [o["object_id"] for o in manifest["objects"][1:]]
+    )
+    with pytest.raises(ValueError, match="another catalogue or split"):
+        train(tiny_config(fewer, tmp_path / "run2", init_from=start, **settings), "cpu", False)
+
+    old = {k: v for k, v in original.items() if k != "manifest_sha256"}  # a pre-session-8 record
+    assert train_module.same_catalogue(old, regenerated)
+    assert not train_module.same_catalogue(old, fewer)
+    assert not train_module.same_catalogue({**old, "num_test_objects": 3}, regenerated)
+    assert not train_module.same_catalogue({**old, "name": "default"}, regenerated)

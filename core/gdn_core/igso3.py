@@ -53,6 +53,7 @@ _TABLE_N_EPS = 512
 _TABLE_N_U = 1024
 # Fine grid on which the CDF is integrated (4-point Gauss–Legendre per cell) and inverted.
 _TABLE_CELLS = 256
+_TABLE_BLOCKS = 16  # rows are tabulated in this many blocks (peak memory)
 
 
 def _check_eps(eps: np.ndarray) -> np.ndarray:
@@ -183,15 +184,18 @@ def igso3_inverse_cdf_table() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     edges = h[:, None] * np.arange(_TABLE_CELLS + 1)
     F = np.empty_like(edges)
     f = np.empty_like(edges)
-    s = eps >= _SERIES_MIN_EPS
-    F[s] = _cdf_series(edges[s], eps[s, None])
-    f[s] = _pdf_series(edges[s], eps[s, None])
-    c = ~s
     gx, gw = np.polynomial.legendre.leggauss(4)
-    nodes = edges[c, :-1, None] + h[c, None, None] * (gx + 1) / 2
-    cells = h[c, None] / 2 * np.sum(gw * _pdf_closed_form(nodes, eps[c, None, None]), -1)
-    F[c] = np.concatenate([np.zeros((cells.shape[0], 1)), np.cumsum(cells, -1)], -1)
-    f[c] = _pdf_closed_form(edges[c], eps[c, None])
+    # in blocks of rows: the series' terms × points arrays of all rows at once took ~80 MB at
+    # peak, in every service worker (each row's values do not depend on the blocking)
+    for block in np.array_split(np.arange(_TABLE_N_EPS), _TABLE_BLOCKS):
+        s = block[eps[block] >= _SERIES_MIN_EPS]
+        F[s] = _cdf_series(edges[s], eps[s, None])
+        f[s] = _pdf_series(edges[s], eps[s, None])
+        c = block[eps[block] < _SERIES_MIN_EPS]
+        nodes = edges[c, :-1, None] + h[c, None, None] * (gx + 1) / 2
+        cells = h[c, None] / 2 * np.sum(gw * _pdf_closed_form(nodes, eps[c, None, None]), -1)
+        F[c] = np.concatenate([np.zeros((cells.shape[0], 1)), np.cumsum(cells, -1)], -1)
+        f[c] = _pdf_closed_form(edges[c], eps[c, None])
     # The row totals are 1 to ~1e-15; dividing makes F end at 1 exactly.
     total = F[:, -1:]
     F /= total

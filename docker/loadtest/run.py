@@ -602,7 +602,8 @@ def figures_markdown(r: dict[str, Any]) -> str:
         f"GDN_MAX_CONCURRENCY={env['GDN_MAX_CONCURRENCY']} per worker "
         f"({r['server']['slots']} slots); ready {r['server']['start_to_ready_s']:.1f} s after "
         f"start. Request: {req['object']} ({req['raw_points']} raw points → 1024), "
-        f"{req['num_grasps']} grasps, DDIM(10) + guidance K=3 M=2 + table filter "
+        f"{req['num_grasps']} grasps, the service's default sampler + guidance K=3 M=2 + table "
+        "filter "
         f"({req['body_bytes'] / 1024:.0f} KiB of JSON).",
         "",
         "| figure | measured | target |",

@@ -304,6 +304,8 @@ components:
           title: Grasps
         counts:
           $ref: '#/components/schemas/Counts'
+        sampler:
+          $ref: '#/components/schemas/SamplerUsed'
         model:
           $ref: '#/components/schemas/ModelInfo'
         timings_ms:
@@ -312,6 +314,7 @@ components:
       required:
       - grasps
       - counts
+      - sampler
       - model
       - timings_ms
       title: GraspResponse
@@ -420,6 +423,37 @@ components:
       additionalProperties: false
       type: object
       title: SamplerOptions
+    SamplerUsed:
+      properties:
+        method:
+          type: string
+          enum:
+          - ddim
+          - ddpm
+          title: Method
+        steps:
+          type: integer
+          title: Steps
+          description: 'Denoising steps run (DDPM: the model''s N; a CVAE: 0).'
+        eta:
+          anyOf:
+          - type: number
+          - type: 'null'
+          title: Eta
+          description: DDIM η; null for DDPM.
+        temperature:
+          type: number
+          title: Temperature
+          description: Low-temperature α.
+      type: object
+      required:
+      - method
+      - steps
+      - eta
+      - temperature
+      title: SamplerUsed
+      description: The sampler the request ran, with the service's defaults filled
+        in.
     TableOptions:
       properties:
         filter:

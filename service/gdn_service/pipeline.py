@@ -17,7 +17,15 @@ from gdn_core.so3 import rotmat_to_quat
 from gdn_service import filters, ranking
 from gdn_service.model import GraspModel
 from gdn_service.sampling import GuidanceSettings, SamplerSettings, sample_grasps, service_sampler
-from gdn_service.schemas import Counts, Grasp, GraspRequest, GraspResponse, ModelInfo, Timings
+from gdn_service.schemas import (
+    Counts,
+    Grasp,
+    GraspRequest,
+    GraspResponse,
+    ModelInfo,
+    SamplerUsed,
+    Timings,
+)
 from gdn_service.settings import ServiceSettings
 from gdn_service.validate import CheckedRequest, check_request
 
@@ -76,6 +84,19 @@ class GraspPipeline:
     def check(self, request: GraspRequest) -> CheckedRequest:
         return check_request(request, self.settings, self.num_diffusion_steps, self.model.kind)
 
+    def _sampler_used(self, s: SamplerSettings) -> SamplerUsed:
+        """What ran, defaults filled in: a request may leave eta and temperature out."""
+        if self.num_diffusion_steps is None:  # a CVAE: one decoder pass, no denoising steps
+            steps = 0
+        else:
+            steps = s.num_inference_steps if s.method == "ddim" else self.num_diffusion_steps
+        return SamplerUsed(
+            method=s.method,
+            steps=steps,
+            eta=s.eta if s.method == "ddim" else None,
+            temperature=s.temperature,
+        )
+
     def run(self, request: GraspRequest) -> GraspResponse:
         t_start = time.perf_counter()
         # 1. validate
@@ -95,13 +116,9 @@ class GraspPipeline:
         # 4.–5. encode, denoise, guide
         stage: dict[str, float] = {}
         rng = np.random.default_rng(request.seed)
+        sampler = sampler_settings(request, self.model.kind)
         T_model_hand = sample_grasps(
-            self.model,
-            points_model,
-            request.num_grasps,
-            sampler_settings(request, self.model.kind),
-            rng,
-            stage,
+            self.model, points_model, request.num_grasps, sampler, rng, stage
         )
         t_sampled = time.perf_counter()
         # 6. table filter, in the base frame
@@ -139,6 +156,7 @@ class GraspPipeline:
                 rejected_collision=rejected_collision,
                 returned=len(grasps),
             ),
+            sampler=self._sampler_used(sampler),
             model=self.model_info,
             timings_ms=Timings(
                 preprocess=ms * (t_pre - t_start),

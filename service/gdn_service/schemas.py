@@ -158,6 +158,15 @@ class Counts(BaseModel):
     returned: int
 
 
+class SamplerUsed(BaseModel):
+    """The sampler the request ran, with the service's defaults filled in."""
+
+    method: Literal["ddim", "ddpm"]
+    steps: int = Field(description="Denoising steps run (DDPM: the model's N; a CVAE: 0).")
+    eta: float | None = Field(description="DDIM η; null for DDPM.")
+    temperature: float = Field(description="Low-temperature α.")
+
+
 class ModelInfo(BaseModel):
     name: str
     version: str
@@ -176,6 +185,7 @@ class Timings(BaseModel):
 class GraspResponse(BaseModel):
     grasps: list[Grasp]
     counts: Counts
+    sampler: SamplerUsed
     model: ModelInfo
     timings_ms: Timings
 

@@ -227,6 +227,23 @@ def test_saturation_answers_503_with_retry_after(exported_models, view, ready_se
         assert busy.headers["Retry-After"] == "1" and busy.json()["error"] == "busy"
 
 
+def test_the_response_names_the_sampler_that_ran(server, view):
+    """A request that leaves eta and temperature out gets the service's defaults (DDIM(10),
+    η = 1, α = 0.5; DDPM: α = 0.75), and the response says so."""
+    body = {"points": view[0].tolist(), "num_grasps": 8, "top_k": 2, "seed": 0}
+    used = [
+        _post(server, {**body, "sampler": sampler}).json()["sampler"]
+        for sampler in ({}, {"eta": 0.0, "temperature": 0.3}, {"method": "ddpm"})
+    ]
+    assert used[0] == {"method": "ddim", "steps": 10, "eta": 1.0, "temperature": 0.5}
+    assert used[1] == {"method": "ddim", "steps": 10, "eta": 0.0, "temperature": 0.3}
+    assert used[2]["method"] == "ddpm" and used[2]["eta"] is None
+    assert used[2]["temperature"] == 0.75 and used[2]["steps"] > 10
+    # the defaults are what they say: the same grasps as asking for them
+    explicit = _post(server, {**body, "sampler": {"eta": 1.0, "temperature": 0.5}}).json()
+    assert explicit["grasps"] == _post(server, body).json()["grasps"]
+
+
 @pytest.mark.parametrize("kind", ["cvae", "euclidean"])
 def test_a_baseline_model_is_served_without_guidance(exported_models, view, ready_server, kind):
     with ready_server(exported_models[kind]) as srv:  # the warm-up request must suit the model
@@ -238,6 +255,10 @@ def test_a_baseline_model_is_served_without_guidance(exported_models, view, read
         r = _post(srv, {**body, "guidance": {"enabled": False}, "table": {"filter": False}})
         assert r.status_code == 200, r.text
         assert r.json()["counts"]["sampled"] == 16
+        if kind == "euclidean":  # samples DDIM deterministically only: η defaults to 0
+            assert r.json()["sampler"]["eta"] == 0.0
+        else:
+            assert r.json()["sampler"]["steps"] == 0
 
 
 def test_gdn_serve_one_worker_finishes_in_flight_work_and_exits_0_on_sigterm(

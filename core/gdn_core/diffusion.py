@@ -312,6 +312,13 @@ def ddpm_step(
     return apply_step_noise(t_mean, R_mean, noise)
 
 
+def ddim_jump_variance(schedule: DiffusionSchedule, i: int, i_prev: int) -> float:
+    """The posterior variance of the DDIM jump i → i_prev at η = 1 (σ = η √ of it):
+    (1 − ᾱ_prev) / (1 − ᾱ_i) · (1 − ᾱ_i / ᾱ_prev)."""
+    ab, ab_prev = schedule.alpha_bars[i], schedule.alpha_bars[i_prev]
+    return float((1.0 - ab_prev) / (1.0 - ab) * (1.0 - ab / ab_prev))
+
+
 def ddim_step(
     t_i: np.ndarray,
     R_i: np.ndarray,
@@ -355,8 +362,8 @@ def ddim_step(
     if eta > 0.0 and rng is None:
         raise ValueError("rng is required when eta > 0")
     # 1. the jump's noise level
-    ab, ab_prev = schedule.alpha_bars[i], schedule.alpha_bars[i_prev]
-    variance = float((1.0 - ab_prev) / (1.0 - ab) * (1.0 - ab / ab_prev))
+    ab_prev = schedule.alpha_bars[i_prev]
+    variance = ddim_jump_variance(schedule, i, i_prev)
     sigma = eta * np.sqrt(variance)
     direction = np.sqrt(max(1.0 - ab_prev - sigma**2, 0.0))
     # 2. predicted start

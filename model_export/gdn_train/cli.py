@@ -74,10 +74,10 @@ def evaluate(
 ) -> None:
     """Success (physics), EMD and collision rate of each method on the test split."""
     from gdn_train.evaluate import (
+        DDIM_GRIDS,
         SPLITS,
         EvalConfig,
-        ddim_guidance_methods,
-        ddim_noise_methods,
+        ddim_grid_methods,
         headline_methods,
         paper_methods,
         run_evaluation,
@@ -90,11 +90,10 @@ def evaluate(
         methods = paper_methods(model, euclidean, cvae, full=guidance_grid)
     elif rows == "headline":
         methods = headline_methods(model, euclidean, cvae)
-    elif rows in ("ddim-noise", "ddim-guidance"):
+    elif rows in DDIM_GRIDS:
         if euclidean is not None or cvae is not None:
             raise typer.BadParameter(f"the {rows} rows are GDN's only", param_hint="--rows")
-        grid = ddim_noise_methods if rows == "ddim-noise" else ddim_guidance_methods
-        methods = grid(model)
+        methods = ddim_grid_methods(model, rows)
     else:
         raise typer.BadParameter(
             f"paper, headline, ddim-noise or ddim-guidance, got {rows!r}", param_hint="--rows"

@@ -114,15 +114,28 @@ def paper_methods(
     return tuple(rows)
 
 
-DDIM_NOISE_GRID = (
-    (0.0, 1.0),
-    (0.5, 1.0),
-    (0.5, 0.5),
-    (1.0, 1.0),
-    (1.0, 0.75),
-    (1.0, 0.5),
-    (1.0, 0.25),
-)
+# Tuning grids of the product's guided DDIM(10) (`gdn eval --rows NAME`), rows (η, α, K, M):
+# how much fresh noise the ten jumps add (η) and its low temperature (α), then the guidance's
+# extra steps at i = 0 (K) and inner steps (M) at η = 1.
+DDIM_GRIDS = {
+    "ddim-noise": tuple(
+        (eta, alpha, 3, 2)
+        for eta, alpha in (
+            (0.0, 1.0),
+            (0.5, 1.0),
+            (0.5, 0.5),
+            (1.0, 1.0),
+            (1.0, 0.75),
+            (1.0, 0.5),
+            (1.0, 0.25),
+        )
+    ),
+    "ddim-guidance": tuple(
+        (1.0, alpha, k, m)
+        for alpha in (0.75, 0.5)
+        for k, m in ((0, 1), (1, 1), (3, 1), (3, 2), (3, 3), (5, 2))
+    ),
+}
 
 
 HEADLINE = (
@@ -147,45 +160,15 @@ def _noise(settings: Any) -> str:
     return f"η={settings.eta:g} α={settings.temperature:g}"
 
 
-def ddim_noise_methods(gdn: Path) -> tuple[Method, ...]:
-    """Ground truth and the product's DDIM(10) + guidance (K=3, M=2) over (η, α) ∈
-    `DDIM_NOISE_GRID`: how much fresh noise the ten jumps add (η) and its low temperature (α)."""
+def ddim_grid_methods(gdn: Path, grid: str) -> tuple[Method, ...]:
+    """Ground truth and guided DDIM(10) over one of `DDIM_GRIDS`."""
     from gdn_service.sampling import GuidanceSettings, SamplerSettings
 
     rows = [Method(GROUND_TRUTH)]
-    for eta, alpha in DDIM_NOISE_GRID:
-        settings = SamplerSettings(
-            "ddim",
-            eta=eta,
-            temperature=alpha,
-            guidance=GuidanceSettings(inner_steps=2, extra_steps=3),
-        )
-        rows.append(
-            Method(f"GDN DDIM(10) η={eta:g} α={alpha:g} + guidance K=3 M=2", str(gdn), settings)
-        )
-    return tuple(rows)
-
-
-DDIM_GUIDANCE_GRID = tuple(
-    (1.0, alpha, k, m)
-    for alpha in (0.75, 0.5)
-    for k, m in ((0, 1), (1, 1), (3, 1), (3, 2), (3, 3), (5, 2))
-)
-
-
-def ddim_guidance_methods(gdn: Path) -> tuple[Method, ...]:
-    """Ground truth and DDIM(10) at η = 1 over α and the guidance's K, M (`DDIM_GUIDANCE_GRID`)."""
-    from gdn_service.sampling import GuidanceSettings, SamplerSettings
-
-    rows = [Method(GROUND_TRUTH)]
-    for eta, alpha, k, m in DDIM_GUIDANCE_GRID:
-        settings = SamplerSettings(
-            "ddim",
-            eta=eta,
-            temperature=alpha,
-            guidance=GuidanceSettings(inner_steps=m, extra_steps=k),
-        )
-        name = f"GDN DDIM(10) η={eta:g} α={alpha:g} + guidance K={k} M={m}"
+    for eta, alpha, k, m in DDIM_GRIDS[grid]:
+        guidance = GuidanceSettings(inner_steps=m, extra_steps=k)
+        settings = SamplerSettings("ddim", eta=eta, temperature=alpha, guidance=guidance)
+        name = f"GDN DDIM(10) {_noise(settings)} + guidance K={k} M={m}"
         rows.append(Method(name, str(gdn), settings))
     return tuple(rows)
 

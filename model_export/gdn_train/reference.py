@@ -109,14 +109,11 @@ class TorchReference:
             steps = ddim_timesteps(
                 self.sched.num_steps, settings.num_inference_steps, settings.timesteps
             )
-            ab = self.schedule_np.alpha_bars
             for i, i_prev in itertools.pairwise(steps):
                 eps = eps_fn(t, R, int(i))
                 # the NumPy sampler's draw, in its order: noise after the mean (σ > 0 only)
-                sigma = settings.eta * np.sqrt(
-                    (1 - ab[i_prev]) / (1 - ab[i]) * (1 - ab[i] / ab[i_prev])
-                )
-                std = np.sqrt(settings.temperature) * sigma
+                variance = np_diffusion.ddim_jump_variance(self.schedule_np, int(i), int(i_prev))
+                std = np.sqrt(settings.temperature) * (settings.eta * np.sqrt(variance))
                 noise = (
                     torch.as_tensor(np_diffusion.draw_step_noise(std, (n,), rng))
                     if std > 0.0

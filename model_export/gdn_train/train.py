@@ -443,14 +443,15 @@ def _exported_start(model_dir: Path, device) -> dict[str, Any]:
             f"(it needs {TORCH_STATE} and metadata.json)"
         )
     state = torch.load(weights, map_location=device, weights_only=False)
-    training = json.loads(meta.read_text())["training"]
+    metadata = json.loads(meta.read_text())
+    training = metadata["training"]
     return {
         "config": state["config"],
         "model": state["ema"],
         "ema": state["ema"],
         "step": training["steps"],
         "elapsed_s": training["wall_time_s"],
-        "dataset": json.loads(meta.read_text())["dataset"],
+        "dataset": metadata["dataset"],
         "init": training.get("init"),
     }
 

@@ -109,14 +109,15 @@ def evaluate(
         methods=methods,
         camera_roll_deg=camera_roll,
     )
-    # finished objects are kept in OUT/rows: rerunning an interrupted evaluation goes on from there
+    # finished (object, method) rows are kept in OUT/rows: rerunning an interrupted evaluation
+    # goes on from there, and a method added later (a baseline) is the only one evaluated
     report = run_evaluation(cfg, rows_dir=out / "rows")
     table = write_report(report, out, json_path)
     typer.echo(table.read_text())
-    resumed = f", {report['resumed_objects']} objects from an earlier run"
+    resumed = f", {report['resumed_rows']} (object, method) rows from earlier runs"
     typer.echo(
         f"report in {out} ({report['wall_time_s']:.0f} s"
-        + (resumed if report["resumed_objects"] else "")
+        + (resumed if report["resumed_rows"] else "")
         + ")"
     )
 

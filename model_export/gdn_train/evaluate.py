@@ -11,10 +11,12 @@ object frame (T_obj_hand = T_obj_camera · T_camera_model · T_model_hand) and a
 The ground-truth row is the dataset's successful grasps, resampled and re-simulated with another
 seed (its EMD is between two independent resamplings).
 
-An object's rows depend only on the protocol, the methods, the models' files and the object's
-shard (each object draws from its own seeded stream), so a long evaluation resumes: with a
-`rows_dir`, every finished object's rows are saved there and a rerun of the same evaluation
-evaluates only the objects still missing.
+A method's rows on an object depend only on the protocol, that method (its name, settings and
+model files) and the object's shard: the object's own seeded stream draws the views and the
+reference sets, and each method then draws from a stream of its own (object, view, method name).
+So a row does not change when other rows join or leave the evaluation, and a long evaluation
+resumes: with a `rows_dir`, every finished (object, method) is saved there and a rerun evaluates
+only what is missing — the objects an interrupted run did not reach, or a method added since.
 """
 
 from __future__ import annotations
@@ -235,7 +237,8 @@ def evaluate_object(entry: dict[str, Any], cfg: EvalConfig) -> list[dict[str, An
     if len(successes) == 0:
         return []
     mesh = objects.load_mesh(spec)
-    rng = np.random.default_rng([cfg.seed, object_seed(0, spec.object_id) % 2**32])
+    stream = [cfg.seed, object_seed(0, spec.object_id) % 2**32]
+    rng = np.random.default_rng(stream)
     views = rng.choice(len(view_points), size=min(cfg.views, len(view_points)), replace=False)
     rows = []
     with physics.GraspPhysics(protocol) as sim:
@@ -245,7 +248,9 @@ def evaluate_object(entry: dict[str, Any], cfg: EvalConfig) -> list[dict[str, An
                 view_points[v], view_T[v], cfg.camera_roll_deg
             )
             reference = sample_equal_size(successes, cfg.grasps, rng)
-            for k, method in enumerate(cfg.methods):
+            for method in cfg.methods:
+                # the method's own stream: its row does not depend on which other rows run
+                rng = np.random.default_rng([*stream, int(v), _name_seed(method.name)])
                 t0 = time.perf_counter()
                 if method.model_dir is None:
                     T_obj_hand = sample_equal_size(successes, cfg.grasps, rng)
@@ -273,7 +278,6 @@ def evaluate_object(entry: dict[str, Any], cfg: EvalConfig) -> list[dict[str, An
                         "category": spec.category,
                         "view": int(v),
                         "method": method.name,
-                        "method_index": k,
                         "success": float(ok.mean()),
                         "collision": float(collides.mean()),
                         "emd": grasp_emd(T_obj_hand, reference),
@@ -283,34 +287,48 @@ def evaluate_object(entry: dict[str, Any], cfg: EvalConfig) -> list[dict[str, An
     return rows
 
 
-def _worker(args: tuple[dict[str, Any], EvalConfig]) -> tuple[str, list[dict[str, Any]]]:
-    return args[0]["object_id"], evaluate_object(*args)
+def _worker(
+    args: tuple[dict[str, Any], EvalConfig],
+) -> tuple[str, tuple[str, ...], list[dict[str, Any]]]:
+    entry, cfg = args
+    return entry["object_id"], tuple(m.name for m in cfg.methods), evaluate_object(entry, cfg)
 
 
-def rows_key(cfg: EvalConfig) -> str:
-    """What every object's rows depend on besides its own shard: the protocol, the methods and
-    their models' files (not which objects are chosen, nor the worker count)."""
+def _name_seed(name: str) -> int:
+    """A method's stream, from its name: (object, view, name) seeds its draws."""
+    return int.from_bytes(hashlib.sha256(name.encode()).digest()[:4], "little")
+
+
+def rows_key(cfg: EvalConfig, method: Method) -> str:
+    """What a method's rows on an object depend on besides the object's shard: the protocol, the
+    method (name, settings) and its model's files — not the other methods, which objects are
+    chosen, nor the worker count."""
     protocol = {
-        k: v for k, v in asdict(cfg).items() if k not in ("workers", "objects_per_category")
+        k: v
+        for k, v in asdict(cfg).items()
+        if k not in ("workers", "objects_per_category", "methods")
     }
     manifest = json.loads((Path(cfg.data) / "manifest.json").read_text())
-    model_dirs = sorted({m.model_dir for m in cfg.methods if m.model_dir is not None})
-    for d in model_dirs:
-        if not Path(d).is_dir():
+    model = None
+    if method.model_dir is not None:
+        d = Path(method.model_dir)
+        if not d.is_dir():
             raise ValueError(f"model folder {d} does not exist")
-    models = {
-        d: {p.name: file_sha256(p) for p in sorted(Path(d).iterdir()) if p.is_file()}
-        for d in model_dirs
+        model = {p.name: file_sha256(p) for p in sorted(d.iterdir()) if p.is_file()}
+    blob = {
+        "protocol": protocol,
+        "dataset": manifest["config"],
+        "method": {"name": method.name, "settings": _settings_dict(method.settings)},
+        "model": model,
     }
-    blob = {"protocol": protocol, "dataset": manifest["config"], "models": models}
     return hashlib.sha256(json.dumps(blob, sort_keys=True, default=str).encode()).hexdigest()
 
 
 class _SavedRows:
-    """Finished objects' rows under rows_dir/<key>/<object_id>.json, each with its shard's hash."""
+    """One method's finished objects: rows_dir/<key>/<object_id>.json, with the shard's hash."""
 
-    def __init__(self, rows_dir: Path, cfg: EvalConfig):
-        self.folder = rows_dir / rows_key(cfg)[:16]
+    def __init__(self, rows_dir: Path, cfg: EvalConfig, method: Method):
+        self.folder = rows_dir / rows_key(cfg, method)[:16]
         self.shards = Path(cfg.data) / "objects"
 
     def load(self, object_id: str) -> list[dict[str, Any]] | None:
@@ -335,36 +353,50 @@ def run_evaluation(
 ) -> dict[str, Any]:
     """Evaluate every method on the test objects; returns the report (see `summarise_rows`).
 
-    With rows_dir, finished objects are saved there as they finish, and objects saved by an
-    earlier run of the same evaluation are not evaluated again (report["resumed_objects"]).
+    With rows_dir, each (object, method) is saved there as its object finishes, and those saved
+    by an earlier run are not evaluated again: report["resumed_objects"] counts the objects that
+    needed no work, report["resumed_rows"] the (object, method) pairs taken from earlier runs.
     """
     if not cfg.methods:
         raise ValueError("no methods to evaluate")
+    names = [m.name for m in cfg.methods]
+    if len(set(names)) != len(names):
+        raise ValueError(f"method names must be unique (they seed the rows), got {names}")
     entries = _test_objects(cfg)
-    saved = _SavedRows(rows_dir, cfg) if rows_dir is not None else None
-    rows: list[dict[str, Any]] = []
-    todo = []
+    saved = (
+        {m.name: _SavedRows(rows_dir, cfg, m) for m in cfg.methods}
+        if rows_dir is not None
+        else None
+    )
+    found: dict[str, dict[str, list[dict[str, Any]]]] = defaultdict(dict)  # object → method → rows
+    jobs = []
     for e in entries:
-        done = saved.load(e["object_id"]) if saved is not None else None
-        if done is None:
-            todo.append(e)
-        else:
-            rows += done
+        missing = []
+        for m in cfg.methods:
+            done = saved[m.name].load(e["object_id"]) if saved is not None else None
+            if done is None:
+                missing.append(m)
+            else:
+                found[e["object_id"]][m.name] = done
+        if missing:
+            jobs.append((e, dataclasses.replace(cfg, methods=tuple(missing))))
+    resumed_rows = sum(len(by_method) for by_method in found.values())
     workers = cfg.workers or os.cpu_count() or 1
-    jobs = [(e, cfg) for e in todo]
     t0 = time.perf_counter()
     bar = tqdm(
         total=len(entries),
-        initial=len(entries) - len(todo),
+        initial=len(entries) - len(jobs),
         desc="eval objects",
         unit="obj",
         disable=not progress,
     )
 
-    def finished(object_id: str, part: list[dict[str, Any]]) -> None:
-        rows.extend(part)
-        if saved is not None:
-            saved.save(object_id, part)
+    def finished(object_id: str, methods: tuple[str, ...], part: list[dict[str, Any]]) -> None:
+        for name in methods:
+            mine = [r for r in part if r["method"] == name]
+            found[object_id][name] = mine
+            if saved is not None:
+                saved[name].save(object_id, mine)
         bar.update(1)
 
     if workers == 1:
@@ -375,9 +407,12 @@ def run_evaluation(
             for result in pool.imap_unordered(_worker, jobs):
                 finished(*result)
     bar.close()
-    # the report's order must not depend on which objects finished first
-    order = {e["object_id"]: k for k, e in enumerate(entries)}
-    rows.sort(key=lambda r: order[r["object_id"]])
+    # the report's order must not depend on which objects finished first, nor on which rows were
+    # saved: objects in catalogue order, then views in their drawn order, then methods
+    rows: list[dict[str, Any]] = []
+    for e in entries:
+        by_method = found[e["object_id"]]
+        rows += [r for group in zip(*(by_method[n] for n in names), strict=True) for r in group]
     report = summarise_rows(rows, [m.name for m in cfg.methods])
     report["config"] = {
         **{k: v for k, v in asdict(cfg).items() if k != "methods"},
@@ -386,8 +421,9 @@ def run_evaluation(
             for m in cfg.methods
         ],
     }
-    report["wall_time_s"] = time.perf_counter() - t0  # this run's: resumed objects cost nothing
-    report["resumed_objects"] = len(entries) - len(todo)
+    report["wall_time_s"] = time.perf_counter() - t0  # this run's: resumed rows cost nothing
+    report["resumed_objects"] = len(entries) - len(jobs)
+    report["resumed_rows"] = resumed_rows
     report["rows"] = rows
     return report
 

@@ -106,17 +106,21 @@ def test_an_interrupted_evaluation_resumes_from_its_saved_objects(
     )
     rows_dir = tmp_path / "rows"
     first = run_evaluation(cfg, progress=False, rows_dir=rows_dir)
-    saved = sorted(rows_dir.glob("*/*.json"))
-    assert first["resumed_objects"] == 0 and len(saved) == len(
-        {r["object_id"] for r in first["rows"]}
-    )
-    # as if interrupted: one object's rows never written; another's marked to see it is reused
-    saved[0].unlink()
+    objects = {r["object_id"] for r in first["rows"]}
+    folders = sorted(rows_dir.iterdir())  # one per method
+    assert len(folders) == 2 and first["resumed_objects"] == first["resumed_rows"] == 0
+    assert all({p.stem for p in f.glob("*.json")} == objects for f in folders)
+    # as if interrupted: one object's rows never written (both methods); another's marked to
+    # see that it is reused
+    saved = sorted(folders[0].glob("*.json"))
+    for f in folders:
+        (f / saved[0].name).unlink()
     marked = json.loads(saved[1].read_text())
     marked["rows"][0]["success"] = -1.0
     saved[1].write_text(json.dumps(marked))
     second = run_evaluation(cfg, progress=False, rows_dir=rows_dir)
-    assert second["resumed_objects"] == len(saved) - 1
+    assert second["resumed_objects"] == len(objects) - 1
+    assert second["resumed_rows"] == 2 * (len(objects) - 1)
     expected = [dict(r) for r in first["rows"]]
     k = next(i for i, r in enumerate(expected) if r["object_id"] == saved[1].stem)
     expected[k]["success"] = -1.0
@@ -129,6 +133,69 @@ def test_an_interrupted_evaluation_resumes_from_its_saved_objects(
     # another protocol does not reuse them
     other = run_evaluation(dataclasses.replace(cfg, grasps=3), progress=False, rows_dir=rows_dir)
     assert other["resumed_objects"] == 0
+
+
+def test_a_method_added_later_is_the_only_one_evaluated(small_dataset, exported_models, tmp_path):
+    gdn = str(exported_models["gdn"])
+    ddim = Method("ddim", gdn, SamplerSettings())
+    ddpm = Method("ddpm", gdn, SamplerSettings("ddpm", temperature=0.75))
+    cfg = EvalConfig(
+        data=str(small_dataset),
+        views=2,
+        grasps=4,
+        objects_per_category=1,
+        workers=1,
+        methods=(Method(GROUND_TRUTH), ddim),
+    )
+    rows_dir = tmp_path / "rows"
+    first = run_evaluation(cfg, progress=False, rows_dir=rows_dir)
+    n_objects = len({r["object_id"] for r in first["rows"]})
+    # mark the saved ddim rows: a rerun that evaluated them again would not carry the mark
+    for path in (rows_dir / rows_key(cfg, ddim)[:16]).glob("*.json"):
+        saved = json.loads(path.read_text())
+        for r in saved["rows"]:
+            r["success"] = -1.0
+        path.write_text(json.dumps(saved))
+    grown = dataclasses.replace(cfg, methods=(Method(GROUND_TRUTH), ddpm, ddim))
+    second = run_evaluation(grown, progress=False, rows_dir=rows_dir)
+    assert second["resumed_rows"] == 2 * n_objects and second["resumed_objects"] == 0
+    by_method = {m: [r for r in second["rows"] if r["method"] == m] for m in ("ddim", "ddpm")}
+    assert all(r["success"] == -1.0 for r in by_method["ddim"])
+    assert all(r["success"] >= 0.0 for r in by_method["ddpm"])
+    # the rows come in the methods' order within each view, whichever were saved
+    methods = [r["method"] for r in second["rows"]]
+    assert methods == [GROUND_TRUTH, "ddpm", "ddim"] * (len(methods) // 3)
+    # the new row is the one an evaluation of it alone gives
+    alone = run_evaluation(dataclasses.replace(cfg, methods=(ddpm,)), progress=False)
+
+    def untimed(rows):  # as JSON text: NaN (no kept grasp) equals NaN
+        return json.dumps([{key: v for key, v in r.items() if key != "sample_s"} for r in rows])
+
+    assert untimed(alone["rows"]) == untimed(by_method["ddpm"])
+
+
+def test_a_row_does_not_depend_on_the_other_rows(small_dataset, exported_models):
+    from gdn_train.evaluate import _test_objects, evaluate_object
+
+    gdn = str(exported_models["gdn"])
+    guided = Method("guided", gdn, SamplerSettings(guidance=GuidanceSettings(2, 1)))
+    cfg = EvalConfig(data=str(small_dataset), views=2, grasps=6, methods=(guided,))
+    entry = _test_objects(cfg)[0]
+    alone = evaluate_object(entry, cfg)
+    among = evaluate_object(
+        entry,
+        dataclasses.replace(
+            cfg,
+            methods=(Method(GROUND_TRUTH), Method("ddpm", gdn, SamplerSettings("ddpm")), guided),
+        ),
+    )
+    mine = [r for r in among if r["method"] == "guided"]
+    assert len(mine) == len(alone) == 2
+    for a, b in zip(alone, mine, strict=True):
+        for key in ("view", "success", "collision", "emd"):
+            assert a[key] == b[key], key
+    with pytest.raises(ValueError, match="unique"):
+        run_evaluation(dataclasses.replace(cfg, methods=(guided, guided)), progress=False)
 
 
 def test_a_rolled_camera_sees_the_same_model_frame_cloud(records_small):
@@ -164,7 +231,8 @@ def test_a_camera_roll_leaves_every_row_as_it_was(small_dataset, exported_models
     for a, b in zip(upright, rolled, strict=True):
         assert a["success"] == b["success"] and a["collision"] == b["collision"]
         assert abs(a["emd"] - b["emd"]) < 1e-6
-    assert rows_key(cfg) != rows_key(dataclasses.replace(cfg, camera_roll_deg=90.0))
+    ddim = cfg.methods[1]
+    assert rows_key(cfg, ddim) != rows_key(dataclasses.replace(cfg, camera_roll_deg=90.0), ddim)
 
 
 def test_gdn_eval_command(small_dataset, exported_models, tmp_path):

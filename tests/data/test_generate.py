@@ -203,7 +203,8 @@ def test_relabel_agreement_samples_at_least_the_asked_grasps(small_dataset):
 @pytest.mark.parametrize("a, b", [("default", "val"), ("default", "extra"), ("val", "extra")])
 def test_the_presets_share_no_object(a, b):
     """The validation and extra presets' objects follow the default's: no shared id, seed or
-    mesh, the same generator and labels (only the catalogue's size and start differ)."""
+    mesh, the same generator and labels (only the catalogue's size and start differ, and how
+    many candidates an object gets)."""
     first, second = generate.PRESETS[a], generate.PRESETS[b]
     d, v = first.catalogue(), second.catalogue()
     assert len(v) == second.per_category * len(objects.CATEGORIES) + second.n_random
@@ -211,7 +212,18 @@ def test_the_presets_share_no_object(a, b):
     assert {s.seed for s in d if s.seed is not None}.isdisjoint(s.seed for s in v)
     assert {s.source for s in d if s.source}.isdisjoint(s.source for s in v if s.source)
     differ = {k for k in second.to_dict() if second.to_dict()[k] != first.to_dict().get(k)}
-    assert differ <= {"name", "per_category", "n_random", "first_index", "first_random"}
+    assert differ <= {
+        "name",
+        "per_category",
+        "n_random",
+        "first_index",
+        "first_random",
+        "candidates",
+    }
+    # the same antipodal sampler and physics test: only the number of candidates may differ
+    ca, cb = first.candidates.to_dict(), second.candidates.to_dict()
+    assert {k for k in ca if ca[k] != cb[k]} <= {"num_candidates"}
+    assert first.protocol == second.protocol
 
 
 def test_datasets_that_start_at_zero_record_no_offsets():

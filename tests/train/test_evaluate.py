@@ -25,6 +25,18 @@ from gdn_train.evaluate import (
 )
 
 
+def small_config(small_dataset, methods, views=1, grasps=4) -> EvalConfig:
+    """One test object of each category, in this process: quick rows."""
+    return EvalConfig(
+        data=str(small_dataset),
+        views=views,
+        grasps=grasps,
+        objects_per_category=1,
+        workers=1,
+        methods=tuple(methods),
+    )
+
+
 @pytest.fixture(scope="module")
 def records_small(small_dataset):
     return loader.load_records(small_dataset)
@@ -33,21 +45,15 @@ def records_small(small_dataset):
 @pytest.fixture(scope="module")
 def report(small_dataset, exported_models):
     gdn = str(exported_models["gdn"])
-    cfg = EvalConfig(
-        data=str(small_dataset),
-        views=1,
-        grasps=6,
-        objects_per_category=1,
-        workers=1,
-        methods=(
-            Method(GROUND_TRUTH),
-            Method("ddim", gdn, SamplerSettings()),
-            Method("ddpm", gdn, SamplerSettings("ddpm", temperature=0.75)),
-            Method("guided", gdn, SamplerSettings(guidance=GuidanceSettings(2, 1))),
-            Method("euclidean", str(exported_models["euclidean"]), SamplerSettings()),
-            Method("cvae", str(exported_models["cvae"]), SamplerSettings()),
-        ),
+    methods = (
+        Method(GROUND_TRUTH),
+        Method("ddim", gdn, SamplerSettings()),
+        Method("ddpm", gdn, SamplerSettings("ddpm", temperature=0.75)),
+        Method("guided", gdn, SamplerSettings(guidance=GuidanceSettings(2, 1))),
+        Method("euclidean", str(exported_models["euclidean"]), SamplerSettings()),
+        Method("cvae", str(exported_models["cvae"]), SamplerSettings()),
     )
+    cfg = small_config(small_dataset, methods, grasps=6)
     return run_evaluation(cfg, progress=False)
 
 
@@ -93,17 +99,8 @@ def test_the_report_files(report, tmp_path):
 def test_an_interrupted_evaluation_resumes_from_its_saved_objects(
     small_dataset, exported_models, tmp_path
 ):
-    cfg = EvalConfig(
-        data=str(small_dataset),
-        views=1,
-        grasps=4,
-        objects_per_category=1,
-        workers=1,
-        methods=(
-            Method(GROUND_TRUTH),
-            Method("ddim", str(exported_models["gdn"]), SamplerSettings()),
-        ),
-    )
+    ddim = Method("ddim", str(exported_models["gdn"]), SamplerSettings())
+    cfg = small_config(small_dataset, (Method(GROUND_TRUTH), ddim))
     rows_dir = tmp_path / "rows"
     first = run_evaluation(cfg, progress=False, rows_dir=rows_dir)
     objects = {r["object_id"] for r in first["rows"]}
@@ -139,14 +136,7 @@ def test_a_method_added_later_is_the_only_one_evaluated(small_dataset, exported_
     gdn = str(exported_models["gdn"])
     ddim = Method("ddim", gdn, SamplerSettings())
     ddpm = Method("ddpm", gdn, SamplerSettings("ddpm", temperature=0.75))
-    cfg = EvalConfig(
-        data=str(small_dataset),
-        views=2,
-        grasps=4,
-        objects_per_category=1,
-        workers=1,
-        methods=(Method(GROUND_TRUTH), ddim),
-    )
+    cfg = small_config(small_dataset, (Method(GROUND_TRUTH), ddim), views=2)
     rows_dir = tmp_path / "rows"
     first = run_evaluation(cfg, progress=False, rows_dir=rows_dir)
     n_objects = len({r["object_id"] for r in first["rows"]})

@@ -357,9 +357,13 @@ def test_every_shipped_config_loads(path):
     from gdn_train.config import load_config
 
     cfg = load_config(path)
-    if cfg.train.init_from is not None:  # a later cycle starts from an earlier config's run
+    start = cfg.train.init_from
+    if start is not None and start.endswith(".pt"):  # a later cycle: an earlier config's run
         earlier = [load_config(p).train.out for p in path.parent.glob("*.toml")]
-        assert str(Path(cfg.train.init_from).parent) in earlier
+        assert str(Path(start).parent) in earlier
+    elif start is not None:  # or a model folder shipped in the repository
+        folder = path.parents[1] / start
+        assert (folder / "torch_state.pt").is_file() and (folder / "metadata.json").is_file()
 
 
 def test_gdn_train_command(small_dataset, tmp_path, tiny_config):

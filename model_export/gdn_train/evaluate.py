@@ -250,18 +250,22 @@ def evaluate_object(entry: dict[str, Any], cfg: EvalConfig) -> list[dict[str, An
             reference = sample_equal_size(successes, cfg.grasps, rng)
             for method in cfg.methods:
                 # the method's own stream: its row does not depend on which other rows run
-                rng = np.random.default_rng([*stream, int(v), _name_seed(method.name)])
+                method_rng = np.random.default_rng([*stream, int(v), _name_seed(method.name)])
                 t0 = time.perf_counter()
                 if method.model_dir is None:
-                    T_obj_hand = sample_equal_size(successes, cfg.grasps, rng)
+                    T_obj_hand = sample_equal_size(successes, cfg.grasps, method_rng)
                 else:
                     T_model_hand = sample_grasps(
-                        _model(method.model_dir), points_model, cfg.grasps, method.settings, rng
+                        _model(method.model_dir),
+                        points_model,
+                        cfg.grasps,
+                        method.settings,
+                        method_rng,
                     )
                     T_obj_hand = T_obj_model @ T_model_hand
                 sample_s = time.perf_counter() - t0
-                ok = sim.evaluate(T_obj_hand, seed=int(rng.integers(2**31)))
-                collides = open_gripper_collisions(mesh, T_obj_hand, rng)
+                ok = sim.evaluate(T_obj_hand, seed=int(method_rng.integers(2**31)))
+                collides = open_gripper_collisions(mesh, T_obj_hand, method_rng)
                 # the service's post-processing on the same grasps: its collision filter
                 # against the observed cloud, then its ranking of the survivors
                 T_model_hand = frames.invert_rigid(T_obj_model) @ T_obj_hand
@@ -413,7 +417,7 @@ def run_evaluation(
     for e in entries:
         by_method = found[e["object_id"]]
         rows += [r for group in zip(*(by_method[n] for n in names), strict=True) for r in group]
-    report = summarise_rows(rows, [m.name for m in cfg.methods])
+    report = summarise_rows(rows, names)
     report["config"] = {
         **{k: v for k, v in asdict(cfg).items() if k != "methods"},
         "methods": [

@@ -119,7 +119,13 @@ def test_an_interrupted_evaluation_resumes_from_its_saved_objects(
     assert second["resumed_objects"] == len(objects) - 1
     assert second["resumed_rows"] == 2 * (len(objects) - 1)
     expected = [dict(r) for r in first["rows"]]
-    k = next(i for i, r in enumerate(expected) if r["object_id"] == saved[1].stem)
+    # the marked row: that object's first row of the method whose folder was marked
+    mark = marked["rows"][0]
+    k = next(
+        i
+        for i, r in enumerate(expected)
+        if (r["object_id"], r["method"], r["view"]) == (saved[1].stem, mark["method"], mark["view"])
+    )
     expected[k]["success"] = -1.0
 
     def untimed(rows):  # as JSON text: NaN (no kept grasp) equals NaN
@@ -176,7 +182,8 @@ def test_a_row_does_not_depend_on_the_other_rows(small_dataset, exported_models)
         entry,
         dataclasses.replace(
             cfg,
-            methods=(Method(GROUND_TRUTH), Method("ddpm", gdn, SamplerSettings("ddpm")), guided),
+            # guided first: the rows after it must not change the next view's draws either
+            methods=(guided, Method(GROUND_TRUTH), Method("ddpm", gdn, SamplerSettings("ddpm"))),
         ),
     )
     mine = [r for r in among if r["method"] == "guided"]

@@ -28,6 +28,12 @@ def generate(
     ),
     out: Path | None = typer.Option(None, help="Dataset folder (default artifacts/data/<preset>)."),
     workers: int = typer.Option(0, help="Worker processes (0: one per core)."),
+    max_objects: int | None = typer.Option(
+        None,
+        min=1,
+        help="Generate only the first N objects: the test split first, every category in"
+        " proportion (a later run with a larger N goes on).",
+    ),
 ) -> None:
     """Generate the dataset, or resume an interrupted run (finished objects are skipped)."""
     import time
@@ -44,7 +50,7 @@ def generate(
     preset = "small" if small else preset
     root = _root(out, preset)
     t0 = time.perf_counter()
-    generate_dataset(PRESETS[preset], root, workers or None)
+    generate_dataset(PRESETS[preset], root, workers or None, max_objects)
     typer.echo(f"dataset in {root} ({time.perf_counter() - t0:.0f} s this run)")
     typer.echo(format_stats(dataset_stats(root)))
 

@@ -185,23 +185,51 @@ def write_manifest(config: DatasetConfig, root: Path, specs: list[objects.Object
     return manifest
 
 
-def generate_dataset(config: DatasetConfig, root: Path, workers: int | None = None) -> Path:
-    """Generate (or resume) a dataset under root; returns root."""
+def generation_order(manifest: dict) -> list[str]:
+    """The object ids of a manifest in the order they are generated.
+
+    The test split first: evaluation (and `gdn eval` of a shipped model on a new machine) can
+    start before the training split is done. Within a split the categories are interleaved in
+    proportion to their share (an object's key is its position within its category, as a
+    fraction), so any prefix of the order (`--max-objects`) has every category's share.
+    The labels do not depend on the order: each object has its own seed.
+    """
+    entries = manifest["objects"]
+    counts: dict[tuple[str, str], int] = {}
+    for o in entries:
+        counts[o["split"], o["category"]] = counts.get((o["split"], o["category"]), 0) + 1
+    seen: dict[tuple[str, str], int] = {}
+    keyed = []
+    for i, o in enumerate(entries):
+        group = (o["split"], o["category"])
+        rank = seen.get(group, 0)
+        seen[group] = rank + 1
+        keyed.append((o["split"] != "test", (rank + 0.5) / counts[group], i, o["object_id"]))
+    return [object_id for *_, object_id in sorted(keyed)]
+
+
+def generate_dataset(
+    config: DatasetConfig, root: Path, workers: int | None = None, max_objects: int | None = None
+) -> Path:
+    """Generate (or resume) a dataset under root; returns root.
+
+    max_objects: generate only the first N objects of `generation_order` (a balanced part of
+    the catalogue; the manifest still lists all of it). A later run with a larger N, or
+    none, goes on where this one stopped.
+    """
+    if max_objects is not None and max_objects < 1:
+        raise ValueError(f"max_objects must be at least 1, got {max_objects}")
     specs = config.catalogue()
     manifest = write_manifest(config, root, specs)
     out_dir = root / "objects"
     out_dir.mkdir(exist_ok=True)
     for stale in out_dir.glob(".*.tmp.npz"):  # half-written by an interrupted run
         stale.unlink()
-    # the test split first: evaluation (and `gdn eval` of a shipped model on a new machine) can
-    # start before the training split is done; the result does not depend on the order
-    split = {o["object_id"]: o["split"] for o in manifest["objects"]}
-    todo = sorted(
-        (s for s in specs if not (out_dir / f"{s.object_id}.npz").exists()),
-        key=lambda s: split[s.object_id] != "test",
-    )
+    by_id = {s.object_id: s for s in specs}
+    order = generation_order(manifest)[:max_objects]
+    todo = [by_id[i] for i in order if not (out_dir / f"{i}.npz").exists()]
     workers = workers or os.cpu_count() or 1
-    desc = f"objects ({len(manifest['objects']) - len(todo)} done before)"
+    desc = f"objects ({len(order) - len(todo)} of {len(order)} done before)"
     jobs = [(s, config, out_dir) for s in todo]
     if workers == 1:
         for job in tqdm(jobs, desc=desc, unit="obj"):

@@ -192,6 +192,49 @@ def test_generation_resumes_and_is_deterministic(small_dataset, tmp_path):
         np.testing.assert_array_equal(z["labels"], labels_before)
 
 
+def test_max_objects_generates_a_prefix_of_the_order_and_a_later_run_goes_on(
+    small_dataset, tmp_path
+):
+    import shutil
+
+    root = tmp_path / "copy"
+    shutil.copytree(small_dataset, root)
+    order = generate.generation_order(json.loads((root / "manifest.json").read_text()))
+    first, last_two = order[0], order[-2:]
+    for object_id in (first, *last_two):
+        os.remove(root / "objects" / f"{object_id}.npz")
+    generate.generate_dataset(generate.PRESETS["small"], root, 1, max_objects=len(order) - 1)
+    present = {p.stem for p in loader.shard_paths(root)}
+    assert present == set(order[:-1])  # the first and the second-to-last rebuilt, not the last
+    generate.generate_dataset(generate.PRESETS["small"], root, 1)
+    assert {p.stem for p in loader.shard_paths(root)} == set(order)
+    with pytest.raises(ValueError, match="max_objects"):
+        generate.generate_dataset(generate.PRESETS["small"], root, 1, max_objects=0)
+
+
+@pytest.mark.parametrize("preset", ["default", "extra"])
+def test_every_prefix_of_the_generation_order_holds_each_category_in_proportion(preset):
+    config = generate.PRESETS[preset]
+    manifest = generate.manifest_for(config, config.catalogue())
+    order = generate.generation_order(manifest)
+    entries = {o["object_id"]: o for o in manifest["objects"]}
+    assert sorted(order) == sorted(entries)
+    splits = [entries[i]["split"] for i in order]
+    assert splits == sorted(splits, key=lambda s: s != "test")  # the test split first
+    for split in ("test", "train"):
+        ids = [i for i in order if entries[i]["split"] == split]
+        total: dict[str, int] = {}
+        for i in ids:
+            total[entries[i]["category"]] = total.get(entries[i]["category"], 0) + 1
+        # every prefix within 3 objects of each category's share (the catalogue's own order,
+        # category after category, is off by up to 60 in the extra preset's test split)
+        got: dict[str, int] = {}
+        for k, i in enumerate(ids, start=1):
+            got[entries[i]["category"]] = got.get(entries[i]["category"], 0) + 1
+            for category, n in total.items():
+                assert abs(got.get(category, 0) - k * n / len(ids)) <= 3.0, (split, k, category)
+
+
 def test_relabel_agreement_samples_at_least_the_asked_grasps(small_dataset):
     from gdn_data.stats import relabel_agreement
 

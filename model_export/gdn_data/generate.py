@@ -16,6 +16,7 @@ import json
 import multiprocessing as mp
 import os
 import time
+from collections import Counter
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -195,16 +196,13 @@ def generation_order(manifest: dict) -> list[str]:
     The labels do not depend on the order: each object has its own seed.
     """
     entries = manifest["objects"]
-    counts: dict[tuple[str, str], int] = {}
-    for o in entries:
-        counts[o["split"], o["category"]] = counts.get((o["split"], o["category"]), 0) + 1
-    seen: dict[tuple[str, str], int] = {}
+    counts = Counter((o["split"], o["category"]) for o in entries)
+    seen: Counter[tuple[str, str]] = Counter()
     keyed = []
     for i, o in enumerate(entries):
         group = (o["split"], o["category"])
-        rank = seen.get(group, 0)
-        seen[group] = rank + 1
-        keyed.append((o["split"] != "test", (rank + 0.5) / counts[group], i, o["object_id"]))
+        keyed.append((o["split"] != "test", (seen[group] + 0.5) / counts[group], i, o["object_id"]))
+        seen[group] += 1
     return [object_id for *_, object_id in sorted(keyed)]
 
 

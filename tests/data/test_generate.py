@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+from collections import Counter
 
 import numpy as np
 import pytest
@@ -223,16 +224,14 @@ def test_every_prefix_of_the_generation_order_holds_each_category_in_proportion(
     assert splits == sorted(splits, key=lambda s: s != "test")  # the test split first
     for split in ("test", "train"):
         ids = [i for i in order if entries[i]["split"] == split]
-        total: dict[str, int] = {}
-        for i in ids:
-            total[entries[i]["category"]] = total.get(entries[i]["category"], 0) + 1
+        total = Counter(entries[i]["category"] for i in ids)
         # every prefix within 3 objects of each category's share (the catalogue's own order,
         # category after category, is off by up to 60 in the extra preset's test split)
-        got: dict[str, int] = {}
+        got: Counter[str] = Counter()
         for k, i in enumerate(ids, start=1):
-            got[entries[i]["category"]] = got.get(entries[i]["category"], 0) + 1
+            got[entries[i]["category"]] += 1
             for category, n in total.items():
-                assert abs(got.get(category, 0) - k * n / len(ids)) <= 3.0, (split, k, category)
+                assert abs(got[category] - k * n / len(ids)) <= 3.0, (split, k, category)
 
 
 def test_relabel_agreement_samples_at_least_the_asked_grasps(small_dataset):

@@ -358,13 +358,12 @@ def test_every_shipped_config_loads(path):
 
     cfg = load_config(path)
     start = cfg.train.init_from
+    earlier = [load_config(p).train.out for p in path.parent.glob("*.toml")]
     if start is not None and start.endswith(".pt"):  # a later cycle: an earlier config's run
-        earlier = [load_config(p).train.out for p in path.parent.glob("*.toml")]
         assert str(Path(start).parent) in earlier
     elif start is not None and start.startswith("artifacts/models/"):
         # an earlier config's run, exported: gdn export artifacts/runs/NAME --out <start>
-        earlier = [Path(load_config(p).train.out).name for p in path.parent.glob("*.toml")]
-        assert Path(start).name in earlier
+        assert Path(start).name in {Path(out).name for out in earlier}
     elif start is not None:  # or a model folder shipped in the repository
         folder = path.parents[1] / start
         assert (folder / "torch_state.pt").is_file() and (folder / "metadata.json").is_file()

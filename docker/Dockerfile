@@ -10,10 +10,11 @@ RUN python3 -m venv /opt/venv || (apt-get update && apt-get install -y --no-inst
 ENV PATH=/opt/venv/bin:$PATH PIP_DISABLE_PIP_VERSION_CHECK=1 PIP_NO_CACHE_DIR=1
 WORKDIR /src
 COPY pyproject.toml README.md ./
+# Only the layers the service stands on (core, inference + service, the CLI's wiring): no
+# dataset, training, simulation or client code in the image.
 COPY core core
 COPY service service
-COPY model_export model_export
-COPY client client
+COPY cli cli
 # The secret is the CA bundle of a TLS-intercepting proxy where there is one; harmless elsewhere.
 RUN --mount=type=secret,id=pipcert,required=false \
     if [ -f /run/secrets/pipcert ]; then export PIP_CERT=/run/secrets/pipcert; fi; \

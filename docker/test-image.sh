@@ -105,7 +105,7 @@ fi
 ctx=$work/context
 mkdir -p "$ctx/docker" "$ctx/models/gdn-default"
 tar -C "$repo" --exclude=__pycache__ --exclude='*.egg-info' -cf - \
-    pyproject.toml README.md core service model_export client | tar -C "$ctx" -xf -
+    pyproject.toml README.md core service cli | tar -C "$ctx" -xf -
 cp "$repo/docker/Dockerfile" "$ctx/docker/Dockerfile"
 cp -RL "$model_dir/." "$ctx/models/gdn-default/"
 
@@ -157,9 +157,10 @@ if in_image "$ctr" -- python3 -c 'import torch' 2>"$work/torch.err"; then
 fi
 grep -q "No module named 'torch'" "$work/torch.err" || die "import torch: $(cat "$work/torch.err")"
 heavy=$(in_image "$ctr" -- python3 -c 'import importlib.util as u
-print(" ".join(m for m in ("torch", "pybullet", "pybullet_data", "trimesh", "onnx") if u.find_spec(m)))')
+print(" ".join(m for m in ("torch", "pybullet", "pybullet_data", "trimesh", "onnx", "gdn_sim",
+    "gdn_data", "gdn_train", "gdn_client") if u.find_spec(m)))')
 [[ -z $heavy ]] || die "the image holds $heavy"
-log "user $user (uid $uid); no torch, pybullet, trimesh or onnx in the image"
+log "user $user (uid $uid); no torch, pybullet, trimesh, onnx, nor the sim/data/train/client layers in the image"
 
 # ---- 4. run the image's command, wait for /readyz
 port=$("$PYTHON" -c 'import socket; s = socket.socket(); s.bind(("127.0.0.1", 0)); print(s.getsockname()[1])')

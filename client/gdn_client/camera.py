@@ -1,7 +1,7 @@
 """The scene's RGB-D camera: its pose and pinhole model, rendering, and the object's point cloud.
 
 The camera frame is OpenCV's optical frame (x right, y down, z forward); pixels and intrinsics
-follow `gdn_data.views` (pixel (u, v) is column u, row v, centre at (u, v); depth is z along the
+follow `gdn_sim.views` (pixel (u, v) is column u, row v, centre at (u, v); depth is z along the
 optical axis, 0 where nothing was hit). The paper used one external camera, facing the table;
 `CameraConfig()` is that camera, 0.65 m in front of the object, looking down at it at 40°.
 """
@@ -12,8 +12,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from gdn_core.camera import Intrinsics, depth_to_points, look_at
 from gdn_core.frames import invert_rigid, roll_about_optical_axis
-from gdn_data.views import Intrinsics, depth_to_points, look_at
 
 
 @dataclass(frozen=True)

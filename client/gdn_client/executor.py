@@ -22,9 +22,9 @@ import numpy as np
 from gdn_client.camera import OVERVIEW_CAMERA, CameraConfig
 from gdn_client.executor_params import ExecutorParams
 from gdn_client.outcomes import Attempt, Outcome, PickReport, PickResult
-from gdn_client.panda import FINGER_OPEN
 from gdn_client.planning import GraspPlan, plan_grasp
 from gdn_client.scene import PickScene
+from gdn_core import gripper
 from gdn_core.frames import invert_rigid
 
 
@@ -154,7 +154,7 @@ def execute_plan(
         details["stage"] = "carry"
         return result(Outcome.SLIPPED)
 
-    scene.panda.hold_arm(plan.carry[-1], finger=FINGER_OPEN)
+    scene.panda.hold_arm(plan.carry[-1], finger=gripper.MAX_FINGER_TRAVEL)
     scene.step(scene.params.steps(params.open_time))
     scene.settle(params.drop_settle_time)
     inside, figures = _in_tray(scene)

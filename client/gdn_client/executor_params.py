@@ -1,7 +1,7 @@
 """`ExecutorParams`: every number of the executor's planning and execution, in one place.
 
 The grasp's own tolerances (penetration, finger stall, empty gap, slip distance) are the
-floating-hand test's (`gdn_data.physics.ProtocolParams`), so the executor judges a grasp as the
+floating-hand test's (`gdn_sim.physics.ProtocolParams`), so the executor judges a grasp as the
 test that labelled the dataset does.
 """
 
@@ -11,13 +11,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from gdn_data.physics import ProtocolParams
+from gdn_sim.physics import ProtocolParams
 
 
 @dataclass(frozen=True)
 class ExecutorParams:
     """Every parameter of planning and execution (SI units, angles in radians); the grasp's own
-    tolerances are the floating-hand test's (`gdn_data.physics.ProtocolParams`)."""
+    tolerances are the floating-hand test's (`gdn_sim.physics.ProtocolParams`)."""
 
     pregrasp_distance: float = 0.10
     lift_height: float = 0.50

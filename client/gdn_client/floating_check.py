@@ -1,6 +1,6 @@
 """Floating hand vs executor: which grasps that pass the dataset's physics test fail to pick.
 
-The floating-hand test (`gdn_data.physics`, the test that labels the dataset) judges a grasp on
+The floating-hand test (`gdn_sim.physics`, the test that labels the dataset) judges a grasp on
 the object alone: a free hand closes on the free object, lifts it along -approach and shakes it.
 The executor adds what a customer's robot adds: a table and a tray to collide with, an arm that
 must reach the grasp (IK) along a straight approach, a 50 cm lift against gravity in the world's
@@ -25,9 +25,9 @@ from gdn_client.executor_params import ExecutorParams
 from gdn_client.outcomes import Outcome, PickReport, PickResult
 from gdn_client.scene import PickScene
 from gdn_core.frames import invert_rigid
-from gdn_data.objects import load_convex_parts
-from gdn_data.physics import Outcome as FloatingOutcome
-from gdn_data.physics import label_grasps
+from gdn_sim.objects import load_convex_parts
+from gdn_sim.physics import Outcome as FloatingOutcome
+from gdn_sim.physics import label_grasps
 
 
 def floating_hand_outcomes(scene: PickScene, T_base_hand: np.ndarray, seed: int) -> list[str]:

@@ -12,14 +12,14 @@ from pathlib import Path
 
 import numpy as np
 
-from gdn_data.physics import pose_to_matrix
+from gdn_core import gripper
+from gdn_core.frames import position_quaternion_to_matrix
 
 # The Panda's "ready" pose: hand 0.31 m in front of the base, 0.59 m up, pointing down.
 HOME_Q = (0.0, -np.pi / 4, 0.0, -3 * np.pi / 4, 0.0, np.pi / 2, np.pi / 4)
 ARM_JOINTS = tuple(f"panda_joint{i}" for i in range(1, 8))
 FINGER_JOINTS = ("panda_finger_joint1", "panda_finger_joint2")
 HAND_LINK = "panda_hand"
-FINGER_OPEN = 0.04  # m, each finger's upper joint limit
 
 
 class Panda:
@@ -54,7 +54,7 @@ class Panda:
         finger = p.getJointInfo(self.body, self.finger_joints[0], physicsClientId=client)
         self.finger_force, self.finger_speed = float(finger[10]), float(finger[11])
 
-    def set_arm(self, q: np.ndarray, finger: float | None = FINGER_OPEN) -> None:
+    def set_arm(self, q: np.ndarray, finger: float | None = gripper.MAX_FINGER_TRAVEL) -> None:
         """Teleport the arm to joint angles q (7,) and each finger to `finger` m (None: leave
         the fingers), at rest."""
         import pybullet as p
@@ -74,7 +74,7 @@ class Panda:
         return np.array([s[0] for s in states])
 
     def finger_q(self) -> np.ndarray:
-        """(2,) the fingers' joint positions now (m; each from 0, closed, to FINGER_OPEN)."""
+        """(2,) the fingers' joint positions now (m; 0 closed to gripper.MAX_FINGER_TRAVEL open)."""
         import pybullet as p
 
         states = p.getJointStates(self.body, self.finger_joints, physicsClientId=self.client)
@@ -124,7 +124,7 @@ class Panda:
         state = p.getLinkState(
             self.body, self.hand_link, computeForwardKinematics=True, physicsClientId=self.client
         )
-        return pose_to_matrix(state[4], state[5])
+        return position_quaternion_to_matrix(state[4], state[5])
 
     def hand_jacobian(self, q: np.ndarray) -> np.ndarray:
         """(6, 7) the hand frame's linear (rows 0–2) and angular (rows 3–5) velocity Jacobian
@@ -139,7 +139,7 @@ class Panda:
             self.body,
             self.hand_link,
             [0.0, 0.0, 0.0],
-            [*np.asarray(q, dtype=float), FINGER_OPEN, FINGER_OPEN],
+            [*np.asarray(q, dtype=float), gripper.MAX_FINGER_TRAVEL, gripper.MAX_FINGER_TRAVEL],
             zeros,
             zeros,
             physicsClientId=self.client,

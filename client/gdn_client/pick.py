@@ -26,8 +26,8 @@ from gdn_client.pictures import record_pick_gif, render_trial_png
 from gdn_client.report import NO_GRASP, summarise
 from gdn_client.scene import TABLE_TOP_Z, PickScene
 from gdn_client.sdk import GraspClient
-from gdn_data.generate import default_test_objects
-from gdn_data.objects import CATEGORIES as CAT10  # the ten procedural categories
+from gdn_sim.objects import CATEGORIES as CAT10  # the ten procedural categories
+from gdn_sim.objects import default_test_objects
 
 
 @dataclass(frozen=True)

@@ -15,10 +15,10 @@ from gdn_client.camera import OVERVIEW_CAMERA, CameraConfig, Observation
 from gdn_client.executor import execute
 from gdn_client.planning import check_grasp
 from gdn_client.scene import PickScene
+from gdn_core.camera import points_to_pixels
 from gdn_core.frames import invert_rigid
 from gdn_core.gripper import GRASP_CENTRE_Z, OPEN_WIDTH, control_points
-from gdn_data.objects import ObjectSpec
-from gdn_data.views import points_to_pixels
+from gdn_sim.objects import ObjectSpec
 
 
 def _draw_gripper(

@@ -17,10 +17,10 @@ Layout (metres, base frame)::
     tray        pybullet_data tray/traybox.urdf scaled by TRAY_SCALE, centred at TRAY_XY
     camera      `CameraConfig`, by default 0.65 m in front of the object, looking down at it at 40°
 
-Object physics are the floating-hand test's (`gdn_data.physics.ProtocolParams`): mass from the
+Object physics are the floating-hand test's (`gdn_sim.physics.ProtocolParams`): mass from the
 mesh volume at its density, lateral friction 0.5 (Bullet multiplies it by the table's 1.0 and the
 fingers' 1.0), inertia of the mesh itself at that mass, collision shape the catalogue's convex
-pieces (`gdn_data.objects.load_convex_parts`). Stepping is at 240 Hz with 30 solver iterations
+pieces (`gdn_sim.objects.load_convex_parts`). Stepping is at 240 Hz with 30 solver iterations
 and deterministic overlapping pairs, so a seed gives the same scene bit for bit.
 """
 
@@ -34,16 +34,16 @@ import numpy as np
 import trimesh
 
 from gdn_client.camera import CameraConfig, Observation, observe_body, render_camera
-from gdn_client.panda import FINGER_OPEN, HOME_Q, Panda
-from gdn_core.frames import invert_rigid, transform_points
-from gdn_data.objects import ObjectSpec, load_convex_parts, load_mesh
-from gdn_data.physics import (
+from gdn_client.panda import HOME_Q, Panda
+from gdn_core import gripper
+from gdn_core.frames import invert_rigid, position_quaternion_to_matrix, transform_points
+from gdn_sim.objects import ObjectSpec, load_convex_parts, load_mesh
+from gdn_sim.physics import (
     ProtocolParams,
     matrices_to_quaternions,
     object_inertial,
     object_mass,
     parts_to_obj,
-    pose_to_matrix,
 )
 
 TABLE_TOP_Z = 0.0
@@ -193,8 +193,8 @@ class PickScene:
             self.tray, [TRAY_XY[0], TRAY_XY[1], -drop], [0, 0, 0, 1], physicsClientId=cid
         )
         self._load_object()
-        self.panda.set_arm(np.array(HOME_Q), FINGER_OPEN)
-        self.panda.hold_arm(np.array(HOME_Q), FINGER_OPEN)
+        self.panda.set_arm(np.array(HOME_Q), gripper.MAX_FINGER_TRAVEL)
+        self.panda.hold_arm(np.array(HOME_Q), gripper.MAX_FINGER_TRAVEL)
         self._drop_object(np.random.default_rng(self.seed))
         self._settled_state = p.saveState(physicsClientId=cid)
 
@@ -317,7 +317,7 @@ class PickScene:
 
         p.restoreState(self._settled_state, physicsClientId=self.client)
         # restoreState restores the bodies, not the motors' targets.
-        self.panda.hold_arm(np.array(HOME_Q), FINGER_OPEN)
+        self.panda.hold_arm(np.array(HOME_Q), gripper.MAX_FINGER_TRAVEL)
         self.steps_taken = 0
 
     def step(self, n: int = 1) -> None:
@@ -347,7 +347,7 @@ class PickScene:
         import pybullet as p
 
         com = p.getBasePositionAndOrientation(self.object, physicsClientId=self.client)
-        return pose_to_matrix(*com) @ invert_rigid(self._T_object_com)
+        return position_quaternion_to_matrix(*com) @ invert_rigid(self._T_object_com)
 
     def set_object_pose(self, T_base_object: np.ndarray) -> None:
         """Teleport the object (mesh frame) to T_base_object (4, 4), at rest."""

@@ -17,11 +17,13 @@ from __future__ import annotations
 
 import numpy as np
 
+from gdn_core.so3 import quat_to_rotmat
+
 # The base (world) frame's +z points up, against gravity: the model frame is levelled with it,
-# and the table filter measures heights along it (`gdn_service.filters`).
+# and the table filter measures heights along it (`gdn_inference.filters`).
 UP_BASE = np.array([0.0, 0.0, 1.0])
 # The frame `model_frame_from_points` builds. A model's metadata records the frame it was trained
-# in, and the service refuses a model trained in another (`gdn_service.model`).
+# in, and the service refuses a model trained in another (`gdn_inference.model`).
 MODEL_FRAME = (
     "upright-camera/1: z the camera's optical axis, x level (⊥ base +z), y = z × x; origin at the "
     "mean of the preprocessed camera-frame cloud; grasps are T_model_hand of panda_hand"
@@ -55,6 +57,37 @@ def invert_rigid(T: np.ndarray) -> np.ndarray:
     return out
 
 
+def rt_to_matrix(t: np.ndarray, R: np.ndarray) -> np.ndarray:
+    """Rigid transforms from translations and rotation matrices.
+
+    Args:
+        t: (..., 3) in metres.
+        R: (..., 3, 3), the same batch shape.
+    Returns:
+        (..., 4, 4).
+    """
+    t, R = np.asarray(t, dtype=np.float64), np.asarray(R, dtype=np.float64)
+    if t.shape[-1:] != (3,) or R.shape[-2:] != (3, 3) or t.shape[:-1] != R.shape[:-2]:
+        raise ValueError(f"t must be (..., 3) and R (..., 3, 3) alike, got {t.shape}, {R.shape}")
+    T = np.zeros((*t.shape[:-1], 4, 4))
+    T[..., :3, :3] = R
+    T[..., :3, 3] = t
+    T[..., 3, 3] = 1.0
+    return T
+
+
+def position_quaternion_to_matrix(position: np.ndarray, quaternion: np.ndarray) -> np.ndarray:
+    """Rigid transforms from positions and [x, y, z, w] quaternions (PyBullet's pose form).
+
+    Args:
+        position: (..., 3) in metres.
+        quaternion: (..., 4), normalised here.
+    Returns:
+        (..., 4, 4).
+    """
+    return rt_to_matrix(position, quat_to_rotmat(np.asarray(quaternion, dtype=np.float64)))
+
+
 def transform_points(T_a_b: np.ndarray, points_b: np.ndarray) -> np.ndarray:
     """Points from frame b to frame a.
 
@@ -85,7 +118,7 @@ def roll_about_optical_axis(angle: float) -> np.ndarray:
 
 def level_axes(z_base: np.ndarray, up_base: np.ndarray = UP_BASE) -> np.ndarray:
     """R_base_frame (3, 3) of the roll-free frame whose z axis is `z_base`: x = z × up (level),
-    y = z × x (pointing down as far as it can), as a camera on a tripod (`gdn_data.views`).
+    y = z × x (pointing down as far as it can), as a camera on a tripod (`gdn_sim.views`).
 
     Args:
         z_base: (3,) the z axis in the base frame.
@@ -107,7 +140,7 @@ def level_axes(z_base: np.ndarray, up_base: np.ndarray = UP_BASE) -> np.ndarray:
 def upright_camera_rotation(T_base_camera: np.ndarray) -> np.ndarray:
     """R_camera_upright (3, 3): the camera rolled about its optical axis until it is upright.
 
-    The dataset's cameras are upright (`gdn_data.views`), so a model trained on their views sees
+    The dataset's cameras are upright (`gdn_sim.views`), so a model trained on their views sees
     the same frame from a camera at any roll: a wrist camera, or one mounted on its side. A camera
     looking straight up or down has no upright roll and keeps its own (identity).
 

@@ -38,12 +38,3 @@ def sixd_vector_to_pose(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     if x.ndim != 2 or x.shape[1] != 9:
         raise ValueError(f"x must have shape (N, 9), got {x.shape}")
     return x[:, :3], sixd_to_rotmat(x[:, 3:])
-
-
-def pose_to_matrix(t: np.ndarray, R: np.ndarray) -> np.ndarray:
-    """t (N, 3) in metres, R (N, 3, 3) → T (N, 4, 4)."""
-    T = np.zeros((len(t), 4, 4))
-    T[:, :3, :3] = R
-    T[:, :3, 3] = t
-    T[:, 3, 3] = 1.0
-    return T

@@ -25,9 +25,9 @@ from tqdm import tqdm
 
 from gdn_core import gripper
 from gdn_core.pointcloud import preprocess_points
-from gdn_data import objects, physics, views
 from gdn_data.candidates import CandidateParams, sample_antipodal_candidates
 from gdn_data.loader import shard_paths
+from gdn_sim import objects, physics, views
 
 DEFAULT_ROOT = Path("artifacts/data")
 
@@ -37,10 +37,10 @@ class DatasetConfig:
     """Everything that determines a dataset; stored in its manifest and hashed."""
 
     name: str = "default"
-    seed: int = 0
-    per_category: int = 40
+    seed: int = objects.DEFAULT_CATALOGUE_SEED
+    per_category: int = objects.DEFAULT_PER_CATEGORY
     n_random: int = 200
-    test_fraction: float = 0.15
+    test_fraction: float = objects.DEFAULT_TEST_FRACTION
     views_per_object: int = 8
     image_size: int = 400
     num_points: int = 1024  # preprocessed points stored per view (the model's input size)
@@ -239,22 +239,6 @@ def generate_dataset(
             ):
                 pass
     return root
-
-
-def default_test_objects(categories: tuple[str, ...]) -> dict[str, list[objects.ObjectSpec]]:
-    """The default dataset's test-split procedural objects of each category, in catalogue order.
-
-    No dataset is needed: the catalogue and its split are deterministic (`gdn pick` and
-    `gdn bench` use them on a fresh machine).
-    """
-    cfg = PRESETS["default"]
-    specs = objects.build_object_catalogue(cfg.per_category, 0, cfg.seed)
-    split = objects.split_train_test(specs, cfg.test_fraction, cfg.seed)
-    out: dict[str, list[objects.ObjectSpec]] = {c: [] for c in categories}
-    for spec in specs:
-        if spec.category in out and split[spec.object_id] == "test":
-            out[spec.category].append(spec)
-    return out
 
 
 def dataset_hash(root: Path) -> str:

@@ -84,7 +84,8 @@ def plot_object_grasps(root, object_id: str, path, num_grasps: int = 20, seed: i
     import matplotlib.pyplot as plt
     from mpl_toolkits.mplot3d.art3d import Poly3DCollection
 
-    from gdn_data import objects, views
+    from gdn_core import camera
+    from gdn_sim import objects
 
     root, path = Path(root), Path(path)
     shard = root / "objects" / f"{object_id}.npz"
@@ -93,7 +94,7 @@ def plot_object_grasps(root, object_id: str, path, num_grasps: int = 20, seed: i
     with np.load(shard) as z:
         spec = objects.ObjectSpec.from_dict(json.loads(str(z["spec"])))
         grasps, labels = z["grasps"].astype(float), z["labels"]
-        points, K = z["view_points"][0], views.Intrinsics.from_array(z["view_intrinsics"][0])
+        points, K = z["view_points"][0], camera.Intrinsics.from_array(z["view_intrinsics"][0])
     mesh = objects.load_mesh(spec)
     rng = np.random.default_rng(seed)
 
@@ -121,7 +122,7 @@ def plot_object_grasps(root, object_id: str, path, num_grasps: int = 20, seed: i
         fontsize=9,
     )
     ax2 = fig.add_subplot(1, 2, 2)
-    uv = views.points_to_pixels(points, K)
+    uv = camera.points_to_pixels(points, K)
     ax2.scatter(uv[:, 0], uv[:, 1], c=points[:, 2], s=2, cmap="viridis")
     # crop to the object (with a margin) so its pixels are visible, image axes kept
     lo, hi = uv.min(axis=0), uv.max(axis=0)

@@ -89,7 +89,7 @@ def relabel_agreement(
     perturbation: a uniform random translation ≤ perturb_mm, rotation ≤ perturb_deg) and report
     how often the physics test agrees with the stored label."""
     from gdn_core import so3
-    from gdn_data import objects, physics
+    from gdn_sim import objects, physics
 
     manifest = json.loads((root / "manifest.json").read_text())
     protocol = physics.ProtocolParams(**manifest["config"]["protocol"])

@@ -2,7 +2,7 @@
 
 Setup (issue 5): one uvicorn worker with one intra-op thread, a real 1024-point partial view of
 a test-split object, 100 grasps, the service's default sampler (DDIM(10), η = 1, α = 0.5:
-`gdn_service.sampling.service_sampler`) + guidance (K = 3, M = 2) + table filter. Measured in
+`gdn_inference.sampling.service_sampler`) + guidance (K = 3, M = 2) + table filter. Measured in
 one run: end-to-end latency (p50/p99), DDPM(100) latency, the torch-eager reference's sampling
 time on the same cloud and settings, the per-stage breakdown the service reports, throughput with
 2 workers, RSS per worker, start-to-ready time, and how latency grows with num_grasps and with the
@@ -23,13 +23,13 @@ from typing import Any
 import httpx
 import numpy as np
 
-from gdn_service.local import LocalServer
-from gdn_service.sampling import (
+from gdn_inference.sampling import (
     SERVICE_DDIM_ETA,
     SERVICE_DDIM_TEMPERATURE,
     GuidanceSettings,
     service_sampler,
 )
+from gdn_service.local import LocalServer
 
 BENCH_REQUEST = {
     "num_grasps": 100,
@@ -41,10 +41,9 @@ BENCH_REQUEST = {
 
 def bench_view(seed: int = 0) -> tuple[np.ndarray, np.ndarray, str]:
     """A rendered partial view of a test-split mug: raw camera-frame points, T_world_camera."""
-    from gdn_data import objects, views
-    from gdn_data.generate import default_test_objects
+    from gdn_sim import objects, views
 
-    spec = default_test_objects(("mug",))["mug"][0]
+    spec = objects.default_test_objects(("mug",))["mug"][0]
     mesh = objects.load_mesh(spec)
     (T, K), *_ = views.sample_camera_poses(1, np.random.default_rng(seed), width=400, height=400)
     return views.render_view(mesh, T, K).points_camera, T, spec.object_id

@@ -2,9 +2,9 @@
 
 For every test-split object, V random stored views (default 5) and n grasps per view (default
 100), each method samples grasps from the view's partial cloud through the product's own path
-(`gdn_service.model` + `gdn_service.sampling`: onnxruntime and NumPy). The grasps go back to the
+(`gdn_inference.model` + `gdn_inference.sampling`: onnxruntime and NumPy). The grasps go back to the
 object frame (T_obj_hand = T_obj_camera · T_camera_model · T_model_hand) and are scored by:
-- success: the dataset's own physics test (`gdn_data.physics`, with the dataset's protocol);
+- success: the dataset's own physics test (`gdn_sim.physics`, with the dataset's protocol);
 - EMD to the ground truth: against n successful dataset grasps of the object resampled per view
   (`gdn_train.metrics.grasp_emd`);
 - collision: the open gripper penetrating the full mesh (`gdn_train.metrics`).
@@ -49,7 +49,7 @@ class Method:
 
     name: str
     model_dir: str | None = None
-    settings: Any = None  # gdn_service.sampling.SamplerSettings
+    settings: Any = None  # gdn_inference.sampling.SamplerSettings
 
 
 @dataclass(frozen=True)
@@ -77,9 +77,9 @@ def paper_methods(
     """The paper's rows: ground truth, GDN-DDPM α ∈ {1, 0.75, 0.5}, GDN-DDIM(10, quadratic),
     GDN-DDPM(0.75) + guidance K ∈ {0, 1, 3} × M ∈ {1, 2, 3}, DDIM(10) + guidance (K=3, M=2),
     GDN-Euclidean and the CVAE (when given); and the service's sampler, DDIM(10) with η = 1 at
-    α = 0.5 (`gdn_service.sampling.service_sampler`), alone and guided, and guided at α = 1.
+    α = 0.5 (`gdn_inference.sampling.service_sampler`), alone and guided, and guided at α = 1.
     `full=False` keeps one guidance row per kind."""
-    from gdn_service.sampling import GuidanceSettings, SamplerSettings, service_sampler
+    from gdn_inference.sampling import GuidanceSettings, SamplerSettings, service_sampler
 
     service = service_sampler("gdn")
     rows = [Method(GROUND_TRUTH)]
@@ -164,7 +164,7 @@ def _noise(settings: Any) -> str:
 
 def ddim_grid_methods(gdn: Path, grid: str) -> tuple[Method, ...]:
     """Ground truth and guided DDIM(10) over one of `DDIM_GRIDS`."""
-    from gdn_service.sampling import GuidanceSettings, SamplerSettings
+    from gdn_inference.sampling import GuidanceSettings, SamplerSettings
 
     rows = [Method(GROUND_TRUTH)]
     for eta, alpha, k, m in DDIM_GRIDS[grid]:
@@ -197,7 +197,7 @@ _MODELS: dict[str, Any] = {}
 
 
 def _model(model_dir: str) -> Any:
-    from gdn_service.model import GraspModel
+    from gdn_inference.model import GraspModel
 
     if model_dir not in _MODELS:
         _MODELS[model_dir] = GraspModel(model_dir, threads=1)
@@ -220,10 +220,10 @@ def view_for_evaluation(
 
 def evaluate_object(entry: dict[str, Any], cfg: EvalConfig) -> list[dict[str, Any]]:
     """Per-view rows (object, view, method, success, collision, EMD, sampling time)."""
-    from gdn_data import objects, physics
     from gdn_data.generate import object_seed
-    from gdn_service import filters, ranking
-    from gdn_service.sampling import sample_grasps
+    from gdn_inference.sampling import sample_grasps
+    from gdn_inference.select import filter_and_rank
+    from gdn_sim import objects, physics
     from gdn_train.metrics import grasp_emd, open_gripper_collisions, sample_equal_size
 
     root = Path(cfg.data)
@@ -266,18 +266,18 @@ def evaluate_object(entry: dict[str, Any], cfg: EvalConfig) -> list[dict[str, An
                 sample_s = time.perf_counter() - t0
                 ok = sim.evaluate(T_obj_hand, seed=int(method_rng.integers(2**31)))
                 collides = open_gripper_collisions(mesh, T_obj_hand, method_rng)
-                # the service's post-processing on the same grasps: its collision filter
-                # against the observed cloud, then its ranking of the survivors
+                # the service's post-processing on the same grasps (`select_grasps` runs the
+                # same function): its collision filter against the observed cloud, then its
+                # ranking of the survivors, best first
                 T_model_hand = frames.invert_rigid(T_obj_model) @ T_obj_hand
-                kept = np.flatnonzero(filters.clear_of_cloud(T_model_hand, points_model))
-                order = kept[np.argsort(-ranking.score_grasps(T_model_hand[kept], points_model))]
+                order, _, _ = filter_and_rank(T_model_hand, points_model)
                 nan = float("nan")
                 rows.append(
                     {
-                        "kept": len(kept) / len(ok),
-                        "kept_success": float(ok[kept].mean()) if len(kept) else nan,
-                        "top1_success": float(ok[order[0]]) if len(kept) else nan,
-                        "top10_success": float(ok[order[:10]].mean()) if len(kept) else nan,
+                        "kept": len(order) / len(ok),
+                        "kept_success": float(ok[order].mean()) if len(order) else nan,
+                        "top1_success": float(ok[order[0]]) if len(order) else nan,
+                        "top10_success": float(ok[order[:10]].mean()) if len(order) else nan,
                         "object_id": spec.object_id,
                         "category": spec.category,
                         "view": int(v),

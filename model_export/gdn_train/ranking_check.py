@@ -1,7 +1,7 @@
 """`gdn rank-check`: does each factor of the service's ranking score earn its place?
 
 On training-split views (the test split is `gdn eval`'s: the ranking is tuned here, judged there),
-the shipped sampler (DDIM(10) + guidance K=3 M=2, through `gdn_service.sampling`) draws grasps,
+the shipped sampler (DDIM(10) + guidance K=3 M=2, through `gdn_inference.sampling`) draws grasps,
 the dataset's physics test labels them, and the service's collision filter keeps those clear of
 the cloud. Over the kept grasps of each view, the ranked list's top-1 and top-10 success is
 reported for the full score, for the score without each factor, and for a random order, against
@@ -33,11 +33,11 @@ class RankCheckConfig:
 
 def labelled_views(cfg: RankCheckConfig, progress: bool = True) -> list[dict[str, Any]]:
     """Per view: the model-frame cloud, the sampled grasps, their physics labels, the filter."""
-    from gdn_data import objects, physics
     from gdn_data.loader import shard_paths
-    from gdn_service import filters
-    from gdn_service.model import GraspModel
-    from gdn_service.sampling import GuidanceSettings, SamplerSettings, sample_grasps
+    from gdn_inference import filters
+    from gdn_inference.model import GraspModel
+    from gdn_inference.sampling import GuidanceSettings, SamplerSettings, sample_grasps
+    from gdn_sim import objects, physics
     from gdn_train.evaluate import view_for_evaluation
 
     root = Path(cfg.data)
@@ -76,7 +76,7 @@ def labelled_views(cfg: RankCheckConfig, progress: bool = True) -> list[dict[str
 def ablation(views: list[dict[str, Any]], seed: int = 0) -> list[dict[str, Any]]:
     """Rows {score, top1, top10, kept_mean} (means over views with a kept grasp): the full score,
     each subset of its factors with one or more left out, and a random order."""
-    from gdn_service.ranking import TERMS, score_terms
+    from gdn_inference.ranking import TERMS, score_terms
 
     subsets = [c for r in range(len(TERMS), 0, -1) for c in combinations(TERMS, r)]
     names = [" × ".join(c) for c in subsets] + ["random order"]

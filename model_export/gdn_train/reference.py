@@ -20,7 +20,7 @@ from gdn_core import diffusion as np_diffusion
 from gdn_core import gripper
 from gdn_core.pointnet_groups import pointnet_groups
 from gdn_core.schedule import cosine_schedule, ddim_timesteps
-from gdn_service.sampling import GuidanceSettings, SamplerSettings
+from gdn_inference.sampling import GuidanceSettings, SamplerSettings
 from gdn_train import diffusion as tdiff
 from gdn_train.config import config_from_dict
 from gdn_train.so3 import rotvec_to_rotmat
@@ -82,7 +82,7 @@ class TorchReference:
         settings: SamplerSettings,
         rng: np.random.Generator,
     ) -> np.ndarray:
-        """As `gdn_service.sampling.sample_grasps` (GDN, DDIM or DDPM, guided or not)."""
+        """As `gdn_inference.sampling.sample_grasps` (GDN, DDIM or DDPM, guided or not)."""
         z_p = self.encode(points_model)
         n = num_grasps
 

@@ -61,7 +61,7 @@ class LocalServer:
         self.ready_s: float | None = None  # start → first 200 of /readyz
         if serve_cli:
             environ.update(GDN_HOST="127.0.0.1", GDN_PORT=str(self.port), GDN_WORKERS=str(workers))
-            command = [sys.executable, "-m", "gdn_core.cli", "serve"]
+            command = [sys.executable, "-m", "gdn_cli.main", "serve"]
         else:
             command = [sys.executable, "-m", "uvicorn", "--factory", "gdn_service.main:app",
                        "--host", "127.0.0.1", "--port", str(self.port), "--workers", str(workers),

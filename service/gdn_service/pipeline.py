@@ -1,5 +1,6 @@
-"""The grasp pipeline, top-down: validate → frames → preprocess → encode → denoise → guide →
-filter → rank → base frame. One `GraspPipeline` per process holds the model; requests share it.
+"""The service's pipeline: validate the request, then `gdn_inference.select.select_grasps`
+(frames → preprocess → encode → denoise → guide → filter → rank), then the response in the base
+frame. One `GraspPipeline` per process holds the model; requests share it.
 """
 
 from __future__ import annotations
@@ -11,12 +12,16 @@ from pathlib import Path
 
 import numpy as np
 
-from gdn_core import frames, gripper
-from gdn_core.pointcloud import remove_statistical_outliers
+from gdn_core import gripper
 from gdn_core.so3 import rotmat_to_quat
-from gdn_service import filters, ranking
-from gdn_service.model import GraspModel
-from gdn_service.sampling import GuidanceSettings, SamplerSettings, sample_grasps, service_sampler
+from gdn_inference.model import GraspModel
+from gdn_inference.sampling import (
+    DEFAULT_DDIM_STEPS,
+    GuidanceSettings,
+    SamplerSettings,
+    service_sampler,
+)
+from gdn_inference.select import TableFilter, select_grasps
 from gdn_service.schemas import (
     Counts,
     Grasp,
@@ -29,9 +34,6 @@ from gdn_service.schemas import (
 from gdn_service.settings import ServiceSettings
 from gdn_service.validate import CheckedRequest, check_request
 
-OUTLIER_NEIGHBOURS = 16
-OUTLIER_STD_RATIO = 2.5
-
 
 def _model_sha256(model: GraspModel) -> str:
     h = hashlib.sha256()
@@ -41,7 +43,7 @@ def _model_sha256(model: GraspModel) -> str:
 
 
 def sampler_settings(request: GraspRequest, model_kind: str) -> SamplerSettings:
-    """The request's sampler and guidance options as `gdn_service.sampling` settings, with the
+    """The request's sampler and guidance options as `gdn_inference.sampling` settings, with the
     service's defaults for what it leaves out (`sampling.service_sampler`)."""
     s, g = request.sampler, request.guidance
     guidance = (
@@ -60,7 +62,7 @@ def sampler_settings(request: GraspRequest, model_kind: str) -> SamplerSettings:
         s.method,
         s.eta,
         s.temperature,
-        s.steps if s.steps is not None else 10,
+        s.steps if s.steps is not None else DEFAULT_DDIM_STEPS,
         guidance,
     )
 
@@ -101,70 +103,48 @@ class GraspPipeline:
         t_start = time.perf_counter()
         # 1. validate
         checked = self.check(request)
-        # 2. frames: the camera's cloud, the base frame, the model frame (as in training)
-        points_camera = checked.points_camera
-        if self.settings.remove_outliers and len(points_camera) > OUTLIER_NEIGHBOURS:
-            keep = remove_statistical_outliers(points_camera, OUTLIER_NEIGHBOURS, OUTLIER_STD_RATIO)
-            points_camera = points_camera[keep]
-        # 3. preprocess: voxel + farthest-point downsampling to the model's point count
-        cloud_camera = self.model.preprocess(points_camera)
-        points_model, T_camera_model = frames.points_camera_to_model(
-            cloud_camera, checked.T_base_camera
-        )
-        T_base_model = checked.T_base_camera @ T_camera_model
-        t_pre = time.perf_counter()
-        # 4.–5. encode, denoise, guide
-        stage: dict[str, float] = {}
-        rng = np.random.default_rng(request.seed)
+        t_checked = time.perf_counter()
+        # 2.–8. frames, preprocess, encode, denoise, guide, filter, rank (gdn_inference.select)
         sampler = sampler_settings(request, self.model.kind)
-        T_model_hand = sample_grasps(
-            self.model, points_model, request.num_grasps, sampler, rng, stage
+        table = (
+            TableFilter(request.table.height, request.table.margin)
+            if request.table.filter
+            else None
         )
-        t_sampled = time.perf_counter()
-        # 6. table filter, in the base frame
-        T_base_hand = T_base_model @ T_model_hand
-        keep = np.ones(len(T_base_hand), dtype=bool)
-        rejected_table = 0
-        if request.table.filter:
-            points_base = frames.transform_points(checked.T_base_camera, points_camera)
-            height = (
-                request.table.height
-                if request.table.height is not None
-                else filters.estimate_table_height(points_base)
-            )
-            keep = filters.above_table(T_base_hand, height, request.table.margin)
-            rejected_table = int((~keep).sum())
-        # 7. collision filter against the observed points
-        clear = filters.clear_of_cloud(T_model_hand[keep], points_model)
-        rejected_collision = int((~clear).sum())
-        survivors = np.flatnonzero(keep)[clear]
-        # 8. rank
-        scores = ranking.score_grasps(T_model_hand[survivors], points_model)
-        order = np.argsort(-scores, kind="stable")[: request.top_k]
-        chosen, chosen_scores = survivors[order], scores[order]
-        t_end = time.perf_counter()
+        found = select_grasps(
+            self.model,
+            checked.points_camera,
+            checked.T_base_camera,
+            request.num_grasps,
+            sampler,
+            np.random.default_rng(request.seed),
+            table,
+            remove_outliers=self.settings.remove_outliers,
+        )
+        chosen = found.order[: request.top_k]
         grasps = [
-            _grasp(T_base_hand[k], float(sc), rank)
-            for rank, (k, sc) in enumerate(zip(chosen, chosen_scores, strict=True), 1)
+            _grasp(found.T_base_hand[k], float(score), rank)
+            for rank, (k, score) in enumerate(zip(chosen, found.scores, strict=False), 1)
         ]
-        ms = 1000.0
+        ms, s = 1000.0, found.seconds
         return GraspResponse(
             grasps=grasps,
             counts=Counts(
                 sampled=request.num_grasps,
-                rejected_table=rejected_table,
-                rejected_collision=rejected_collision,
+                rejected_table=found.rejected_table,
+                rejected_collision=found.rejected_collision,
                 returned=len(grasps),
             ),
             sampler=self._sampler_used(sampler),
             model=self.model_info,
             timings_ms=Timings(
-                preprocess=ms * (t_pre - t_start),
-                encode=ms * stage["encode"],
-                denoise=ms * stage["denoise"],
-                guidance=ms * stage["guidance"],
-                filter=ms * (t_end - t_sampled),
-                total=ms * (t_end - t_start),
+                # validation counts with preprocessing, as before the split
+                preprocess=ms * (t_checked - t_start + s["preprocess"]),
+                encode=ms * s["encode"],
+                denoise=ms * s["denoise"],
+                guidance=ms * s["guidance"],
+                filter=ms * s["filter"],
+                total=ms * (time.perf_counter() - t_start),
             ),
         )
 

@@ -14,6 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from gdn_core.frames import rigidity_error
+from gdn_inference.sampling import sampler_mismatch
 from gdn_service.schemas import GraspRequest
 from gdn_service.settings import ServiceSettings
 
@@ -133,13 +134,11 @@ def check_request(
     model_kind is the served model's (`gdn`, `euclidean` or `cvae`): collision guidance needs
     GDN's SO(3) × R³ poses, and GDN-Euclidean's DDIM is deterministic.
     """
-    if request.guidance.enabled and model_kind != "gdn":
-        raise InputError(
-            "guidance.enabled",
-            f"collision guidance needs a GDN model; this service runs a {model_kind} model",
-        )
-    if model_kind == "euclidean" and request.sampler.method == "ddim" and request.sampler.eta:
-        raise InputError("sampler.eta", "GDN-Euclidean samples DDIM deterministically: use 0")
+    mismatch = sampler_mismatch(
+        model_kind, request.guidance.enabled, request.sampler.method, request.sampler.eta
+    )
+    if mismatch is not None:
+        raise InputError(*mismatch)
     if (request.points is None) == (request.points_b64 is None):
         raise InputError("points", "send exactly one of points and points_b64")
     if request.top_k > request.num_grasps:

@@ -15,7 +15,7 @@ import pytest
 from gdn_client.camera import CameraConfig
 from gdn_client.scene import PickScene
 from gdn_core.gripper import GRASP_CENTRE_Z
-from gdn_data.objects import ObjectSpec
+from gdn_sim.objects import ObjectSpec
 
 BOTTLE = ObjectSpec("bottle_000", "bottle", seed=0)
 MUG = ObjectSpec("mug_001", "mug", seed=1)

@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import trimesh
 
+from gdn_core.camera import points_to_pixels
 from gdn_core.frames import invert_rigid, transform_points
-from gdn_data.views import points_to_pixels
 
 
 def test_observe_gives_object_surface_points_only(mug_scene):

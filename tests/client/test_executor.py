@@ -10,7 +10,7 @@ from gdn_client.executor import _in_tray, execute, pick
 from gdn_client.outcomes import Outcome
 from gdn_client.scene import TABLE_TOP_Z, PickScene
 from gdn_core.gripper import GRASP_CENTRE_Z
-from gdn_data.physics import ProtocolParams
+from gdn_sim.physics import ProtocolParams
 
 
 def test_top_down_grasp_puts_the_bottle_in_the_tray(bottle_scene, neck_grasp):

@@ -45,7 +45,7 @@ def test_gdn_pick_command_prints_the_table(exported_models, tmp_path):
         [
             sys.executable,
             "-m",
-            "gdn_core.cli",
+            "gdn_cli.main",
             "pick",
             "--model",
             str(exported_models["gdn"]),

@@ -9,7 +9,7 @@ from gdn_client.outcomes import Outcome, PickResult
 from gdn_client.panda import HOME_Q
 from gdn_client.planning import GraspPlan, plan_grasp
 from gdn_client.scene import TABLE_TOP_Z
-from gdn_data.physics import ProtocolParams
+from gdn_sim.physics import ProtocolParams
 
 
 def test_a_reachable_grasp_plans_to_its_pose(bottle_scene, neck_grasp):

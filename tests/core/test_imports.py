@@ -17,8 +17,8 @@ CORE_MODULES = [
     "gdn_core.grasp_codec",
     "gdn_core.diffusion_euclidean",
     "gdn_core.model_metadata",
-    "gdn_service.model",
-    "gdn_service.sampling",
+    "gdn_inference.model",
+    "gdn_inference.sampling",
 ]
 
 

@@ -11,8 +11,10 @@ import numpy as np
 import pytest
 import trimesh
 
-from gdn_data import objects
-from gdn_data.objects import (
+from gdn_core import gripper
+from gdn_data.plots import plot_meshes_grid
+from gdn_sim import objects
+from gdn_sim.objects import (
     CATEGORIES,
     EXTENT_RANGES,
     PIECE_TOLERANCE,
@@ -20,19 +22,20 @@ from gdn_data.objects import (
     ObjectSpec,
     antipodal_widths,
     build_object_catalogue,
+    convex,
     generate_object,
     generate_object_parts,
     graspable_width_ok,
     load_convex_parts,
     load_mesh,
     load_random_urdf_mesh,
+    primitives,
     random_urdf_objects,
     random_urdf_rejection,
     random_urdf_scale,
     split_train_test,
 )
-from gdn_data.physics import GRASP_CENTRE_Z, GraspPhysics, Outcome
-from gdn_data.plots import plot_meshes_grid
+from gdn_sim.physics import GRASP_CENTRE_Z, GraspPhysics, Outcome
 
 SEEDS = (0, 1, 2)
 
@@ -307,7 +310,7 @@ def test_module_constants() -> None:
         "shampoo",
     )
     assert set(EXTENT_RANGES) == set(CATEGORIES)
-    assert objects.GRASP_WIDTH_LIMIT < objects.PANDA_MAX_WIDTH == 0.08
+    assert objects.GRASP_WIDTH_LIMIT < gripper.OPEN_WIDTH == 0.08
 
 
 # ---------------------------------------------------------------------------------------------
@@ -392,18 +395,18 @@ def _circle_stray(radius: float, n: int) -> float:
 @pytest.mark.parametrize("radius", [0.01, 0.035, 0.05, 0.11])
 @pytest.mark.parametrize("tolerance", [2e-4, 5e-4, 1e-3])
 def test_wedge_count_is_the_fewest_whose_chords_stay_within_tolerance(radius, tolerance):
-    n = objects._wedge_count(radius, tolerance, sections=1000)
+    n = convex.wedge_count(radius, tolerance, sections=1000)
     assert _circle_stray(radius, n) <= tolerance
     assert _circle_stray(radius, n - 1) > tolerance
-    assert objects._wedge_count(radius, tolerance, sections=12) == min(n, 12)
-    assert objects._wedge_count(radius, 0.0, sections=64) == 64
+    assert convex.wedge_count(radius, tolerance, sections=12) == min(n, 12)
+    assert convex.wedge_count(radius, 0.0, sections=64) == 64
 
 
 def test_profile_bands_match_slices_cut_by_brute_force() -> None:
     rng = np.random.default_rng(0)
     outer = np.array([[0.0, 0.0], [0.05, 0.0], [0.06, 0.03], [0.065, 0.06]])
-    profile = objects._shell_profile(outer, 0.004, 0.006)
-    bands, on_axis = objects._profile_bands(profile)
+    profile = primitives.shell_profile(outer, 0.004, 0.006)
+    bands, on_axis = convex.profile_bands(profile)
     loop = np.vstack([profile, profile[:1]])
     for (lo0, z0), (hi0, _), (hi1, z1), (lo1, _) in bands:
         for u in rng.uniform(0.0, 1.0, 3):
@@ -422,9 +425,9 @@ def test_profile_bands_match_slices_cut_by_brute_force() -> None:
 
 def test_revolved_pieces_at_zero_tolerance_are_the_mesh_cells() -> None:
     outer = np.array([[0.0, 0.0], [0.05, 0.0], [0.06, 0.03], [0.065, 0.06]])
-    profile = objects._shell_profile(outer, 0.004, 0.006)
-    part = objects._revolve(profile, sections=24)
-    _, on_axis = objects._profile_bands(profile)
+    profile = primitives.shell_profile(outer, 0.004, 0.006)
+    part = primitives.revolve(profile, sections=24)
+    _, on_axis = convex.profile_bands(profile)
     exact = part.pieces(0.0)
     # the floor's one solid of revolution, and 24 wedges per run of the wall: only bands between
     # straight stretches of both sides merge, so several runs remain
@@ -433,9 +436,9 @@ def test_revolved_pieces_at_zero_tolerance_are_the_mesh_cells() -> None:
     assert sum(volumes) == pytest.approx(part.mesh.volume, rel=1e-9)
     # a straight-walled cup: its floor, and its wall as one run in the fewest wedges for 4 cm
     cup = np.array([[0, 0], [0.04, 0], [0.04, 0.1], [0.037, 0.1], [0.037, 0.005], [0, 0.005]])
-    merged = objects._revolved_pieces(cup.astype(float), 64, 1e-3)
-    assert len(merged) == 1 + objects._wedge_count(0.04, 5e-4, 64)
-    assert len(objects._revolved_pieces(cup.astype(float), 64, 0.0)) == 1 + 64
+    merged = convex.revolved_pieces(cup.astype(float), 64, 1e-3)
+    assert len(merged) == 1 + convex.wedge_count(0.04, 5e-4, 64)
+    assert len(convex.revolved_pieces(cup.astype(float), 64, 0.0)) == 1 + 64
 
 
 def grasp(centre, approach, finger_axis) -> np.ndarray:

@@ -11,7 +11,7 @@ import pytest
 import trimesh
 from scipy.spatial.transform import Rotation
 
-from gdn_data.physics import (
+from gdn_sim.physics import (
     GRASP_CENTRE_Z,
     GraspPhysics,
     Outcome,

@@ -7,8 +7,9 @@ import pytest
 import trimesh
 from trimesh.ray import ray_pyembree
 
+from gdn_core import camera
 from gdn_core.frames import invert_rigid, transform_points
-from gdn_data import views
+from gdn_sim import views
 
 
 def _cup() -> trimesh.Trimesh:
@@ -56,7 +57,7 @@ SHAPES = {
 }
 
 
-def _poses(n: int, seed: int, size: int = 100) -> list[tuple[np.ndarray, views.Intrinsics]]:
+def _poses(n: int, seed: int, size: int = 100) -> list[tuple[np.ndarray, camera.Intrinsics]]:
     return views.sample_camera_poses(n, np.random.default_rng(seed), width=size, height=size)
 
 
@@ -65,26 +66,26 @@ def test_mesh_ray_is_embree():
 
 
 def test_intrinsics_fov_resize_and_storage_round_trip():
-    K = views.Intrinsics.from_fov(52.0, 400, 300)
+    K = camera.Intrinsics.from_fov(52.0, 400, 300)
     assert K.fov_y_deg == pytest.approx(52.0)
     assert (K.cx, K.cy) == (199.5, 149.5)
     small = K.resized(100, 75)
     assert small.fov_y_deg == pytest.approx(52.0)
     # the image edges map to the same rays at both sizes
     assert (small.cx + 0.5) / small.fx == pytest.approx((K.cx + 0.5) / K.fx)
-    assert views.Intrinsics.from_array(K.as_array()) == K
+    assert camera.Intrinsics.from_array(K.as_array()) == K
     with pytest.raises(ValueError):
-        views.Intrinsics.from_fov(180.0, 10, 10)
+        camera.Intrinsics.from_fov(180.0, 10, 10)
 
 
 def test_back_projection_inverts_projection_on_the_pixel_grid():
-    K = views.Intrinsics.from_fov(50.0, 40, 30)
+    K = camera.Intrinsics.from_fov(50.0, 40, 30)
     depth = np.random.default_rng(0).uniform(0.3, 1.2, (30, 40)).astype(np.float32)
     depth[::3, ::2] = 0.0
-    points = views.depth_to_points(depth, K)
+    points = camera.depth_to_points(depth, K)
     assert len(points) == np.count_nonzero(depth)
     v, u = np.nonzero(depth)
-    np.testing.assert_allclose(views.points_to_pixels(points, K), np.stack([u, v], 1), atol=1e-4)
+    np.testing.assert_allclose(camera.points_to_pixels(points, K), np.stack([u, v], 1), atol=1e-4)
     np.testing.assert_allclose(points[:, 2], depth[depth > 0])
 
 
@@ -111,12 +112,12 @@ def test_camera_poses_respect_the_ranges_and_look_at_the_object():
 
 
 def test_look_at_puts_the_target_at_the_principal_point():
-    T = views.look_at([0.3, -0.4, 0.5], [0.01, 0.02, -0.01])
-    K = views.Intrinsics.from_fov(50.0, 64, 48)
+    T = camera.look_at([0.3, -0.4, 0.5], [0.01, 0.02, -0.01])
+    K = camera.Intrinsics.from_fov(50.0, 64, 48)
     target_cam = transform_points(invert_rigid(T), np.array([[0.01, 0.02, -0.01]]))
-    np.testing.assert_allclose(views.points_to_pixels(target_cam, K)[0], [K.cx, K.cy], atol=1e-9)
+    np.testing.assert_allclose(camera.points_to_pixels(target_cam, K)[0], [K.cx, K.cy], atol=1e-9)
     with pytest.raises(ValueError):
-        views.look_at([0.0, 0.0, 1.0], [0.0, 0.0, 0.0])
+        camera.look_at([0.0, 0.0, 1.0], [0.0, 0.0, 0.0])
 
 
 def test_depth_of_a_tilted_plane_matches_the_analytic_depth():
@@ -125,12 +126,12 @@ def test_depth_of_a_tilted_plane_matches_the_analytic_depth():
         vertices=[[-10, -10, 0], [10, -10, 0], [10, 10, 0], [-10, 10, 0]],
         faces=[[0, 1, 2], [0, 2, 3]],
     )
-    T = views.look_at([0.2, -0.5, 0.6], [0.05, 0.0, 0.0])
-    K = views.Intrinsics.from_fov(55.0, 80, 60)
+    T = camera.look_at([0.2, -0.5, 0.6], [0.05, 0.0, 0.0])
+    K = camera.Intrinsics.from_fov(55.0, 80, 60)
     depth = views.render_depth(quad, T, K)
     n = np.array([0.0, 0.0, 1.0])
     n_c, d_c = T[:3, :3].T @ n, -n @ T[:3, 3]  # n · (R X + t) = 0
-    expected = d_c / (views.pixel_rays(K) @ n_c)
+    expected = d_c / (camera.pixel_rays(K) @ n_c)
     assert np.all(depth > 0)  # the square fills the image
     np.testing.assert_allclose(depth, expected, rtol=1e-6)
 
@@ -138,8 +139,8 @@ def test_depth_of_a_tilted_plane_matches_the_analytic_depth():
 def test_depth_of_a_box_face_on_is_its_distance_and_its_footprint():
     a, D = 0.1, 0.6
     box = trimesh.creation.box((a, a, a))
-    T = views.look_at([D, 0.0, 0.0], [0.0, 0.0, 0.0])
-    K = views.Intrinsics.from_fov(45.0, 101, 101)
+    T = camera.look_at([D, 0.0, 0.0], [0.0, 0.0, 0.0])
+    K = camera.Intrinsics.from_fov(45.0, 101, 101)
     depth = views.render_depth(box, T, K)
     hit = depth > 0
     np.testing.assert_allclose(depth[hit], D - a / 2, rtol=1e-6)
@@ -168,9 +169,9 @@ def test_an_open_surface_is_seen_from_both_sides():
     quad = trimesh.Trimesh(
         vertices=[[-1, -1, 0], [1, -1, 0], [1, 1, 0], [-1, 1, 0]], faces=[[0, 1, 2], [0, 2, 3]]
     )
-    K = views.Intrinsics.from_fov(40.0, 20, 20)
+    K = camera.Intrinsics.from_fov(40.0, 20, 20)
     for side in (1.0, -1.0):
-        T = views.look_at([0.1, 0.2, side], [0.0, 0.0, 0.0], up=(0.0, 1.0, 0.0))
+        T = camera.look_at([0.1, 0.2, side], [0.0, 0.0, 0.0], up=(0.0, 1.0, 0.0))
         render = views.cast_camera_rays(quad, T, K)
         assert np.all(render.depth > 0)
         assert np.all(np.sign(render.cos_incidence) == side)
@@ -195,10 +196,10 @@ def test_first_hits_agree_with_a_brute_force_ray_caster_on_the_cup():
     # independent intersector, must be what Embree reports
     mesh = _cup()
     # close and narrow, so that the cup fills most of a small image
-    T = views.look_at([0.15, -0.12, 0.17], [0.0, 0.0, 0.0])
-    K = views.Intrinsics.from_fov(35.0, 60, 60)
+    T = camera.look_at([0.15, -0.12, 0.17], [0.0, 0.0, 0.0])
+    K = camera.Intrinsics.from_fov(35.0, 60, 60)
     render = views.cast_camera_rays(mesh, T, K)
-    rays_world = views.pixel_rays(K).reshape(-1, 3) @ T[:3, :3].T
+    rays_world = camera.pixel_rays(K).reshape(-1, 3) @ T[:3, :3].T
     # t in units of the z = 1 camera ray is the depth
     ref = _nearest_hit_depth(mesh, T[:3, 3], rays_world)
     got = render.depth.reshape(-1)
@@ -231,10 +232,10 @@ def test_a_closed_object_is_seen_partially(name):
 
 def test_visible_fraction_counts_only_what_is_in_the_image():
     mesh = SHAPES["box"]()
-    T = views.look_at([0.5, 0.2, 0.3], [0.0, 0.0, 0.0])
-    wide = views.render_view(mesh, T, views.Intrinsics.from_fov(50.0, 40, 40))
+    T = camera.look_at([0.5, 0.2, 0.3], [0.0, 0.0, 0.0])
+    wide = views.render_view(mesh, T, camera.Intrinsics.from_fov(50.0, 40, 40))
     # a 2° field of view sees only a small central patch of the box
-    narrow = views.render_view(mesh, T, views.Intrinsics.from_fov(2.0, 40, 40))
+    narrow = views.render_view(mesh, T, camera.Intrinsics.from_fov(2.0, 40, 40))
     assert (
         views.visible_surface_fraction(mesh, narrow)
         < 0.02
@@ -245,11 +246,11 @@ def test_visible_fraction_counts_only_what_is_in_the_image():
 def test_axial_noise_grows_with_depth_as_the_kinect_model():
     noise = views.DepthNoise(dropout=0.0)
     plane = trimesh.creation.box((3.0, 3.0, 0.01))
-    K = views.Intrinsics.from_fov(30.0, 100, 100)
+    K = camera.Intrinsics.from_fov(30.0, 100, 100)
     rng = np.random.default_rng(7)
     stds = []
     for z in (0.5, 1.0):
-        T = views.look_at([0.0, 0.0, z + 0.005], [0.0, 0.0, 0.0], up=(0.0, 1.0, 0.0))
+        T = camera.look_at([0.0, 0.0, z + 0.005], [0.0, 0.0, 0.0], up=(0.0, 1.0, 0.0))
         render = views.cast_camera_rays(plane, T, K)
         noisy = views.apply_depth_noise(render.depth, render.cos_incidence, rng, noise)
         err = (noisy - render.depth)[render.depth > 0]

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from gdn_core import gripper
-from gdn_service import filters
+from gdn_inference import filters
 
 HULL = json.loads(resources.files("gdn_core").joinpath("assets/panda_hull.json").read_text())
 KINEMATICS = json.loads(

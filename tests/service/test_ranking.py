@@ -6,7 +6,7 @@ import numpy as np
 
 from gdn_core import gripper
 from gdn_core.so3 import rotvec_to_rotmat
-from gdn_service import ranking
+from gdn_inference import ranking
 
 
 def _slab(rng: np.random.Generator, half_thickness: float = 0.01) -> np.ndarray:

@@ -8,8 +8,8 @@ from gdn_core import diffusion, diffusion_euclidean
 from gdn_core.grasp_codec import pose_to_rotmat_input, sixd_vector_to_pose
 from gdn_core.guidance import collision_cost
 from gdn_data.loader import load_records, view_in_model_frame
-from gdn_service.model import GraspModel
-from gdn_service.sampling import GuidanceSettings, SamplerSettings, describe, sample_grasps
+from gdn_inference.model import GraspModel
+from gdn_inference.sampling import GuidanceSettings, SamplerSettings, describe, sample_grasps
 from gdn_train.config import MODEL_KINDS
 
 SAMPLERS = {

@@ -9,8 +9,8 @@ import torch
 
 from gdn_core import frames, gripper
 from gdn_core.model_metadata import validate_metadata
-from gdn_service.model import GraspModel
-from gdn_service.sampling import SamplerSettings, sample_grasps
+from gdn_inference.model import GraspModel
+from gdn_inference.sampling import SamplerSettings, sample_grasps
 from gdn_service.settings import DEFAULT_MODEL_DIR
 from gdn_train.reference import TorchReference
 

@@ -11,7 +11,7 @@ def test_quick_bench_measures_every_figure(exported_models, tmp_path, monkeypatc
     """Through the command line: --json writes every figure, --markdown '' writes no table."""
     from typer.testing import CliRunner
 
-    from gdn_core.cli import app
+    from gdn_cli.main import app
 
     monkeypatch.chdir(tmp_path)  # where a default BENCHMARKS.md would land
     out = tmp_path / "bench.json"

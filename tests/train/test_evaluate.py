@@ -13,7 +13,7 @@ import pytest
 
 from gdn_core import frames
 from gdn_data import loader
-from gdn_service.sampling import GuidanceSettings, SamplerSettings
+from gdn_inference.sampling import GuidanceSettings, SamplerSettings
 from gdn_train.evaluate import (
     GROUND_TRUTH,
     EvalConfig,
@@ -238,7 +238,7 @@ def test_gdn_eval_command(small_dataset, exported_models, tmp_path):
         [
             sys.executable,
             "-m",
-            "gdn_core.cli",
+            "gdn_cli.main",
             "eval",
             "--model",
             str(exported_models["gdn"]),

@@ -16,7 +16,7 @@ from gdn_core.pointnet_groups import batch_pointnet_groups
 from gdn_core.schedule import DiffusionSchedule, cosine_schedule
 from gdn_data.generate import dataset_hash
 from gdn_data.loader import load_records, view_in_model_frame
-from gdn_service.model import GraspModel
+from gdn_inference.model import GraspModel
 from gdn_train.config import MODEL_KINDS
 from gdn_train.export import load_trained
 
@@ -255,7 +255,7 @@ def test_grasp_model_refuses_mismatched_or_missing_metadata(exported_models, tmp
 def test_gdn_export_command(tiny_runs, tmp_path):
     from typer.testing import CliRunner
 
-    from gdn_core.cli import app
+    from gdn_cli.main import app
 
     out = tmp_path / "cvae"
     result = CliRunner().invoke(app, ["export", str(tiny_runs["cvae"]), "--out", str(out)])

@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 
 from gdn_core.so3 import random_rotmat
-from gdn_service.ranking import score_grasps
+from gdn_inference.ranking import score_grasps
 from gdn_train.ranking_check import RankCheckConfig, ablation, labelled_views
 
 

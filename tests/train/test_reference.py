@@ -8,8 +8,8 @@ import pytest
 
 from gdn_core.guidance import collision_cost
 from gdn_data.loader import load_records, view_in_model_frame
-from gdn_service.model import GraspModel
-from gdn_service.sampling import GuidanceSettings, SamplerSettings, sample_grasps
+from gdn_inference.model import GraspModel
+from gdn_inference.sampling import GuidanceSettings, SamplerSettings, sample_grasps
 from gdn_train.export import export_model
 from gdn_train.reference import TorchReference
 

@@ -372,7 +372,7 @@ def test_every_shipped_config_loads(path):
 def test_gdn_train_command(small_dataset, tmp_path, tiny_config):
     from typer.testing import CliRunner
 
-    from gdn_core.cli import app
+    from gdn_cli.main import app
 
     cfg = tiny_config(small_dataset, tmp_path / "cli", "cvae", steps=2, checkpoint_every=2)
     config = tmp_path / "cli.toml"

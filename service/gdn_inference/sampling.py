@@ -18,8 +18,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from gdn_core import diffusion, diffusion_euclidean, guidance
-from gdn_core.grasp_codec import pose_to_matrix, pose_to_rotmat_input, sixd_vector_to_pose
-from gdn_service.model import GraspModel
+from gdn_core.frames import rt_to_matrix
+from gdn_core.grasp_codec import pose_to_rotmat_input, sixd_vector_to_pose
+from gdn_inference.model import GraspModel
 
 METHODS = ("ddim", "ddpm")
 
@@ -31,6 +32,8 @@ METHODS = ("ddim", "ddpm")
 SERVICE_DDIM_ETA = 1.0
 SERVICE_DDIM_TEMPERATURE = 0.5
 SERVICE_DDPM_TEMPERATURE = 0.75
+# DDIM's denoising steps unless a request asks for others (the paper's DDIM(10)).
+DEFAULT_DDIM_STEPS = 10
 
 
 @dataclass(frozen=True)
@@ -60,7 +63,7 @@ class SamplerSettings:
     are `service_sampler`'s)."""
 
     method: str = "ddim"
-    num_inference_steps: int = 10  # DDIM only
+    num_inference_steps: int = DEFAULT_DDIM_STEPS  # DDIM only
     timesteps: str = "quadratic"  # DDIM only
     eta: float = 0.0  # DDIM only
     temperature: float = 1.0  # low-temperature α: DDPM's, and DDIM's when eta > 0
@@ -77,7 +80,7 @@ def service_sampler(
     method: str = "ddim",
     eta: float | None = None,
     temperature: float | None = None,
-    num_inference_steps: int = 10,
+    num_inference_steps: int = DEFAULT_DDIM_STEPS,
     guidance: GuidanceSettings | None = None,
 ) -> SamplerSettings:
     """The service's sampler for a model kind: η and α where given, else the service defaults."""
@@ -94,6 +97,22 @@ def service_sampler(
     )
 
 
+def sampler_mismatch(
+    model_kind: str, guided: bool, method: str, eta: float | None
+) -> tuple[str, str] | None:
+    """(field, reason) when a model of `model_kind` cannot run the sampler, else None: collision
+    guidance needs GDN's SO(3) × R³ poses, and GDN-Euclidean's DDIM is deterministic. The service
+    answers it as a 422 naming the field, `sample_grasps` as a ValueError."""
+    if guided and model_kind != "gdn":
+        return (
+            "guidance.enabled",
+            f"collision guidance needs a GDN model; this service runs a {model_kind} model",
+        )
+    if model_kind == "euclidean" and method == "ddim" and eta:
+        return "sampler.eta", "GDN-Euclidean samples DDIM deterministically: use 0"
+    return None
+
+
 def _guide(cloud_model: np.ndarray, scale: float, g: GuidanceSettings) -> diffusion.Guide:
     """The diffusion loop's guide hook: M clipped steps on the metric pose, back to normalised."""
     cloud = guidance.PreparedCloud(cloud_model)  # once for the request's 2·(steps + K) passes
@@ -101,7 +120,7 @@ def _guide(cloud_model: np.ndarray, scale: float, g: GuidanceSettings) -> diffus
     def guide(t_mean: np.ndarray, R_mean: np.ndarray, i: int, variance: float):
         # The paper scales λ by 1/Σ_i and the shift by Σ_i: they cancel (gdn_core.guidance).
         T = guidance.guide_poses(
-            pose_to_matrix(t_mean * scale, R_mean),
+            rt_to_matrix(t_mean * scale, R_mean),
             cloud,
             g.inner_steps,
             g.step_size,
@@ -137,10 +156,11 @@ def sample_grasps(
     """
     if num_grasps < 1:
         raise ValueError(f"num_grasps must be ≥ 1, got {num_grasps}")
-    if settings.guidance is not None and model.kind != "gdn":
-        raise ValueError(f"collision guidance needs a GDN model, this one is {model.kind!r}")
-    if model.kind == "euclidean" and settings.method == "ddim" and settings.eta != 0.0:
-        raise ValueError("GDN-Euclidean samples DDIM deterministically: eta must be 0")
+    mismatch = sampler_mismatch(
+        model.kind, settings.guidance is not None, settings.method, settings.eta
+    )
+    if mismatch is not None:
+        raise ValueError(f"{mismatch[0]}: {mismatch[1]}")
     start = time.perf_counter()
     spent = {"guidance": 0.0}
     # 1. encode once; the generator broadcasts the (1, D) context over the grasps
@@ -158,7 +178,7 @@ def sample_grasps(
         spent["denoise"] = time.perf_counter() - start - spent["encode"] - spent["guidance"]
         timings.update(spent)
     # 4. metres
-    return pose_to_matrix(t * model.translation_scale, R)
+    return rt_to_matrix(t * model.translation_scale, R)
 
 
 def _sample_gdn(

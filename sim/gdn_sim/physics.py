@@ -61,14 +61,14 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from gdn_core import gripper
+from gdn_core.frames import position_quaternion_to_matrix
+
 if TYPE_CHECKING:
     import trimesh
 
 _HAND_LINKS = ("panda_hand", "panda_leftfinger", "panda_rightfinger")
 _FINGER_JOINTS = ("panda_finger_joint1", "panda_finger_joint2")
-# panda_grasptarget in the hand frame: where the finger pads meet.
-GRASP_CENTRE_Z = 0.105
-_FINGER_OPEN = 0.04  # m, each finger's upper joint limit
 # The hand waits here between grasps, far from the object, so no contact carries over.
 _PARK_POSITION = (0.0, 0.0, 10.0)
 # Finger states are read this often while closing, to stop once both fingers stall.
@@ -273,16 +273,6 @@ def matrices_to_quaternions(R: np.ndarray) -> list[list[float]]:
     return Rotation.from_matrix(R).as_quat().tolist()
 
 
-def pose_to_matrix(position: Sequence[float], quaternion: Sequence[float]) -> np.ndarray:
-    """PyBullet position and (x, y, z, w) quaternion to a (4, 4) pose."""
-    from scipy.spatial.transform import Rotation
-
-    T = np.eye(4)
-    T[:3, :3] = Rotation.from_quat(quaternion).as_matrix()
-    T[:3, 3] = position
-    return T
-
-
 def _check_pose(T_obj_hand: np.ndarray) -> np.ndarray:
     """``T_obj_hand`` as a float (4, 4) rigid transform, or ValueError."""
     T = np.asarray(T_obj_hand, dtype=np.float64)
@@ -329,10 +319,10 @@ def lift_shake_trajectory(
     linear = pp.shake_linear * (waves[:, :1] * approach + waves[:, 1:2] * lateral)
     rotvec = pp.shake_angular * (waves[:, 2:3] * R[:, 1] + waves[:, 3:4] * approach)
     dR = Rotation.from_rotvec(rotvec).as_matrix()  # world-frame turns about the grasp centre
-    centre = lifted[:3, 3] + GRASP_CENTRE_Z * approach
+    centre = lifted[:3, 3] + gripper.GRASP_CENTRE_Z * approach
     shake = np.repeat(lifted[None], n_shake, axis=0)
     shake[:, :3, :3] = dR @ R
-    shake[:, :3, 3] = centre + linear - dR @ (GRASP_CENTRE_Z * approach)
+    shake[:, :3, 3] = centre + linear - dR @ (gripper.GRASP_CENTRE_Z * approach)
 
     hold = np.repeat(lifted[None], n_hold, axis=0)
     return np.concatenate([lift, shake, hold])
@@ -416,7 +406,7 @@ class GraspPhysics:
         self._fingers = (names[_FINGER_JOINTS[0]], names[_FINGER_JOINTS[1]])
         # PyBullet poses a base by its inertial frame, not by its link frame.
         com_position, com_orientation = p.getDynamicsInfo(self._hand, -1, physicsClientId=cid)[3:5]
-        self._T_hand_com = pose_to_matrix(com_position, com_orientation)
+        self._T_hand_com = position_quaternion_to_matrix(com_position, com_orientation)
         self._hold = p.createConstraint(
             parentBodyUniqueId=self._hand,
             parentLinkIndex=-1,
@@ -495,7 +485,7 @@ class GraspPhysics:
         )
         p.resetBaseVelocity(self._hand, [0, 0, 0], [0, 0, 0], physicsClientId=cid)
         for j in self._fingers:
-            p.resetJointState(self._hand, j, _FINGER_OPEN, 0.0, physicsClientId=cid)
+            p.resetJointState(self._hand, j, gripper.MAX_FINGER_TRAVEL, 0.0, physicsClientId=cid)
         self._hold_at(T_com[:3, 3], quaternion)
         p.setGravity(0, 0, 0, physicsClientId=cid)
         p.performCollisionDetection(physicsClientId=cid)
@@ -525,7 +515,7 @@ class GraspPhysics:
         if self._object < 0:
             raise RuntimeError("load_object() first")
         com = p.getBasePositionAndOrientation(self._object, physicsClientId=self.client)
-        return pose_to_matrix(*com) @ np.linalg.inv(self._T_object_com)
+        return position_quaternion_to_matrix(*com) @ np.linalg.inv(self._T_object_com)
 
     def _touches_both_fingers(self) -> bool:
         import pybullet as p
@@ -552,7 +542,7 @@ class GraspPhysics:
                 maxVelocity=pp.finger_speed,
                 physicsClientId=cid,
             )
-        gap = 2.0 * _FINGER_OPEN
+        gap = 2.0 * gripper.MAX_FINGER_TRAVEL
         still_checks = 0
         for k in range(pp.steps(pp.close_time)):
             p.stepSimulation(physicsClientId=cid)

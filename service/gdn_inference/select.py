@@ -1,0 +1,118 @@
+"""One request's grasps, top-down: frames → preprocess → encode → denoise → guide → filter → rank.
+
+`select_grasps` is the pipeline the service runs for every request (`gdn_service.pipeline` wraps
+it in the API's types); `gdn eval` and `gdn rank-check` call its `filter_and_rank` on their own
+samples, so the evaluation measures the ranking that ships.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from gdn_core import frames
+from gdn_core.pointcloud import remove_statistical_outliers
+from gdn_inference import filters, ranking
+from gdn_inference.model import GraspModel
+from gdn_inference.sampling import SamplerSettings, sample_grasps
+
+OUTLIER_NEIGHBOURS = 16
+OUTLIER_STD_RATIO = 2.5
+
+
+@dataclass(frozen=True)
+class TableFilter:
+    """Reject grasps whose open gripper reaches below the plane z = height (+ margin) of the base
+    frame; height None: the lowest base-frame z of the cloud (the object rests on the table)."""
+
+    height: float | None = None
+    margin: float = 0.001
+
+
+@dataclass(frozen=True)
+class Selection:
+    """What `select_grasps` found.
+
+    T_base_hand: (num_grasps, 4, 4) every sampled grasp, in the base frame.
+    order: (k,) indices into T_base_hand of the grasps that passed both filters, best first.
+    scores: (k,) their ranking scores, descending.
+    """
+
+    T_base_hand: np.ndarray
+    order: np.ndarray
+    scores: np.ndarray
+    rejected_table: int
+    rejected_collision: int
+    seconds: dict[str, float] = field(default_factory=dict)
+
+
+def filter_and_rank(
+    T_model_hand: np.ndarray, points_model: np.ndarray, keep: np.ndarray | None = None
+) -> tuple[np.ndarray, np.ndarray, int]:
+    """The collision filter against the observed cloud, then the ranking of the survivors.
+
+    Args:
+        T_model_hand: (n, 4, 4) grasps in the model frame.
+        points_model: (P, 3) the observed cloud in the model frame.
+        keep: (n,) bool, grasps still in the running (default all): the table filter's verdict.
+    Returns:
+        (order (k,) indices of the survivors best first (ties keep sampling order),
+        scores (k,) descending, how many of `keep` the collision filter rejected).
+    """
+    candidates = np.arange(len(T_model_hand)) if keep is None else np.flatnonzero(keep)
+    clear = filters.clear_of_cloud(T_model_hand[candidates], points_model)
+    survivors = candidates[clear]
+    scores = ranking.score_grasps(T_model_hand[survivors], points_model)
+    order = np.argsort(-scores, kind="stable")
+    return survivors[order], scores[order], int((~clear).sum())
+
+
+def select_grasps(
+    model: GraspModel,
+    points_camera: np.ndarray,
+    T_base_camera: np.ndarray,
+    num_grasps: int,
+    sampler: SamplerSettings,
+    rng: np.random.Generator,
+    table: TableFilter | None = TableFilter(),
+    remove_outliers: bool = True,
+) -> Selection:
+    """Sample, filter and rank grasps for one camera-frame cloud (P, 3) seen from T_base_camera
+    (4, 4); table None: no table filter."""
+    t_start = time.perf_counter()
+    # 1. frames: outliers off the camera's cloud, then the model frame (as in training)
+    if remove_outliers and len(points_camera) > OUTLIER_NEIGHBOURS:
+        keep = remove_statistical_outliers(points_camera, OUTLIER_NEIGHBOURS, OUTLIER_STD_RATIO)
+        points_camera = points_camera[keep]
+    # 2. preprocess: voxel + farthest-point downsampling to the model's point count
+    cloud_camera = model.preprocess(points_camera)
+    points_model, T_camera_model = frames.points_camera_to_model(cloud_camera, T_base_camera)
+    T_base_model = T_base_camera @ T_camera_model
+    t_pre = time.perf_counter()
+    # 3.–5. encode, denoise, guide
+    seconds: dict[str, float] = {}
+    T_model_hand = sample_grasps(model, points_model, num_grasps, sampler, rng, seconds)
+    t_sampled = time.perf_counter()
+    # 6. table filter, in the base frame
+    T_base_hand = T_base_model @ T_model_hand
+    keep = np.ones(len(T_base_hand), dtype=bool)
+    if table is not None:
+        points_base = frames.transform_points(T_base_camera, points_camera)
+        height = table.height
+        if height is None:
+            height = filters.estimate_table_height(points_base)
+        keep = filters.above_table(T_base_hand, height, table.margin)
+    # 7.–8. collision filter against the observed points, rank
+    order, scores, rejected_collision = filter_and_rank(T_model_hand, points_model, keep)
+    t_end = time.perf_counter()
+    seconds.update(preprocess=t_pre - t_start, filter=t_end - t_sampled, total=t_end - t_start)
+    return Selection(
+        T_base_hand=T_base_hand,
+        order=order,
+        scores=scores,
+        rejected_table=int((~keep).sum()),
+        rejected_collision=rejected_collision,
+        seconds=seconds,
+    )

@@ -1,0 +1,54 @@
+"""Behaviour pinned: the shipped model, a fixed view and seeds give the grasps, scores and counts
+recorded in tests/fixtures/golden_pipeline.npz (written by the pipeline before the packages were
+re-layered). A change that moves a sampled grasp, a filter verdict or a ranking fails here; a
+deliberate change of behaviour rewrites the fixture and says why in its commit."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from gdn_service.pipeline import GraspPipeline
+from gdn_service.schemas import GraspRequest
+from gdn_service.settings import ServiceSettings
+
+GOLDEN = Path(__file__).resolve().parents[1] / "fixtures" / "golden_pipeline.npz"
+REQUESTS = {
+    "ddim_guided": dict(num_grasps=100, top_k=20, seed=7),
+    "ddpm": dict(num_grasps=50, top_k=10, seed=3, sampler={"method": "ddpm"}),
+    "no_guidance_no_table": dict(
+        num_grasps=64, top_k=64, seed=11, guidance={"enabled": False}, table={"filter": False}
+    ),
+}
+
+
+@pytest.fixture(scope="module")
+def golden():
+    with np.load(GOLDEN) as z:
+        return dict(z)
+
+
+@pytest.fixture(scope="module")
+def pipeline():
+    return GraspPipeline(ServiceSettings())
+
+
+@pytest.mark.parametrize("name", sorted(REQUESTS))
+def test_the_shipped_model_gives_the_recorded_grasps(golden, pipeline, name):
+    request = GraspRequest(
+        points=golden["points_camera"].tolist(),
+        camera_pose=golden["T_base_camera"].tolist(),
+        **REQUESTS[name],
+    )
+    response = pipeline.run(request)
+    c = response.counts
+    counts = [c.sampled, c.rejected_table, c.rejected_collision, c.returned]
+    assert counts == golden[f"{name}_counts"].tolist()
+    np.testing.assert_array_equal(
+        np.array([g.pose for g in response.grasps]), golden[f"{name}_poses"]
+    )
+    np.testing.assert_array_equal(
+        np.array([g.score for g in response.grasps]), golden[f"{name}_scores"]
+    )

@@ -15,6 +15,9 @@ def pick(
         "cat10", help="Comma-separated categories, or cat10 for the ten CAT10 ones."
     ),
     poses: int = typer.Option(5, min=1, help="Trials (random stable poses) per category."),
+    tries: int = typer.Option(
+        3, min=1, help="Closed loop: after a failed execution re-observe, ask again, retry."
+    ),
     seed: int = typer.Option(0),
     num_grasps: int = typer.Option(
         1000, min=1, help="Grasps the service samples per trial (most reach the table)."
@@ -41,7 +44,8 @@ def pick(
     chosen = [c.strip() for c in categories.split(",") if c.strip()]
     cfg = PickConfig(
         categories=CAT10 if chosen == ["cat10"] else tuple(chosen),
-        poses=poses, seed=seed, num_grasps=num_grasps, sampler=sampler, guidance=guidance,
+        poses=poses, tries=tries, seed=seed, num_grasps=num_grasps, sampler=sampler,
+        guidance=guidance,
         out=str(out), gui=gui, compare_floating=compare_floating, camera_roll_deg=camera_roll,
     )  # fmt: skip
     if url is None:

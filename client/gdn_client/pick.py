@@ -1,10 +1,12 @@
 """`gdn pick`: the product's main job — pick objects with grasps from the service, in PyBullet.
 
 Per trial: a table-top scene with one test-split object in a random stable pose (`PickScene`),
-one RGB-D observation, one request through the SDK (the object's cloud and `T_base_camera`),
-then `executor.pick` down the ranked list, a PNG (`pictures`) and, when asked, the floating-hand
-comparison (`floating_check`). The service is started with the shipped model (a uvicorn
-subprocess on loopback) unless a URL is given. `report` sums the trials up.
+then up to `tries` tries, closed loop: one RGB-D observation of the scene as it is, one request
+through the SDK (the object's cloud and `T_base_camera`), `executor.pick` down the ranked list,
+a PNG (`pictures`) and, when asked, the floating-hand comparison (`floating_check`); a failed
+execution leaves the object where it ended, and the next try sees it there. The service is
+started with the shipped model (a uvicorn subprocess on loopback) unless a URL is given;
+`report` sums the trials up.
 """
 
 from __future__ import annotations
@@ -29,6 +31,9 @@ from gdn_client.sdk import GraspClient
 from gdn_sim.objects import CATEGORIES as CAT10  # the ten procedural categories
 from gdn_sim.objects import default_test_objects
 
+# Request seeds of a trial's tries: seed, seed + stride, … (distinct from other trials' seeds).
+TRY_SEED_STRIDE = 1_000_003
+
 
 @dataclass(frozen=True)
 class PickConfig:
@@ -41,6 +46,8 @@ class PickConfig:
     num_grasps: int = 1000
     top_k: int = 20  # the ranked list the robot goes down
     max_attempts: int = 20
+    # closed loop: after a failed execution re-observe, ask again and retry, up to this many
+    tries: int = 3
     sampler: str = "ddim"
     guidance: bool = True
     out: str = "artifacts/pick"
@@ -63,51 +70,80 @@ def local_service(model_dir: Path | None = None, timeout: float = 60.0) -> Itera
         yield server.url
 
 
+def run_try(
+    client: GraspClient, scene: PickScene, seed: int, cfg: PickConfig, png: Path
+) -> dict[str, Any]:
+    """One try: observe the scene as it is, request grasps, execute down the ranked list."""
+    obs = scene.observe()
+    t0 = time.perf_counter()
+    result = client.grasps(
+        obs.points_camera,
+        obs.T_base_camera,
+        num_grasps=cfg.num_grasps,
+        top_k=cfg.top_k,
+        seed=seed,
+        sampler={"method": cfg.sampler},
+        guidance={"enabled": cfg.guidance},
+        table={"height": TABLE_TOP_Z},
+    )
+    latency_ms = 1000.0 * (time.perf_counter() - t0)
+    # no grasp returned: an empty report, whose pick_outcome (None) is NO_GRASP
+    report = pick(scene, result.poses, cfg.max_attempts)
+    executed = report.executed
+    if executed is not None:
+        render_trial_png(scene, obs, result.poses[executed], png)
+    floating = None
+    if cfg.compare_floating and len(result.poses):
+        floating = compare_floating(scene, result.poses, seed, report)
+    outcome = report.pick_outcome
+    return {
+        "request_seed": seed,
+        "points": len(obs.points_camera),
+        "returned": len(result.poses),
+        "attempts": len(report.attempts),
+        "looked_at": [a.result.outcome.value for a in report.attempts],
+        "skipped": report.skipped_by_reason,
+        "outcome": NO_GRASP if outcome is None else outcome.value,
+        "success": report.success,
+        "latency_ms": latency_ms,
+        "server_ms": result.response.timings_ms.total,
+        "png": str(png) if executed is not None else None,
+        "executed_rank": None if executed is None else executed + 1,
+        "grasp": None if executed is None else result.poses[executed].tolist(),
+        "floating_check": floating,
+    }
+
+
 def run_trial(client: GraspClient, spec: Any, seed: int, cfg: PickConfig, out: Path) -> dict:
-    """One pick: observe, request, execute down the list; a PNG of the trial."""
+    """One pick, closed loop: up to `cfg.tries` tries, each observing the scene as the last one
+    left it (the object moved by a miss, dropped by a slip) and asking the service again with
+    a new seed; it stops at the first success or when the object is off the table. The trial's
+    fields are its last try's, with every try listed and counts summed over them."""
     camera = CameraConfig(roll_deg=cfg.camera_roll_deg)
+    tries: list[dict[str, Any]] = []
     with PickScene(spec, seed=seed, gui=cfg.gui, camera=camera) as scene:
-        obs = scene.observe()
-        t0 = time.perf_counter()
-        result = client.grasps(
-            obs.points_camera,
-            obs.T_base_camera,
-            num_grasps=cfg.num_grasps,
-            top_k=cfg.top_k,
-            seed=seed,
-            sampler={"method": cfg.sampler},
-            guidance={"enabled": cfg.guidance},
-            table={"height": TABLE_TOP_Z},
-        )
-        latency_ms = 1000.0 * (time.perf_counter() - t0)
-        # no grasp returned: an empty report, whose pick_outcome (None) is NO_GRASP
-        report = pick(scene, result.poses, cfg.max_attempts)
-        executed = report.executed
-        png = out / f"{spec.object_id}_pose{seed}.png"
-        if executed is not None:
-            render_trial_png(scene, obs, result.poses[executed], png)
-        floating = None
-        if cfg.compare_floating and len(result.poses):
-            floating = compare_floating(scene, result.poses, seed, report)
-        outcome = report.pick_outcome
-        return {
-            "object_id": spec.object_id,
-            "category": spec.category,
-            "pose_seed": seed,
-            "points": len(obs.points_camera),
-            "returned": len(result.poses),
-            "attempts": len(report.attempts),
-            "looked_at": [a.result.outcome.value for a in report.attempts],
-            "skipped": report.skipped_by_reason,
-            "outcome": NO_GRASP if outcome is None else outcome.value,
-            "success": report.success,
-            "latency_ms": latency_ms,
-            "server_ms": result.response.timings_ms.total,
-            "png": str(png) if executed is not None else None,
-            "executed_rank": None if executed is None else executed + 1,
-            "grasp": None if executed is None else result.poses[executed].tolist(),
-            "floating_check": floating,
-        }
+        for k in range(cfg.tries):
+            # try 0 keeps the open-loop seed, so first-try figures compare with earlier runs
+            png = out / (
+                f"{spec.object_id}_pose{seed}" + ("" if k == 0 else f"_try{k + 1}") + ".png"
+            )
+            tries.append(run_try(client, scene, seed + TRY_SEED_STRIDE * k, cfg, png))
+            if tries[-1]["success"] or k + 1 == cfg.tries or not scene.rest_in_place():
+                break
+    last = tries[-1]
+    return {
+        **last,
+        "object_id": spec.object_id,
+        "category": spec.category,
+        "pose_seed": seed,
+        "tries": tries,
+        "first_try_success": tries[0]["success"],
+        "attempts": sum(t["attempts"] for t in tries),
+        "looked_at": [o for t in tries for o in t["looked_at"]],
+        "skipped": {r: sum(t["skipped"][r] for t in tries) for r in last["skipped"]},
+        "grasps_requested": cfg.num_grasps * len(tries),
+        "latency_ms": float(np.mean([t["latency_ms"] for t in tries])),
+    }
 
 
 def run_picks(cfg: PickConfig, url: str) -> dict[str, Any]:
@@ -129,7 +165,8 @@ def run_picks(cfg: PickConfig, url: str) -> dict[str, Any]:
         for spec, seed in tqdm(jobs, desc="picks", unit="trial"):
             trials.append(run_trial(client, spec, seed, cfg, out))
     gif = None
-    first = next((t for t in trials if t["success"]), None)
+    # the GIF re-runs a pick from the fresh scene: only a first-try success replays as it ran
+    first = next((t for t in trials if t["first_try_success"]), None)
     if cfg.gif and first is not None:
         spec = next(s for s, seed in jobs if s.object_id == first["object_id"])
         gif = out / "pick.gif"

@@ -1,10 +1,11 @@
 """The report of `gdn pick`: the trials summed up (success rate, attempts, failures by cause) and
 printed as a table.
 
-A trial's `outcome` is the pick's (`PickReport.pick_outcome`): the executed grasp's outcome, or
-when no grasp in the list was feasible the commoner planning failure (no_ik, arm_collision), or
-`no_grasp` when the service returned no grasp at all. Its `attempts` counts the grasps the robot
-looked at down the ranked list: the skipped ones and the one it executed.
+A trial is up to `tries` tries (closed loop, `gdn_client.pick.run_trial`). A try's `outcome` is
+its pick's (`PickReport.pick_outcome`): the executed grasp's outcome, or when no grasp in the list
+was feasible the commoner planning failure (no_ik, arm_collision), or `no_grasp` when the service
+returned no grasp at all; the trial's is its last try's. `attempts` counts the grasps the robot
+looked at down the ranked lists: the skipped ones and the ones it executed.
 """
 
 from __future__ import annotations
@@ -33,10 +34,25 @@ def summarise(trials: list[dict[str, Any]]) -> dict[str, Any]:
     for t in trials:
         outcomes[t["outcome"]] = outcomes.get(t["outcome"], 0) + 1
     skipped = {reason.value: sum(t["skipped"][reason.value] for t in trials) for reason in SKIPPED}
+    max_tries = max((len(t["tries"]) for t in trials), default=0)
+    # failures by cause of each try k: the tries that got that far and failed
+    failures_by_try = [
+        {
+            cause: sum(len(t["tries"]) > k and t["tries"][k]["outcome"] == cause for t in trials)
+            for cause in FAILURE_CAUSES
+        }
+        for k in range(max_tries)
+    ]
     summary: dict[str, Any] = {
         "success_rate": float(np.mean([t["success"] for t in trials])) if trials else 0.0,
+        "first_try_success_rate": (
+            float(np.mean([t["first_try_success"] for t in trials])) if trials else 0.0
+        ),
+        "mean_tries": float(np.mean([len(t["tries"]) for t in trials])) if trials else 0.0,
+        "grasps_requested": sum(t["grasps_requested"] for t in trials),
         "outcomes": outcomes,
         "failures": {cause: outcomes.get(cause, 0) for cause in FAILURE_CAUSES},
+        "failures_by_try": failures_by_try,
         "skipped_grasps": skipped,
         "mean_attempts": float(np.mean([t["attempts"] for t in trials])) if trials else 0.0,
         "mean_latency_ms": float(np.mean([t["latency_ms"] for t in trials])) if trials else 0.0,
@@ -54,24 +70,42 @@ def print_report(report: dict[str, Any], out: str) -> None:
     from rich.table import Table
 
     table = Table(title=f"gdn pick: {len(report['trials'])} trials")
-    for col in ("object", "pose", "attempts", "skipped no_ik/coll.", "outcome", "latency ms"):
+    columns = (
+        "object",
+        "pose",
+        "tries",
+        "attempts",
+        "skipped no_ik/coll.",
+        "outcome",
+        "latency ms",
+    )
+    for col in columns:
         table.add_column(col)
     for t in report["trials"]:
         mark = "[green]success[/green]" if t["success"] else f"[red]{t['outcome']}[/red]"
         skipped = t["skipped"]
         table.add_row(
-            t["object_id"], str(t["pose_seed"]), str(t["attempts"]),
+            t["object_id"], str(t["pose_seed"]),
+            " → ".join(x["outcome"] for x in t["tries"]), str(t["attempts"]),
             f"{skipped[Outcome.NO_IK.value]}/{skipped[Outcome.ARM_COLLISION.value]}", mark,
             f"{t['latency_ms']:.0f}",
         )  # fmt: skip
     console = Console()
     console.print(table)
     failures = "  ".join(f"{cause} {n}" for cause, n in report["failures"].items())
+    tries = len(report["failures_by_try"])
     console.print(
-        f"success rate {report['success_rate']:.1%}  mean attempts {report['mean_attempts']:.2f}"
-        f"  mean latency {report['mean_latency_ms']:.0f} ms  PNGs in {out}"
+        f"success rate {report['success_rate']:.1%} within {tries} tries, "
+        f"{report['first_try_success_rate']:.1%} on the first"
+        f"  mean tries {report['mean_tries']:.2f}"
+        f"  mean attempts {report['mean_attempts']:.2f}  grasps requested "
+        f"{report['grasps_requested']}  mean latency {report['mean_latency_ms']:.0f} ms"
+        f"  PNGs in {out}"
     )
-    console.print(f"failures by cause: {failures}")
+    console.print(f"failures by cause (last try): {failures}")
+    for k, by_cause in enumerate(report["failures_by_try"], 1):
+        row = "  ".join(f"{cause} {n}" for cause, n in by_cause.items() if n)
+        console.print(f"  try {k} failed: {row or 'none'}")
     floating = report.get("floating_check")
     if floating is not None:
         causes = "  ".join(f"{c} {n}" for c, n in floating["executor_failures_by_cause"].items())

@@ -320,6 +320,31 @@ class PickScene:
         self.panda.hold_arm(np.array(HOME_Q), gripper.MAX_FINGER_TRAVEL)
         self.steps_taken = 0
 
+    def rest_in_place(self) -> bool:
+        """After an execution that failed: fingers open, the arm back at home (a robot's retreat,
+        done here by setting the joints: the arm holds nothing), the object left where it ended
+        and settled; this state becomes the one `reset()` returns to, so the next execution and
+        observation see the scene as it now is. False when the object is no longer on the table
+        (on the floor, or in the tray), where there is nothing left to pick."""
+        import pybullet as p
+
+        self.panda.set_arm(np.array(HOME_Q), gripper.MAX_FINGER_TRAVEL)
+        self.panda.hold_arm(np.array(HOME_Q), gripper.MAX_FINGER_TRAVEL)
+        self.settle(_RESETTLE_TIME)
+        self._settled_state = p.saveState(physicsClientId=self.client)
+        self.steps_taken = 0
+        return self.object_on_table()
+
+    def object_on_table(self) -> bool:
+        """Whether the object rests on the table top, outside the tray: its centre of mass over
+        the table and its lowest point within 1 cm of the top."""
+        com = self.object_com()
+        low, high = self.tray_bounds()
+        lowest = float(self.object_points_base()[:, 2].min())
+        over_table = _TABLE_X[0] <= com[0] <= _TABLE_X[1] and _TABLE_Y[0] <= com[1] <= _TABLE_Y[1]
+        in_tray = bool(np.all(com[:2] >= low[:2]) and np.all(com[:2] <= high[:2]))
+        return over_table and not in_tray and abs(lowest - TABLE_TOP_Z) < 0.01
+
     def step(self, n: int = 1) -> None:
         """Step the simulation n times (1/240 s each), rendering frames while recording."""
         import pybullet as p

@@ -41,6 +41,7 @@ import math
 import numpy as np
 
 from gdn_core.gripper import OPEN_WIDTH, sphere_centres, sphere_radii
+from gdn_core.table import TABLE_MARGIN, TablePlane, table_cost_and_gradient
 
 CLOUD_RADIUS = 0.005
 # The gripper spheres already reach up to 6 mm (fingers) and 16 mm (hand) beyond the collision
@@ -379,6 +380,8 @@ def guidance_step(
     width: float | np.ndarray = OPEN_WIDTH,
     max_translation: float = MAX_TRANSLATION,
     max_rotation: float = MAX_ROTATION,
+    table: TablePlane | None = None,
+    table_margin: float = TABLE_MARGIN,
 ) -> np.ndarray:
     """One clipped gradient-descent step on the collision cost: T ← T(clip(−λ ∇C)).
 
@@ -389,6 +392,8 @@ def guidance_step(
         max_translation: δ_p > 0, bound of ‖p‖ in metres. max_rotation: δ_r > 0, bound of ‖e‖ in
             radians; the angle of the composed Euler rotation exceeds ‖e‖ by a relative
             ≤ ‖e‖ / (6√3) (second-order cross terms; 0.8 % at 5°).
+        table: a plane in the same frame: its half-space cost (`gdn_core.table`, at
+            table_margin) joins the cloud's, so grasps are pushed off the table too.
     Returns:
         (B, 4, 4) guided poses; poses with zero cost are returned unchanged.
     """
@@ -396,6 +401,8 @@ def guidance_step(
     max_translation = _check_scalar(max_translation, "max_translation", True)
     max_rotation = _check_scalar(max_rotation, "max_rotation", True)
     _, grad = collision_cost_and_gradient(T_frame_hand, cloud_frame, cloud_radius, margin, width)
+    if table is not None:
+        grad = grad + table_cost_and_gradient(T_frame_hand, table, table_margin, width)[1]
     dq = -step_size * grad
     dq = np.concatenate(
         [_clip_norm(dq[:, :3], max_translation), _clip_norm(dq[:, 3:], max_rotation)], axis=1
@@ -413,6 +420,8 @@ def guide_poses(
     width: float | np.ndarray = OPEN_WIDTH,
     max_translation: float = MAX_TRANSLATION,
     max_rotation: float = MAX_ROTATION,
+    table: TablePlane | None = None,
+    table_margin: float = TABLE_MARGIN,
 ) -> np.ndarray:
     """M = num_steps guidance steps, each at the gradient of the pose the last one reached.
 
@@ -439,6 +448,8 @@ def guide_poses(
             widths[moving] if per_grasp else width,
             max_translation,
             max_rotation,
+            table,
+            table_margin,
         )
         # A step depends on the grasp's own pose (and width) alone, so one it left in place (at
         # zero cost, most of them) would stay there: the next steps evaluate only those moved.

@@ -20,6 +20,7 @@ import numpy as np
 from gdn_core import diffusion, diffusion_euclidean, guidance
 from gdn_core.frames import rt_to_matrix
 from gdn_core.grasp_codec import pose_to_rotmat_input, sixd_vector_to_pose
+from gdn_core.table import TABLE_MARGIN, TablePlane
 from gdn_inference.model import GraspModel
 
 METHODS = ("ddim", "ddpm")
@@ -51,6 +52,9 @@ class GuidanceSettings:
     # 6 % at 0 + 0 (the service's collision filter): guidance should move only those.
     cloud_radius: float = 0.0
     margin: float = 0.0
+    # With a table plane given to `sample_grasps`: its half-space cost joins the cloud's, at
+    # this clearance of the gripper's hulls (`gdn_core.table`), so grasps are pushed off the table.
+    table_margin: float = TABLE_MARGIN
 
     def __post_init__(self) -> None:
         if self.inner_steps < 0 or self.extra_steps < 0:
@@ -113,7 +117,9 @@ def sampler_mismatch(
     return None
 
 
-def _guide(cloud_model: np.ndarray, scale: float, g: GuidanceSettings) -> diffusion.Guide:
+def _guide(
+    cloud_model: np.ndarray, scale: float, g: GuidanceSettings, table: TablePlane | None
+) -> diffusion.Guide:
     """The diffusion loop's guide hook: M clipped steps on the metric pose, back to normalised."""
     cloud = guidance.PreparedCloud(cloud_model)  # once for the request's 2·(steps + K) passes
 
@@ -128,6 +134,8 @@ def _guide(cloud_model: np.ndarray, scale: float, g: GuidanceSettings) -> diffus
             g.margin,
             max_translation=g.max_translation,
             max_rotation=g.max_rotation,
+            table=table,
+            table_margin=g.table_margin,
         )
         return T[:, :3, 3] / scale, T[:, :3, :3]
 
@@ -141,6 +149,7 @@ def sample_grasps(
     settings: SamplerSettings,
     rng: np.random.Generator,
     timings: dict[str, float] | None = None,
+    table: TablePlane | None = None,
 ) -> np.ndarray:
     """Sample grasps for one cloud.
 
@@ -151,6 +160,7 @@ def sample_grasps(
         settings: the sampler; guidance applies to GDN models only.
         rng: drives the prior and the DDPM noise.
         timings: if given, receives the seconds spent in "encode", "denoise" and "guidance".
+        table: the table plane in the model frame: guidance pushes grasps off it too.
     Returns:
         (n, 4, 4) T_model_hand.
     """
@@ -173,7 +183,7 @@ def sample_grasps(
     elif model.kind == "euclidean":
         t, R = _sample_euclidean(model, z_p, num_grasps, settings, rng)
     else:
-        t, R = _sample_gdn(model, z_p, points_model, num_grasps, settings, rng, spent)
+        t, R = _sample_gdn(model, z_p, points_model, num_grasps, settings, rng, spent, table)
     if timings is not None:
         spent["denoise"] = time.perf_counter() - start - spent["encode"] - spent["guidance"]
         timings.update(spent)
@@ -189,6 +199,7 @@ def _sample_gdn(
     settings: SamplerSettings,
     rng: np.random.Generator,
     spent: dict[str, float],
+    table: TablePlane | None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """GDN on SO(3) × R³, guided when settings.guidance asks; spent["guidance"] accumulates."""
     schedule = model.schedule
@@ -199,7 +210,7 @@ def _sample_gdn(
     g = settings.guidance
     guide = None
     if g is not None and g.inner_steps > 0:
-        plain_guide = _guide(points_model, model.translation_scale, g)
+        plain_guide = _guide(points_model, model.translation_scale, g, table)
 
         def guide(t_mean: np.ndarray, R_mean: np.ndarray, i: int, variance: float):
             t0 = time.perf_counter()

@@ -14,6 +14,7 @@ import numpy as np
 
 from gdn_core import frames
 from gdn_core.pointcloud import remove_statistical_outliers
+from gdn_core.table import TABLE_MARGIN, TablePlane
 from gdn_inference import filters, ranking
 from gdn_inference.model import GraspModel
 from gdn_inference.sampling import SamplerSettings, sample_grasps
@@ -24,11 +25,13 @@ OUTLIER_STD_RATIO = 2.5
 
 @dataclass(frozen=True)
 class TableFilter:
-    """Reject grasps whose open gripper reaches below the plane z = height (+ margin) of the base
-    frame; height None: the lowest base-frame z of the cloud (the object rests on the table)."""
+    """The table under the object: reject grasps whose open gripper reaches within `margin` of
+    its plane (base frame), and with `guide` (and guidance on) push grasps off it during
+    sampling. plane None: z = the lowest base-frame z of the cloud (the object rests on it)."""
 
-    height: float | None = None
-    margin: float = 0.001
+    plane: TablePlane | None = None
+    margin: float = TABLE_MARGIN
+    guide: bool = True
 
 
 @dataclass(frozen=True)
@@ -90,20 +93,25 @@ def select_grasps(
     cloud_camera = model.preprocess(points_camera)
     points_model, T_camera_model = frames.points_camera_to_model(cloud_camera, T_base_camera)
     T_base_model = T_base_camera @ T_camera_model
+    plane = None
+    if table is not None:
+        plane = table.plane
+        if plane is None:
+            points_base = frames.transform_points(T_base_camera, points_camera)
+            plane = TablePlane.horizontal(filters.estimate_table_height(points_base))
     t_pre = time.perf_counter()
-    # 3.–5. encode, denoise, guide
+    # 3.–5. encode, denoise, guide (off the table too, in the model frame)
     seconds: dict[str, float] = {}
-    T_model_hand = sample_grasps(model, points_model, num_grasps, sampler, rng, seconds)
+    plane_model = plane.expressed_in(T_base_model) if plane is not None and table.guide else None
+    T_model_hand = sample_grasps(
+        model, points_model, num_grasps, sampler, rng, seconds, table=plane_model
+    )
     t_sampled = time.perf_counter()
     # 6. table filter, in the base frame
     T_base_hand = T_base_model @ T_model_hand
     keep = np.ones(len(T_base_hand), dtype=bool)
-    if table is not None:
-        points_base = frames.transform_points(T_base_camera, points_camera)
-        height = table.height
-        if height is None:
-            height = filters.estimate_table_height(points_base)
-        keep = filters.above_table(T_base_hand, height, table.margin)
+    if plane is not None:
+        keep = filters.above_table(T_base_hand, plane, table.margin)
     # 7.–8. collision filter against the observed points, rank
     order, scores, rejected_collision = filter_and_rank(T_model_hand, points_model, keep)
     t_end = time.perf_counter()

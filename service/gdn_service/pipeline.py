@@ -106,9 +106,10 @@ class GraspPipeline:
         t_checked = time.perf_counter()
         # 2.–8. frames, preprocess, encode, denoise, guide, filter, rank (gdn_inference.select)
         sampler = sampler_settings(request, self.model.kind)
+        options = request.table
         table = (
-            TableFilter(request.table.height, request.table.margin)
-            if request.table.filter
+            TableFilter(checked.table_plane, options.margin, options.guide)
+            if options.filter
             else None
         )
         found = select_grasps(

@@ -99,12 +99,43 @@ class GuidanceOptions(_Options):
     )
 
 
+class TablePlaneOptions(_Options):
+    normal: list[float] = Field(
+        description="Unit normal [x, y, z] of the table plane in the base frame, pointing up "
+        "(within 30° of +z)."
+    )
+    offset: float = Field(
+        description="The plane is {x : normal · x = offset} in the base frame (m)."
+    )
+
+
 class TableOptions(_Options):
+    # Where the table is: at most one of height, plane and estimate (gdn_service.validate);
+    # none of them: the lowest base-frame z of the points (the object rests on the table).
     filter: bool = Field(True, description="Reject grasps whose gripper reaches the table.")
+    guide: bool = Field(
+        True,
+        description="With guidance enabled: the table's half-space cost joins the collision "
+        "cost, pushing grasps off the table instead of leaving them to the filter.",
+    )
     height: float | None = Field(
         None,
-        description="z of the table plane in the base frame (m); null: the lowest base-frame z "
-        "of the points (the object rests on the table).",
+        description="z of a horizontal table plane in the base frame (m); null: the lowest "
+        "base-frame z of the points (the object rests on the table).",
+    )
+    plane: TablePlaneOptions | None = Field(
+        None, description="Instead of height: a table plane of any tilt (within 30° of level)."
+    )
+    estimate: bool = Field(
+        False,
+        description="Instead of height: fit the plane (RANSAC) to `table.points` (or "
+        "`table.points_b64`), points of the table seen by the camera; 422 when they hold none.",
+    )
+    points: Points | None = Field(
+        None, description="Camera-frame points of the table for `estimate` (30 to 200 000)."
+    )
+    points_b64: str | None = Field(
+        None, description="Instead of table.points: base64 of little-endian float32, n × 3."
     )
     margin: float = Field(
         0.001,

@@ -13,9 +13,16 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from gdn_core.frames import rigidity_error
+from gdn_core.frames import rigidity_error, transform_points
+from gdn_core.table import (
+    MAX_TABLE_TILT_DEG,
+    MIN_TABLE_POINTS,
+    NoPlaneError,
+    TablePlane,
+    fit_table_plane,
+)
 from gdn_inference.sampling import sampler_mismatch
-from gdn_service.schemas import GraspRequest
+from gdn_service.schemas import GraspRequest, TableOptions
 from gdn_service.settings import ServiceSettings
 
 _BASE64 = re.compile(r"[A-Za-z0-9+/]*={0,2}")
@@ -35,38 +42,44 @@ class CheckedRequest:
     points_camera: np.ndarray  # (n, 3) float64
     T_base_camera: np.ndarray  # (4, 4)
     request: GraspRequest
+    # the table in the base frame; None: the lowest point of the cloud (or no table filter)
+    table_plane: TablePlane | None = None
 
 
-def _decode_b64(text: str) -> np.ndarray:
+def _decode_b64(text: str, field: str = "points_b64") -> np.ndarray:
     # Only the canonical encoding (RFC 4648 §4, padded) is accepted: a decoder that skipped
     # what it did not expect would serve a cloud cut short or shifted without saying so.
     if not _BASE64.fullmatch(text):
         raise InputError(
-            "points_b64",
+            field,
             "not valid base64: only A-Z a-z 0-9 + / and up to two '=' at the end (no "
             "whitespace or line breaks, not the URL-safe alphabet)",
         )
     if len(text) % 4:
         raise InputError(
-            "points_b64", f"{len(text)} characters, not a multiple of 4 (truncated or padded?)"
+            field, f"{len(text)} characters, not a multiple of 4 (truncated or padded?)"
         )
     raw = binascii.a2b_base64(text, strict_mode=True)
     if binascii.b2a_base64(raw, newline=False) != text.encode():
-        raise InputError("points_b64", "not canonical base64: bits set past the last byte")
+        raise InputError(field, "not canonical base64: bits set past the last byte")
     if len(raw) % 12:
         raise InputError(
-            "points_b64", f"{len(raw)} bytes is not a whole number of float32 xyz triples (12 B)"
+            field, f"{len(raw)} bytes is not a whole number of float32 xyz triples (12 B)"
         )
     return np.frombuffer(raw, dtype="<f4").reshape(-1, 3).astype(np.float64)
 
 
-def check_points(points: np.ndarray, field: str, settings: ServiceSettings) -> np.ndarray:
-    """(n, 3) finite, within the count limits, spanning a surface (not one point or a line)."""
+def check_points(
+    points: np.ndarray, field: str, settings: ServiceSettings, min_points: int | None = None
+) -> np.ndarray:
+    """(n, 3) finite, within the count limits (min_points: default the settings'), spanning a
+    surface (not one point or a line)."""
     if points.ndim != 2 or points.shape[1] != 3:
         raise InputError(field, f"must be a list of [x, y, z] triples, got shape {points.shape}")
     n = len(points)
-    if n < settings.min_points:
-        raise InputError(field, f"{n} points, fewer than the minimum {settings.min_points}")
+    fewest = settings.min_points if min_points is None else min_points
+    if n < fewest:
+        raise InputError(field, f"{n} points, fewer than the minimum {fewest}")
     if n > settings.max_points:
         raise InputError(field, f"{n} points, more than the maximum {settings.max_points}")
     bad = ~np.isfinite(points).all(axis=1)
@@ -147,9 +160,6 @@ def check_request(
         raise InputError(
             "num_grasps", f"{request.num_grasps} exceeds the maximum {settings.max_grasps}"
         )
-    height = request.table.height
-    if height is not None and abs(height) > settings.max_coordinate:
-        raise InputError("table.height", f"{height:g} m is beyond ±{settings.max_coordinate:g} m")
     s = request.sampler
     if s.method == "ddpm" and s.steps is not None and s.steps != num_diffusion_steps:
         raise InputError(
@@ -162,15 +172,88 @@ def check_request(
             "sampler.steps", f"{s.steps} exceeds the model's {num_diffusion_steps} steps"
         )
     if request.points is not None:
-        if not all(len(p) == 3 for p in request.points):
-            raise InputError("points", "every point must be [x, y, z]")
-        points = np.asarray(request.points, dtype=np.float64).reshape(-1, 3)
+        points = _points_array(request.points, "points")
         field = "points"
     else:
         points = _decode_b64(request.points_b64 or "")
         field = "points_b64"
+    points_camera = check_points(points, field, settings)
+    T_base_camera = check_pose(request.camera_pose, settings)
     return CheckedRequest(
-        points_camera=check_points(points, field, settings),
-        T_base_camera=check_pose(request.camera_pose, settings),
+        points_camera=points_camera,
+        T_base_camera=T_base_camera,
         request=request,
+        table_plane=check_table(request.table, settings, T_base_camera, request.seed),
     )
+
+
+def _points_array(points: list[list[float]], field: str) -> np.ndarray:
+    if not all(len(p) == 3 for p in points):
+        raise InputError(field, "every point must be [x, y, z]")
+    return np.asarray(points, dtype=np.float64).reshape(-1, 3)
+
+
+def check_table(
+    table: TableOptions, settings: ServiceSettings, T_base_camera: np.ndarray, seed: int | None
+) -> TablePlane | None:
+    """The table plane in the base frame from the request's one way of giving it (height, plane
+    or estimate), None for the lowest point of the cloud; InputError names what is wrong."""
+    given = [name for name in ("height", "plane") if getattr(table, name) is not None]
+    given += ["estimate"] if table.estimate else []
+    if len(given) > 1:
+        raise InputError(
+            f"table.{given[1]}", f"give at most one of table.{' and table.'.join(given)}"
+        )
+    has_points = table.points is not None or table.points_b64 is not None
+    if has_points and not table.estimate:
+        raise InputError("table.points", "table points are used only with table.estimate: true")
+    if table.height is not None:
+        if abs(table.height) > settings.max_coordinate:
+            raise InputError(
+                "table.height", f"{table.height:g} m is beyond ±{settings.max_coordinate:g} m"
+            )
+        return TablePlane.horizontal(table.height)
+    if table.plane is not None:
+        return _checked_plane(table.plane.normal, table.plane.offset, settings)
+    if not table.estimate:
+        return None
+    if table.points is not None and table.points_b64 is not None:
+        raise InputError("table.points", "send one of table.points and table.points_b64")
+    if table.points is not None:
+        points, field = _points_array(table.points, "table.points"), "table.points"
+    elif table.points_b64 is not None:
+        points, field = _decode_b64(table.points_b64, "table.points_b64"), "table.points_b64"
+    else:
+        raise InputError(
+            "table.estimate", "needs table.points or table.points_b64: camera-frame table points"
+        )
+    points = check_points(points, field, settings, min_points=MIN_TABLE_POINTS)
+    rng = np.random.default_rng(seed)
+    try:
+        return fit_table_plane(transform_points(T_base_camera, points), rng)
+    except NoPlaneError as none:
+        raise InputError(field, f"no table plane in these points: {none}") from None
+
+
+def _checked_plane(normal: list[float], offset: float, settings: ServiceSettings) -> TablePlane:
+    if len(normal) != 3:
+        raise InputError("table.plane.normal", f"must be [x, y, z], got {len(normal)} numbers")
+    n = np.asarray(normal, dtype=np.float64)
+    norm = float(np.linalg.norm(n))
+    if abs(norm - 1.0) > settings.pose_tolerance:
+        raise InputError(
+            "table.plane.normal",
+            f"must be a unit vector within {settings.pose_tolerance:g}; its norm is {norm:g}",
+        )
+    tilt = float(np.degrees(np.arccos(np.clip(n[2] / norm, -1.0, 1.0))))
+    if tilt > MAX_TABLE_TILT_DEG:
+        raise InputError(
+            "table.plane.normal",
+            f"{tilt:.0f}° from the base frame's +z; a table faces up (within "
+            f"{MAX_TABLE_TILT_DEG:g}°)",
+        )
+    if abs(offset) > settings.max_coordinate:
+        raise InputError(
+            "table.plane.offset", f"{offset:g} m is beyond ±{settings.max_coordinate:g} m"
+        )
+    return TablePlane(n / norm, offset)

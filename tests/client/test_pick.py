@@ -27,9 +27,17 @@ def test_one_pick_through_the_service(exported_models, ready_server, tmp_path):
         "no_grasp",
     }
     assert report["success_rate"] == float(trial["success"])
-    # attempts are the grasps looked at down the list; the skipped ones are counted by reason
+    assert report["first_try_success_rate"] == float(trial["first_try_success"])
+    # closed loop: it tried again after each failure, up to 3 tries, and stopped at a success
+    tries = trial["tries"]
+    assert 1 <= len(tries) <= 3 and trial["grasps_requested"] == 1000 * len(tries)
+    assert all(not t["success"] for t in tries[:-1]) and trial["success"] == tries[-1]["success"]
+    assert len({t["request_seed"] for t in tries}) == len(tries)  # a new sample each try
+    # attempts are the grasps looked at down each list; the skipped ones are counted by reason
+    for t in tries:
+        assert t["attempts"] == len(t["looked_at"]) <= t["returned"]
     looked_at = trial["looked_at"]
-    assert trial["attempts"] == len(looked_at) <= trial["returned"]
+    assert trial["attempts"] == len(looked_at) == sum(t["attempts"] for t in tries)
     assert trial["skipped"] == {r: looked_at.count(r) for r in ("no_ik", "arm_collision")}
     assert report["skipped_grasps"] == trial["skipped"]
     assert report["mean_attempts"] == trial["attempts"]
@@ -65,9 +73,11 @@ def test_gdn_pick_command_prints_the_table(exported_models, tmp_path):
     )
     assert result.returncode == 0, result.stderr[-2000:]
     assert "success rate" in result.stdout and "mug_" in result.stdout
+    assert "on the first" in result.stdout and "try 1 failed" in result.stdout
     assert "failures by cause" in result.stdout and "floating hand" in result.stdout
     saved = json.loads((tmp_path / "pick.json").read_text())
     assert "success_rate" in saved and len(saved["trials"]) == 1
+    assert {"first_try_success_rate", "failures_by_try", "grasps_requested"} <= set(saved)
     assert {"failures", "skipped_grasps", "mean_attempts"} <= set(saved)
     (trial,) = saved["trials"]
     assert {"attempts", "outcome", "latency_ms", "skipped"} <= set(trial)

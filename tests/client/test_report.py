@@ -5,7 +5,11 @@ from __future__ import annotations
 from gdn_client.report import FAILURE_CAUSES, print_report, summarise
 
 
-def _trial(outcome: str, attempts: int, no_ik: int, collision: int, **extra) -> dict:
+def _trial(
+    outcome: str, attempts: int, no_ik: int, collision: int, earlier: tuple[str, ...] = (), **extra
+) -> dict:
+    """A trial whose last try ended in `outcome`, after failed tries ending in `earlier`."""
+    outcomes = [*earlier, outcome]
     return {
         "object_id": f"mug_{attempts:03d}",
         "pose_seed": 0,
@@ -13,6 +17,9 @@ def _trial(outcome: str, attempts: int, no_ik: int, collision: int, **extra) -> 
         "skipped": {"no_ik": no_ik, "arm_collision": collision},
         "outcome": outcome,
         "success": outcome == "success",
+        "first_try_success": outcomes[0] == "success",
+        "tries": [{"outcome": o} for o in outcomes],
+        "grasps_requested": 100 * len(outcomes),
         "latency_ms": 10.0 * attempts,
         **extra,
     }
@@ -46,6 +53,24 @@ def test_summary_counts_failures_by_cause_and_attempts():
     assert summarise([])["success_rate"] == 0.0
 
 
+def test_closed_loop_summary_counts_first_tries_and_failures_per_try():
+    trials = [
+        _trial("success", 1, 0, 0),
+        _trial("success", 2, 0, 0, earlier=("missed",)),
+        _trial("slipped", 3, 0, 0, earlier=("missed", "slipped")),
+    ]
+    summary = summarise(trials)
+    assert summary["success_rate"] == 2 / 3 and summary["first_try_success_rate"] == 1 / 3
+    assert summary["mean_tries"] == 2.0 and summary["grasps_requested"] == 600
+    by_try = summary["failures_by_try"]
+    assert len(by_try) == 3
+    assert {c: n for c, n in by_try[0].items() if n} == {"missed": 2}
+    assert {c: n for c, n in by_try[1].items() if n} == {"slipped": 1}
+    assert {c: n for c, n in by_try[2].items() if n} == {"slipped": 1}
+    # the trial's outcome is its last try's
+    assert summary["failures"]["slipped"] == 1 and summary["failures"]["missed"] == 0
+
+
 def test_summary_sums_the_floating_checks():
     check = {
         "floating": {"success": 2, "empty": 1},
@@ -65,5 +90,6 @@ def test_printed_report_shows_trials_causes_and_rates(capsys, monkeypatch):
     print_report(report, "artifacts/pick")
     text = capsys.readouterr().out
     assert "mug_004" in text and "3/1" in text  # a trial row: its skipped no_ik / collisions
-    assert "success rate 40.0%" in text and "mean attempts 2.00" in text
+    assert "success rate 40.0% within 1 tries, 40.0% on the first" in text
+    assert "mean attempts 2.00" in text
     assert "no_grasp 1  no_ik 1  arm_collision 0  missed 0  slipped 1  not_in_box 0" in text

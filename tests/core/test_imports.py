@@ -17,8 +17,10 @@ CORE_MODULES = [
     "gdn_core.grasp_codec",
     "gdn_core.diffusion_euclidean",
     "gdn_core.model_metadata",
+    "gdn_core.camera",
     "gdn_inference.model",
     "gdn_inference.sampling",
+    "gdn_inference.select",
 ]
 
 

@@ -15,9 +15,12 @@ from gdn_service.schemas import GraspRequest
 from gdn_service.settings import ServiceSettings
 
 GOLDEN = Path(__file__).resolve().parents[1] / "fixtures" / "golden_pipeline.npz"
+# (the table's half-space guidance came later: these requests turn it off, to pin what they did)
 REQUESTS = {
-    "ddim_guided": dict(num_grasps=100, top_k=20, seed=7),
-    "ddpm": dict(num_grasps=50, top_k=10, seed=3, sampler={"method": "ddpm"}),
+    "ddim_guided": dict(num_grasps=100, top_k=20, seed=7, table={"guide": False}),
+    "ddpm": dict(
+        num_grasps=50, top_k=10, seed=3, sampler={"method": "ddpm"}, table={"guide": False}
+    ),
     "no_guidance_no_table": dict(
         num_grasps=64, top_k=64, seed=11, guidance={"enabled": False}, table={"filter": False}
     ),

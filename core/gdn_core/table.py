@@ -1,0 +1,186 @@
+"""The table: a plane in some frame, a RANSAC fit of one from points, and the half-space cost that
+pushes grasps off it.
+
+A `TablePlane` is {x : n·x = offset} with unit normal n pointing to the free side (up, in the
+base frame); the signed height of a point above it is n·x − offset. The gripper's lowest point
+above a plane is one of its collision hulls' vertices (`gdn_core.gripper.hull_vertices`, each
+part is convex), so both the table filter and the table cost use those vertices: the cost is 0
+exactly where the filter passes a grasp at the same margin.
+
+The cost, for hull vertices v_k(G) of the open gripper and a margin ε ≥ 0:
+
+    C_table(G) = Σ_k relu(ε − (n·v_k − offset)),
+
+the total depth of the vertices below the plane lifted by ε. Its gradient in the guidance's
+local joint parameterisation (`gdn_core.guidance`) is ∂C/∂p = −n · (active vertices) and
+∂C/∂e = Σ_active (v_k − t) × (−n).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from gdn_core import gripper
+from gdn_core.frames import UP_BASE
+
+# Clearance the table cost keeps the gripper's hulls above the plane (m): as the service's
+# default filter margin, so that a guided grasp passes the filter.
+TABLE_MARGIN = 0.001
+# RANSAC: a point within this distance of a candidate plane supports it (m: depth noise and a
+# table's flatness); a fit needs this share of the points and at least MIN_TABLE_POINTS of them.
+RANSAC_THRESHOLD = 0.004
+RANSAC_ITERATIONS = 200
+# Hypotheses are scored on at most this many of the points (memory: iterations × this).
+RANSAC_SCORE_POINTS = 2000
+MIN_INLIER_FRACTION = 0.3
+MIN_TABLE_POINTS = 30
+# A table's normal lies within this angle of the base frame's +z (gravity is known).
+MAX_TABLE_TILT_DEG = 30.0
+
+
+@dataclass(frozen=True)
+class TablePlane:
+    """The plane n·x = offset in one frame, n (3,) a unit vector towards the free side."""
+
+    normal: np.ndarray
+    offset: float
+
+    def __post_init__(self) -> None:
+        n = np.asarray(self.normal, dtype=np.float64)
+        if n.shape != (3,) or not np.all(np.isfinite(n)) or not np.isfinite(self.offset):
+            raise ValueError(
+                f"a plane needs a finite normal (3,) and offset, got {n}, {self.offset}"
+            )
+        norm = float(np.linalg.norm(n))
+        if abs(norm - 1.0) > 1e-6:
+            raise ValueError(f"the plane's normal must be a unit vector, its norm is {norm:g}")
+        object.__setattr__(self, "normal", n)
+        object.__setattr__(self, "offset", float(self.offset))
+
+    @classmethod
+    def horizontal(cls, height: float) -> TablePlane:
+        """The plane z = height of the base frame, facing up."""
+        return cls(UP_BASE.copy(), height)
+
+    def expressed_in(self, T_this_other: np.ndarray) -> TablePlane:
+        """The same plane in frame `other`, given T_this_other (4, 4) from `other` to this
+        plane's frame: n·(R x + t) = offset ⇔ (Rᵀn)·x = offset − n·t."""
+        T = np.asarray(T_this_other, dtype=np.float64)
+        if T.shape != (4, 4):
+            raise ValueError(f"T_this_other must have shape (4, 4), got {T.shape}")
+        return TablePlane(T[:3, :3].T @ self.normal, self.offset - float(self.normal @ T[:3, 3]))
+
+    def heights(self, points: np.ndarray) -> np.ndarray:
+        """Signed heights (...,) of points (..., 3) above the plane."""
+        return np.asarray(points) @ self.normal - self.offset
+
+
+def clears_plane(
+    T_frame_hand: np.ndarray,
+    plane: TablePlane,
+    margin: float,
+    width: float | np.ndarray = gripper.OPEN_WIDTH,
+) -> np.ndarray:
+    """Which poses keep the gripper's collision hulls ≥ margin above the plane (exact: the
+    lowest point of a convex hull is one of its vertices).
+
+    Args:
+        T_frame_hand: (..., 4, 4) hand poses in the plane's frame. margin: m. width: opening.
+    Returns:
+        (...,) bool: min over the hull vertices of n·v ≥ offset + margin.
+    """
+    lowest = (gripper.hull_vertices(T_frame_hand, width) @ plane.normal).min(axis=-1)
+    return lowest >= plane.offset + margin
+
+
+def table_cost_and_gradient(
+    T_frame_hand: np.ndarray,
+    plane: TablePlane,
+    margin: float = TABLE_MARGIN,
+    width: float | np.ndarray = gripper.OPEN_WIDTH,
+) -> tuple[np.ndarray, np.ndarray]:
+    """C_table (module docstring) and its gradient in the local joint parameterisation.
+
+    Args:
+        T_frame_hand: (B, 4, 4) hand poses in the plane's frame.
+        plane: the table. margin: ε ≥ 0 (m). width: float or (B,) opening.
+    Returns:
+        cost (B,) in metres and grad (B, 6) = [∂C/∂p, ∂C/∂e], as
+        `gdn_core.guidance.collision_cost_and_gradient`'s.
+    """
+    T = np.asarray(T_frame_hand, dtype=np.float64)
+    if T.ndim != 3 or T.shape[1:] != (4, 4):
+        raise ValueError(f"T_frame_hand must have shape (B, 4, 4), got {T.shape}")
+    if not margin >= 0.0:
+        raise ValueError(f"margin must be ≥ 0, got {margin}")
+    vertices = gripper.hull_vertices(T, width)  # (B, V, 3)
+    depth = margin - (vertices @ plane.normal - plane.offset)  # (B, V)
+    active = depth > 0.0
+    cost = np.where(active, depth, 0.0).sum(axis=1)
+    g = np.where(active[..., None], -plane.normal, 0.0)  # (B, V, 3): ∂C/∂v_k
+    grad = np.zeros((len(T), 6))
+    grad[:, :3] = g.sum(axis=1)
+    grad[:, 3:] = np.cross(vertices - T[:, None, :3, 3], g).sum(axis=1)
+    return cost, grad
+
+
+class NoPlaneError(ValueError):
+    """The points hold no table plane (too few points, too few on one plane, or too steep)."""
+
+
+def fit_table_plane(
+    points_base: np.ndarray,
+    rng: np.random.Generator,
+    threshold: float = RANSAC_THRESHOLD,
+    iterations: int = RANSAC_ITERATIONS,
+) -> TablePlane:
+    """RANSAC: the plane through 3 random points with the most points within `threshold`,
+    refitted by least squares to those inliers, its normal turned up (+z of the base frame).
+
+    Args:
+        points_base: (N, 3) points in the base frame (table points, maybe with others).
+    Raises:
+        NoPlaneError: fewer than MIN_TABLE_POINTS points or inliers, inliers under
+            MIN_INLIER_FRACTION of the points, or a normal more than MAX_TABLE_TILT_DEG from +z.
+    """
+    p = np.asarray(points_base, dtype=np.float64)
+    if p.ndim != 2 or p.shape[1] != 3:
+        raise ValueError(f"points_base must have shape (N, 3), got {p.shape}")
+    if len(p) < MIN_TABLE_POINTS:
+        raise NoPlaneError(f"{len(p)} points, a table plane needs at least {MIN_TABLE_POINTS}")
+    triples = rng.integers(0, len(p), size=(iterations, 3))
+    a, b, c = p[triples[:, 0]], p[triples[:, 1]], p[triples[:, 2]]
+    normals = np.cross(b - a, c - a)
+    norms = np.linalg.norm(normals, axis=1)
+    ok = norms > 1e-12
+    if not ok.any():
+        raise NoPlaneError("the points are collinear: they span no plane")
+    normals, a = normals[ok] / norms[ok, None], a[ok]
+    scored = p[rng.choice(len(p), min(len(p), RANSAC_SCORE_POINTS), replace=False)]
+    support = (
+        np.abs(np.einsum("hpk,hk->hp", scored[None] - a[:, None], normals)) <= threshold
+    ).sum(1)
+    best = int(np.argmax(support))
+    inliers = np.abs((p - a[best]) @ normals[best]) <= threshold
+    # least squares on the inliers: the normal is the direction of least spread
+    centre = p[inliers].mean(axis=0)
+    normal = np.linalg.svd(p[inliers] - centre, full_matrices=False)[2][-1]
+    inliers = np.abs((p - centre) @ normal) <= threshold
+    count = int(inliers.sum())
+    if count < max(MIN_TABLE_POINTS, MIN_INLIER_FRACTION * len(p)):
+        raise NoPlaneError(
+            f"the best plane holds {count} of {len(p)} points within {1000 * threshold:g} mm"
+            f" (a table needs {MIN_INLIER_FRACTION:.0%} and at least {MIN_TABLE_POINTS})"
+        )
+    if normal @ UP_BASE < 0:
+        normal = -normal
+    tilt = float(np.degrees(np.arccos(np.clip(normal @ UP_BASE, -1.0, 1.0))))
+    if tilt > MAX_TABLE_TILT_DEG:
+        raise NoPlaneError(
+            f"the best plane is tilted {tilt:.0f}° from the base frame's +z (a table is within"
+            f" {MAX_TABLE_TILT_DEG:g}°)"
+        )
+    normal = normal / np.linalg.norm(normal)
+    return TablePlane(normal, float(normal @ centre))

@@ -25,7 +25,6 @@ gradients, so the effective batch is world_size × B objects.
 from __future__ import annotations
 
 import copy
-import hashlib
 import json
 import math
 import os
@@ -44,10 +43,11 @@ from tqdm import tqdm
 from gdn_core.digest import file_sha256
 from gdn_core.pointnet_groups import pointnet_groups
 from gdn_core.schedule import cosine_schedule
-from gdn_data.loader import GraspBatch, GraspBatchSampler, ObjectRecord, load_records, shard_paths
+from gdn_data.loader import GraspBatch, GraspBatchSampler, ObjectRecord, load_records
 from gdn_train import diffusion as tdiff
 from gdn_train.config import Config, ModelConfig, TrainConfig
 from gdn_train.network import PointNetEncoder, build_generator
+from gdn_train.records import dataset_record, extra_hashes, extra_training_records, same_catalogue
 from gdn_train.so3 import rotmat_to_sixd
 
 CHECKPOINT = "checkpoint.pt"
@@ -302,8 +302,8 @@ def train(cfg: Config, device_name: str = "auto", progress: bool = True) -> Path
                 f"{ckpt_path} was trained on {ckpt['world_size']} processes, this run has {world}"
                 " (the per-rank random streams would not continue)"
             )
-        if ckpt["dataset"]["hash"] != dataset["hash"] or _extra_hashes(ckpt["dataset"]) != (
-            _extra_hashes(dataset)
+        if ckpt["dataset"]["hash"] != dataset["hash"] or extra_hashes(ckpt["dataset"]) != (
+            extra_hashes(dataset)
         ):
             raise ValueError(f"{tc.data} or extra_data changed since {ckpt_path} was written")
         model.load_state_dict(ckpt["model"])
@@ -453,85 +453,6 @@ def _exported_start(model_dir: Path, device) -> dict[str, Any]:
         "elapsed_s": training["wall_time_s"],
         "dataset": metadata["dataset"],
         "init": training.get("init"),
-    }
-
-
-def _extra_hashes(record: dict[str, Any]) -> list[str]:
-    return [extra["hash"] for extra in record.get("extra", [])]
-
-
-def _object_identity(entry: dict[str, Any]) -> tuple:
-    """What makes two manifest entries the same object, whatever their ids."""
-    return (entry["category"], entry.get("seed"), entry.get("source"), entry.get("scale", 1.0))
-
-
-def extra_training_records(data: Path, extra: list[Path]) -> list[ObjectRecord]:
-    """Every finished object of the `extra` datasets, checked to share no object (by identity,
-    and no id) with `data` or with each other: a test object of `data` must never train, and
-    the training caches key objects by id."""
-
-    def entries(root: Path) -> dict[str, dict[str, Any]]:
-        manifest = json.loads((root / "manifest.json").read_text())
-        present = {p.stem for p in shard_paths(root)}
-        return {o["object_id"]: o for o in manifest["objects"] if o["object_id"] in present}
-
-    seen_ids = set(entries(data))
-    seen = {
-        _object_identity(o) for o in json.loads((data / "manifest.json").read_text())["objects"]
-    }
-    records = []
-    for root in extra:
-        found = entries(root)
-        shared = sorted(i for i, o in found.items() if i in seen_ids or _object_identity(o) in seen)
-        if shared:
-            raise ValueError(
-                f"train.extra_data: {root} shares {len(shared)} object(s) with the other "
-                f"datasets (e.g. {shared[0]}); extra data must be new objects"
-            )
-        seen_ids |= set(found)
-        seen |= {_object_identity(o) for o in found.values()}
-        records += load_records(root)
-    return records
-
-
-def same_catalogue(record: dict[str, Any], root: Path) -> bool:
-    """Whether the dataset at `root` has the catalogue and split of the one `record` describes
-    (a `dataset_record`): the same objects on the same side, whatever the shards' bytes.
-
-    Records from before `manifest_sha256` existed name their preset: the dataset at `root` must
-    then hold exactly the manifest that preset writes, and the record's object counts.
-    """
-    from gdn_data.generate import PRESETS, manifest_for
-
-    manifest_bytes = (root / "manifest.json").read_bytes()
-    if "manifest_sha256" in record:
-        return record["manifest_sha256"] == hashlib.sha256(manifest_bytes).hexdigest()
-    preset = PRESETS.get(record.get("name", ""))
-    if preset is None:
-        return False
-    expected = manifest_for(preset, preset.catalogue())
-    counts = [o["split"] for o in expected["objects"]]
-    return json.loads(manifest_bytes) == json.loads(json.dumps(expected)) and (
-        record.get("num_train_objects"),
-        record.get("num_test_objects"),
-    ) == (counts.count("train"), counts.count("test"))
-
-
-def dataset_record(root: Path) -> dict[str, Any]:
-    """What a model records about its training data: path, name, hash, object counts (of the
-    catalogue, and of the shards present: a run may start before generation has finished)."""
-    from gdn_data.generate import dataset_hash
-
-    manifest = json.loads((Path(root) / "manifest.json").read_text())
-    splits = [o["split"] for o in manifest["objects"]]
-    return {
-        "path": str(root),
-        "name": manifest["config"]["name"],
-        "hash": dataset_hash(Path(root)),
-        "manifest_sha256": hashlib.sha256((Path(root) / "manifest.json").read_bytes()).hexdigest(),
-        "num_train_objects": splits.count("train"),
-        "num_test_objects": splits.count("test"),
-        "num_objects_present": len(shard_paths(Path(root))),
     }
 
 

@@ -13,9 +13,11 @@ import pytest
 import torch
 
 from gdn_core.digest import file_sha256
+from gdn_data.loader import shard_paths
 from gdn_train import train as train_module
 from gdn_train.config import MODEL_KINDS, TrainConfig
 from gdn_train.export import build_metadata, load_trained
+from gdn_train.records import dataset_record, extra_training_records, same_catalogue
 from gdn_train.train import CHECKPOINT, EMA, train
 
 
@@ -413,7 +415,7 @@ def test_extra_data_trains_on_every_object_and_refuses_shared_ones(
     moved = train_ids[:3]
     main = _split_dataset(small_dataset, tmp_path / "main", [i for i in ids if i not in moved])
     extra = _split_dataset(small_dataset, tmp_path / "extra", moved)
-    records = train_module.extra_training_records(main, [extra])
+    records = extra_training_records(main, [extra])
     assert sorted(r.object_id for r in records) == sorted(moved)
     samplers = []  # the training sampler first, then the held-out batches'
 
@@ -431,8 +433,8 @@ def test_extra_data_trains_on_every_object_and_refuses_shared_ones(
     assert sorted(samplers[0]) == sorted(train_ids)
     assert all(sorted(s) == sorted(test_ids) for s in samplers[1:])
     recorded = _checkpoint(tmp_path / "run")["dataset"]
-    assert [e["hash"] for e in recorded["extra"]] == [train_module.dataset_record(extra)["hash"]]
-    assert recorded["hash"] == train_module.dataset_record(main)["hash"]
+    assert [e["hash"] for e in recorded["extra"]] == [dataset_record(extra)["hash"]]
+    assert recorded["hash"] == dataset_record(main)["hash"]
     # a changed extra dataset stops a resume
     (extra / "objects" / f"{moved[0]}.npz").unlink()
     with pytest.raises(ValueError, match="extra_data changed"):
@@ -441,7 +443,7 @@ def test_extra_data_trains_on_every_object_and_refuses_shared_ones(
     test_id = next(o["object_id"] for o in manifest["objects"] if o["split"] == "test")
     leaky = _split_dataset(small_dataset, tmp_path / "leaky", [test_id])
     with pytest.raises(ValueError, match="shares 1 object"):
-        train_module.extra_training_records(main, [leaky])
+        extra_training_records(main, [leaky])
 
 
 def test_a_run_can_start_from_an_exported_model_folder(
@@ -490,13 +492,13 @@ def test_init_from_accepts_the_same_catalogue_regenerated(
 
     regenerated = tmp_path / "regenerated"
     shutil.copytree(small_dataset, regenerated)
-    shard = train_module.shard_paths(regenerated)[0]
+    shard = shard_paths(regenerated)[0]
     with np.load(shard) as z:
         arrays = {k: z[k] for k in z.files}
     arrays["labels"] = ~arrays["labels"]
     np.savez_compressed(shard, **arrays)
-    original = train_module.dataset_record(small_dataset)
-    assert train_module.dataset_record(regenerated)["hash"] != original["hash"]
+    original = dataset_record(small_dataset)
+    assert dataset_record(regenerated)["hash"] != original["hash"]
     settings = dict(steps=1, checkpoint_every=1, log_every=1, objects_per_batch=4)
     start = str(tiny_runs["gdn"] / CHECKPOINT)
     train(tiny_config(regenerated, tmp_path / "run", init_from=start, **settings), "cpu", False)
@@ -511,7 +513,7 @@ def test_init_from_accepts_the_same_catalogue_regenerated(
         train(tiny_config(fewer, tmp_path / "run2", init_from=start, **settings), "cpu", False)
 
     old = {k: v for k, v in original.items() if k != "manifest_sha256"}  # a pre-session-8 record
-    assert train_module.same_catalogue(old, regenerated)
-    assert not train_module.same_catalogue(old, fewer)
-    assert not train_module.same_catalogue({**old, "num_test_objects": 3}, regenerated)
-    assert not train_module.same_catalogue({**old, "name": "default"}, regenerated)
+    assert same_catalogue(old, regenerated)
+    assert not same_catalogue(old, fewer)
+    assert not same_catalogue({**old, "num_test_objects": 3}, regenerated)
+    assert not same_catalogue({**old, "name": "default"}, regenerated)

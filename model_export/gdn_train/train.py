@@ -31,7 +31,7 @@ import os
 import signal
 import threading
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -250,8 +250,89 @@ class _StopRequest:
             signal.signal(sig, handler)
 
 
+@dataclass
+class _Run:
+    """What `train` sets up once: the config, where it runs, its data and what it trains."""
+
+    cfg: Config
+    rank: int
+    local_rank: int
+    world: int
+    device: torch.device
+    out: Path
+    dataset: dict[str, Any]  # what the exported model records about its data (`dataset_record`)
+    sampler: GraspBatchSampler
+    held_out: list[GraspBatch]
+    cache: GroupCache
+    model: GraspTrainer
+    optimiser: torch.optim.Optimizer
+    ema: EMA
+    rng: np.random.Generator  # this rank's batches
+    torch_gen: torch.Generator  # this rank's noise
+
+    @property
+    def tc(self) -> TrainConfig:
+        return self.cfg.train
+
+
+@dataclass
+class _Progress:
+    """How far the run has come: what a checkpoint saves beside the weights and RNG states."""
+
+    step: int = 0
+    elapsed: float = 0.0  # seconds of training, over every run of this out
+    history: list[tuple[int, float, float | None]] = field(default_factory=list)
+    init: dict[str, Any] | None = None  # the run this one started from (train.init_from)
+
+
 def train(cfg: Config, device_name: str = "auto", progress: bool = True) -> Path:
     """Train (or resume) cfg; returns the output folder holding checkpoint.pt and loss.png."""
+    run = _setup(cfg, device_name)  # 1. device, processes, data, model, optimiser, EMA
+    state = _resume(run)  # 2. the checkpoint's state, an init_from start, or step 0
+    net: nn.Module = run.model
+    if run.world > 1:  # wrapped once the weights are final: DDP broadcasts rank 0's
+        from torch.nn.parallel import DistributedDataParallel
+
+        device_ids = [run.local_rank] if run.device.type == "cuda" else None
+        net = DistributedDataParallel(run.model, device_ids=device_ids)
+
+    # 3. the loop
+    tc = run.tc
+    desc, disable = f"train {cfg.model.kind}", not progress or run.rank
+    bar = tqdm(total=tc.steps, initial=state.step, desc=desc, disable=disable)
+    running, running_n = 0.0, 0
+    start = time.perf_counter() - state.elapsed
+    stop = _StopRequest(enabled=run.world == 1)
+    while state.step < tc.steps:
+        running += _step(run, net, state.step)
+        running_n += 1
+        state.step += 1
+        state.elapsed = time.perf_counter() - start
+        bar.update(1)
+        if state.step % tc.log_every == 0 or state.step == tc.steps:
+            state.history.append((state.step, running / running_n, None))
+            bar.set_postfix(loss=f"{running / running_n:.4f}")
+            running, running_n = 0.0, 0
+        out_of_time = tc.max_minutes is not None and state.elapsed > 60.0 * tc.max_minutes
+        stopping = out_of_time or stop.signum is not None
+        if state.step % tc.checkpoint_every == 0 or state.step == tc.steps or stopping:
+            _checkpoint(run, state)  # 4. checkpoint.pt, loss.png, history.json
+        if stopping:
+            break
+    bar.close()
+    stop.restore()
+    if stop.signum is not None:
+        raise TrainingInterruptedError(stop.signum, state.step, run.out)
+    if run.world > 1:
+        import torch.distributed as dist
+
+        dist.destroy_process_group()
+    return run.out
+
+
+def _setup(cfg: Config, device_name: str) -> _Run:
+    """The device and process group, the output folder, the data (and the record of it the
+    exported model will carry), and a fresh model, Adam, EMA and this rank's RNGs."""
     tc = cfg.train
     rank, local_rank, world = _dist_info()
     device = _resolve_device(device_name)
@@ -267,7 +348,6 @@ def train(cfg: Config, device_name: str = "auto", progress: bool = True) -> Path
     out = Path(tc.out)
     out.mkdir(parents=True, exist_ok=True)
 
-    # 1. data, and the record of it the exported model will carry
     dataset = dataset_record(Path(tc.data))
     train_records = load_records(Path(tc.data), split="train")
     if tc.extra_data:
@@ -280,120 +360,112 @@ def train(cfg: Config, device_name: str = "auto", progress: bool = True) -> Path
     )
     # the held-out batches stay unrolled: the loss on views like the service's
     held_out = _held_out_batches(load_records(Path(tc.data), split="test"), cfg, tc.seed)
-    cache = GroupCache(cfg.model)
 
-    # 2. model, optimiser, EMA — or the checkpoint's
-    torch.manual_seed(tc.seed)
+    torch.manual_seed(tc.seed)  # the model's initial weights
     model = GraspTrainer(cfg.model).to(device)
-    optimiser = torch.optim.Adam(model.parameters(), lr=tc.learning_rate)
-    ema = EMA(model, tc.ema_decay)
-    rng = np.random.default_rng([tc.seed, rank])
-    torch_gen = torch.Generator(device=device).manual_seed(tc.seed * 1000 + rank)
-    step, elapsed, history = 0, 0.0, []
-    init = None  # the run this one started from (train.init_from)
-    ckpt_path = out / CHECKPOINT
-    if ckpt_path.exists():
-        ckpt = torch.load(ckpt_path, map_location=device, weights_only=False)
-        if _resume_key(ckpt["config"]) != _resume_key(cfg.to_dict()):
-            raise ValueError(f"{ckpt_path} was trained with another config; use another out")
-        _check_learning_rates_so_far(ckpt["config"]["train"], tc, ckpt["step"])
-        if ckpt["world_size"] != world:
-            raise ValueError(
-                f"{ckpt_path} was trained on {ckpt['world_size']} processes, this run has {world}"
-                " (the per-rank random streams would not continue)"
-            )
-        if ckpt["dataset"]["hash"] != dataset["hash"] or extra_hashes(ckpt["dataset"]) != (
-            extra_hashes(dataset)
-        ):
-            raise ValueError(f"{tc.data} or extra_data changed since {ckpt_path} was written")
-        model.load_state_dict(ckpt["model"])
-        ema.module.load_state_dict(ckpt["ema"])
-        optimiser.load_state_dict(ckpt["optimiser"])
-        rng.bit_generator.state = ckpt["numpy_rng"][rank]
-        torch_gen.set_state(ckpt["torch_rng"][rank].cpu())
-        step, elapsed, history = ckpt["step"], ckpt["elapsed_s"], ckpt["history"]
-        init = ckpt.get("init")
-    elif tc.init_from is not None:  # a new run: start from the other run's weights
-        init = _start_from(Path(tc.init_from), cfg, dataset, model, ema, device)
-    net: nn.Module = model
-    if world > 1:
-        from torch.nn.parallel import DistributedDataParallel
-
-        net = DistributedDataParallel(
-            model, device_ids=[local_rank] if device.type == "cuda" else None
-        )
-
-    def save() -> None:
-        states = _gather_rng_states(rng, torch_gen, world)
-        if rank != 0:
-            return
-        held = _held_out_loss(ema.module, held_out, cfg.model, cache, device, tc.seed)
-        if history:
-            history[-1] = (history[-1][0], history[-1][1], held)
-        tmp = out / f".{CHECKPOINT}.tmp"
-        torch.save(
-            {
-                "config": cfg.to_dict(),  # the last run's: steps and max_minutes may grow
-                "model": model.state_dict(),
-                "ema": ema.module.state_dict(),
-                "optimiser": optimiser.state_dict(),
-                "numpy_rng": states[0],
-                "torch_rng": states[1],
-                "step": step,
-                "elapsed_s": elapsed,
-                "history": history,
-                "device": str(device),
-                "world_size": world,
-                "dataset": dataset,
-                "torch_version": torch.__version__,
-                "init": init,
-            },
-            tmp,
-        )
-        os.replace(tmp, ckpt_path)
-        plot_losses(history, out / "loss.png")
-        (out / "history.json").write_text(json.dumps(history))
-
-    # 3. the loop
-    bar = tqdm(
-        total=tc.steps, initial=step, desc=f"train {cfg.model.kind}", disable=not progress or rank
+    return _Run(
+        cfg=cfg,
+        rank=rank,
+        local_rank=local_rank,
+        world=world,
+        device=device,
+        out=out,
+        dataset=dataset,
+        sampler=sampler,
+        held_out=held_out,
+        cache=GroupCache(cfg.model),
+        model=model,
+        optimiser=torch.optim.Adam(model.parameters(), lr=tc.learning_rate),
+        ema=EMA(model, tc.ema_decay),
+        rng=np.random.default_rng([tc.seed, rank]),
+        torch_gen=torch.Generator(device=device).manual_seed(tc.seed * 1000 + rank),
     )
-    running, running_n = 0.0, 0
-    start = time.perf_counter() - elapsed
-    stop = _StopRequest(enabled=world == 1)
-    while step < tc.steps:
-        batch = batch_to_tensors(sampler.sample(rng), cfg.model, cache, device)
-        loss = net(batch, torch_gen)
-        optimiser.zero_grad(set_to_none=True)
-        loss.backward()
-        for group in optimiser.param_groups:
-            group["lr"] = tc.learning_rate_at(step)
-        optimiser.step()
-        ema.update(model, step)
-        step += 1
-        running += float(loss.detach())
-        running_n += 1
-        elapsed = time.perf_counter() - start
-        bar.update(1)
-        if step % tc.log_every == 0 or step == tc.steps:
-            history.append((step, running / running_n, None))
-            bar.set_postfix(loss=f"{running / running_n:.4f}")
-            running, running_n = 0.0, 0
-        out_of_time = tc.max_minutes is not None and elapsed > 60.0 * tc.max_minutes
-        stopping = out_of_time or stop.signum is not None
-        if step % tc.checkpoint_every == 0 or step == tc.steps or stopping:
-            save()
-        if stopping:
-            break
-    bar.close()
-    stop.restore()
-    if stop.signum is not None:
-        raise TrainingInterruptedError(stop.signum, step, out)
-    if world > 1:
-        import torch.distributed as dist
 
-        dist.destroy_process_group()
-    return out
+
+def _resume(run: _Run) -> _Progress:
+    """Continue from out's checkpoint (checked to be this config's, on as many processes and
+    the same data) with its weights, Adam, RNG states and progress; else start a new run, from
+    train.init_from's weights where it names a start."""
+    cfg, tc = run.cfg, run.tc
+    ckpt_path = run.out / CHECKPOINT
+    if not ckpt_path.exists():
+        if tc.init_from is None:
+            return _Progress()
+        # a new run: start from the other run's weights
+        init = _start_from(Path(tc.init_from), cfg, run.dataset, run.model, run.ema, run.device)
+        return _Progress(init=init)
+    ckpt = torch.load(ckpt_path, map_location=run.device, weights_only=False)
+    if _resume_key(ckpt["config"]) != _resume_key(cfg.to_dict()):
+        raise ValueError(f"{ckpt_path} was trained with another config; use another out")
+    _check_learning_rates_so_far(ckpt["config"]["train"], tc, ckpt["step"])
+    if ckpt["world_size"] != run.world:
+        raise ValueError(
+            f"{ckpt_path} was trained on {ckpt['world_size']} processes, this run has {run.world}"
+            " (the per-rank random streams would not continue)"
+        )
+    if ckpt["dataset"]["hash"] != run.dataset["hash"] or extra_hashes(ckpt["dataset"]) != (
+        extra_hashes(run.dataset)
+    ):
+        raise ValueError(f"{tc.data} or extra_data changed since {ckpt_path} was written")
+    run.model.load_state_dict(ckpt["model"])
+    run.ema.module.load_state_dict(ckpt["ema"])
+    run.optimiser.load_state_dict(ckpt["optimiser"])
+    run.rng.bit_generator.state = ckpt["numpy_rng"][run.rank]
+    run.torch_gen.set_state(ckpt["torch_rng"][run.rank].cpu())
+    return _Progress(
+        step=ckpt["step"], elapsed=ckpt["elapsed_s"], history=ckpt["history"], init=ckpt.get("init")
+    )
+
+
+def _step(run: _Run, net: nn.Module, step: int) -> float:
+    """One update, the `step`-th: a batch, its loss, the gradients (averaged over the ranks by
+    DDP), Adam at this step's learning rate, the EMA; returns the loss."""
+    batch = batch_to_tensors(run.sampler.sample(run.rng), run.cfg.model, run.cache, run.device)
+    loss = net(batch, run.torch_gen)
+    run.optimiser.zero_grad(set_to_none=True)
+    loss.backward()
+    for group in run.optimiser.param_groups:
+        group["lr"] = run.tc.learning_rate_at(step)
+    run.optimiser.step()
+    run.ema.update(run.model, step)
+    return float(loss.detach())
+
+
+def _checkpoint(run: _Run, state: _Progress) -> None:
+    """Rank 0 writes checkpoint.pt (atomically), loss.png and history.json, the last history
+    entry with the EMA's held-out loss; every rank hands in its RNG states."""
+    states = _gather_rng_states(run.rng, run.torch_gen, run.world)
+    if run.rank != 0:
+        return
+    held = _held_out_loss(
+        run.ema.module, run.held_out, run.cfg.model, run.cache, run.device, run.tc.seed
+    )
+    history = state.history
+    if history:
+        history[-1] = (history[-1][0], history[-1][1], held)
+    tmp = run.out / f".{CHECKPOINT}.tmp"
+    torch.save(
+        {
+            "config": run.cfg.to_dict(),  # the last run's: steps and max_minutes may grow
+            "model": run.model.state_dict(),
+            "ema": run.ema.module.state_dict(),
+            "optimiser": run.optimiser.state_dict(),
+            "numpy_rng": states[0],
+            "torch_rng": states[1],
+            "step": state.step,
+            "elapsed_s": state.elapsed,
+            "history": history,
+            "device": str(run.device),
+            "world_size": run.world,
+            "dataset": run.dataset,
+            "torch_version": torch.__version__,
+            "init": state.init,
+        },
+        tmp,
+    )
+    os.replace(tmp, run.out / CHECKPOINT)
+    plot_losses(history, run.out / "loss.png")
+    (run.out / "history.json").write_text(json.dumps(history))
 
 
 def _start_from(

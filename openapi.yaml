@@ -461,13 +461,53 @@ components:
           title: Filter
           description: Reject grasps whose gripper reaches the table.
           default: true
+        guide:
+          type: boolean
+          title: Guide
+          description: 'With guidance enabled: the table''s half-space cost joins
+            the collision cost, pushing grasps off the table instead of leaving them
+            to the filter.'
+          default: true
         height:
           anyOf:
           - type: number
           - type: 'null'
           title: Height
-          description: 'z of the table plane in the base frame (m); null: the lowest
-            base-frame z of the points (the object rests on the table).'
+          description: 'z of a horizontal table plane in the base frame (m); null:
+            the lowest base-frame z of the points (the object rests on the table).'
+        plane:
+          anyOf:
+          - $ref: '#/components/schemas/TablePlaneOptions'
+          - type: 'null'
+          description: 'Instead of height: a table plane of any tilt (within 30° of
+            level).'
+        estimate:
+          type: boolean
+          title: Estimate
+          description: 'Instead of height: fit the plane (RANSAC) to `table.points`
+            (or `table.points_b64`), points of the table seen by the camera; 422 when
+            they hold none.'
+          default: false
+        points:
+          anyOf:
+          - items:
+              items:
+                type: number
+              type: array
+              maxItems: 3
+              minItems: 3
+            type: array
+          - type: 'null'
+          title: Points
+          description: Camera-frame points of the table for `estimate` (30 to 200
+            000).
+        points_b64:
+          anyOf:
+          - type: string
+          - type: 'null'
+          title: Points B64
+          description: 'Instead of table.points: base64 of little-endian float32,
+            n × 3.'
         margin:
           type: number
           maximum: 0.1
@@ -479,6 +519,25 @@ components:
       additionalProperties: false
       type: object
       title: TableOptions
+    TablePlaneOptions:
+      properties:
+        normal:
+          items:
+            type: number
+          type: array
+          title: Normal
+          description: Unit normal [x, y, z] of the table plane in the base frame,
+            pointing up (within 30° of +z).
+        offset:
+          type: number
+          title: Offset
+          description: 'The plane is {x : normal · x = offset} in the base frame (m).'
+      additionalProperties: false
+      type: object
+      required:
+      - normal
+      - offset
+      title: TablePlaneOptions
     Timings:
       properties:
         preprocess:

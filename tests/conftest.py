@@ -26,9 +26,9 @@ REPO = Path(__file__).resolve().parents[1]
 CI_CONFIG = REPO / "configs" / "ci.toml"
 
 
-def _reusable_small_dataset(config_dict: dict[str, Any]) -> Path | None:
-    """artifacts/data/small when its manifest was written by the current --small preset."""
-    root = REPO / "artifacts" / "data" / "small"
+def _reusable_small_dataset(config_dict: dict[str, Any], name: str = "small") -> Path | None:
+    """artifacts/data/<name> when its manifest was written by the current preset `name`."""
+    root = REPO / "artifacts" / "data" / name
     manifest = root / "manifest.json"
     if not manifest.is_file():
         return None
@@ -59,6 +59,21 @@ def small_dataset(tmp_path_factory) -> Path:
         # a copy: a concurrent `gdn data generate --small` may still be writing the original
         shutil.copytree(existing, root, ignore=shutil.ignore_patterns(".*"))
     # generate_dataset resumes: it builds only the shards a copy lacks (one process: none)
+    generate.generate_dataset(config, root, workers=1 if _is_complete(root) else 2)
+    assert _is_complete(root)
+    return root
+
+
+@pytest.fixture(scope="session")
+def table_small_dataset(tmp_path_factory) -> Path:
+    """A complete `--preset table --small` dataset (22 objects resting on a table, ~1 min)."""
+    from gdn_data import generate
+
+    config = generate.PRESETS["table-small"]
+    root = tmp_path_factory.mktemp("data") / "table-small"
+    existing = _reusable_small_dataset(config.to_dict(), "table-small")
+    if existing is not None:
+        shutil.copytree(existing, root, ignore=shutil.ignore_patterns(".*"))
     generate.generate_dataset(config, root, workers=1 if _is_complete(root) else 2)
     assert _is_complete(root)
     return root

@@ -38,6 +38,17 @@ REQUIRED_FIELDS: dict[str, tuple[type | tuple[type, ...], str]] = {
 }
 
 
+# Fields later models carry; a model exported before one existed has its default.
+OPTIONAL_FIELDS: dict[str, tuple[type, Any, str]] = {
+    "table_points": (
+        int,
+        0,
+        "the last N input points are the table plane's (gdn_core.table.cloud_with_table); "
+        "0: the model knows the table from the view alone",
+    ),
+}
+
+
 def validate_metadata(metadata: dict[str, Any]) -> None:
     """ValueError naming every missing or malformed field of a model's metadata."""
     problems = []
@@ -46,6 +57,11 @@ def validate_metadata(metadata: dict[str, Any]) -> None:
             problems.append(f"missing {name!r} ({what})")
         elif not isinstance(metadata[name], kind) or isinstance(metadata[name], bool):
             problems.append(f"{name!r} must be {kind}, got {type(metadata[name]).__name__}")
+    for name, (kind, _, what) in OPTIONAL_FIELDS.items():
+        if name in metadata and (
+            not isinstance(metadata[name], kind) or isinstance(metadata[name], bool)
+        ):
+            problems.append(f"{name!r} must be {kind} ({what})")
     if problems:
         raise ValueError("model metadata: " + "; ".join(problems))
     if metadata["format_version"] != FORMAT_VERSION:

@@ -38,6 +38,9 @@ MIN_INLIER_FRACTION = 0.3
 MIN_TABLE_POINTS = 30
 # A table's normal lies within this angle of the base frame's +z (gravity is known).
 MAX_TABLE_TILT_DEG = 30.0
+# A model that sees the table as points (metadata `table_points` > 0) gets them on a disc of this
+# radius (m) about the foot of the object cloud's mean on the plane (`cloud_with_table`).
+TABLE_PATCH_RADIUS = 0.2
 
 
 @dataclass(frozen=True)
@@ -124,6 +127,37 @@ def table_cost_and_gradient(
     grad[:, :3] = g.sum(axis=1)
     grad[:, 3:] = np.cross(vertices - T[:, None, :3, 3], g).sum(axis=1)
     return cost, grad
+
+
+def plane_patch(plane: TablePlane, centre: np.ndarray, radius: float, n: int) -> np.ndarray:
+    """(n, 3) points on the plane, a sunflower disc of `radius` about the foot of `centre` (3,):
+    deterministic, evenly spread (point k at radius √((k + ½)/n), the golden angle apart)."""
+    foot = np.asarray(centre, dtype=np.float64) - plane.heights(centre) * plane.normal
+    helper = np.eye(3)[int(np.argmin(np.abs(plane.normal)))]
+    e1 = np.cross(plane.normal, helper)
+    e1 /= np.linalg.norm(e1)
+    e2 = np.cross(plane.normal, e1)
+    k = np.arange(n) + 0.5
+    r = radius * np.sqrt(k / n)
+    theta = k * np.pi * (3.0 - np.sqrt(5.0))
+    return foot + (r * np.cos(theta))[:, None] * e1 + (r * np.sin(theta))[:, None] * e2
+
+
+def cloud_with_table(
+    points_object: np.ndarray, plane: TablePlane | None, table_points: int
+) -> np.ndarray:
+    """The encoder's cloud of a model that sees the table as points: the object's points (P, 3)
+    then `table_points` points of the plane (`plane_patch` about their mean) or, without a table,
+    the first `table_points` object points again (as the floating views were trained)."""
+    if table_points == 0:
+        return points_object
+    if len(points_object) < table_points:
+        raise ValueError(f"{len(points_object)} object points, fewer than {table_points}")
+    if plane is None:
+        extra = points_object[:table_points]
+    else:
+        extra = plane_patch(plane, points_object.mean(axis=0), TABLE_PATCH_RADIUS, table_points)
+    return np.concatenate([points_object, extra.astype(points_object.dtype)])
 
 
 class NoPlaneError(ValueError):

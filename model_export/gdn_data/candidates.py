@@ -81,7 +81,7 @@ def _perturb_in_cone(d: np.ndarray, half_angle: float, rng: np.random.Generator)
     return cos_t * d + sin_t * _random_unit_perpendicular(d, rng)
 
 
-def _contact_pairs(
+def contact_pairs(
     mesh: trimesh.Trimesh,
     parts: list[trimesh.Trimesh],
     n: int,
@@ -222,7 +222,7 @@ def sample_antipodal_candidates(
         free_rate = max(count / tested, 0.02) if tested else 0.5
         n = np.ceil(1.2 * need / free_rate / len(params.depths) / pair_yield)
         n = int(np.clip(n, 64, 20 * params.num_candidates))
-        p1, p2 = _contact_pairs(mesh, test.parts, n, params, rng)
+        p1, p2 = contact_pairs(mesh, test.parts, n, params, rng)
         sampled += n
         pairs += len(p1)
         if len(p1) == 0:

@@ -24,7 +24,8 @@ def generate(
         "default",
         help="default (600 objects) | small (as --small) | val (36 objects outside the default"
         " dataset, for tuning sampler settings) | extra (800 more training objects, outside both:"
-        " train.extra_data).",
+        " train.extra_data) | table (the default objects resting on a table, robot cameras;"
+        " with --small: table-small).",
     ),
     out: Path | None = typer.Option(None, help="Dataset folder (default artifacts/data/<preset>)."),
     workers: int = typer.Option(0, help="Worker processes (0: one per core)."),
@@ -43,11 +44,13 @@ def generate(
 
     if preset not in PRESETS:
         raise typer.BadParameter(f"one of {sorted(PRESETS)}, got {preset!r}", param_hint="--preset")
-    if small and preset != "default":
+    if small and preset not in ("default", "table"):
         raise typer.BadParameter(
-            "--small is --preset small; give one of them", param_hint="--small"
+            "--small is --preset small (or with --preset table, table-small)",
+            param_hint="--small",
         )
-    preset = "small" if small else preset
+    if small:
+        preset = "table-small" if preset == "table" else "small"
     root = _root(out, preset)
     t0 = time.perf_counter()
     generate_dataset(PRESETS[preset], root, workers or None, max_objects)

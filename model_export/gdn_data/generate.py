@@ -27,6 +27,7 @@ from gdn_core import gripper
 from gdn_core.pointcloud import preprocess_points
 from gdn_data.candidates import CandidateParams, sample_antipodal_candidates
 from gdn_data.loader import shard_paths
+from gdn_data.table_scenes import TableSceneParams, build_table_scenes
 from gdn_sim import objects, physics, views
 
 DEFAULT_ROOT = Path("artifacts/data")
@@ -50,14 +51,19 @@ class DatasetConfig:
     # objects come after the default's
     first_index: int = 0
     first_random: int = 0
+    # table-top scenes (`gdn_data.table_scenes`): resting poses, near-table grasps, labels with
+    # the table present and views from a robot's cameras; None: floating objects only
+    table: TableSceneParams | None = None
 
     def to_dict(self) -> dict:
         d = asdict(self)
         # added after the default dataset was hashed: recorded only when set, so the manifests
-        # (and hashes) of datasets that start at 0 are what they were
+        # (and hashes) of datasets that start at 0 (or have no table) are what they were
         for name in ("first_index", "first_random"):
             if d[name] == 0:
                 del d[name]
+        if d["table"] is None:
+            del d["table"]
         d["gripper_version"] = gripper.GRIPPER_VERSION
         return d
 
@@ -84,6 +90,26 @@ PRESETS: dict[str, DatasetConfig] = {
     # per procedural category and 6 random_urdfs meshes, none of them in the default dataset
     # (train or test), generated and labelled like it.
     "val": DatasetConfig(name="val", per_category=3, n_random=6, first_index=40, first_random=200),
+    # Table-top scenes of the default catalogue (same objects, same split): per object its
+    # floating views and 2 resting poses × 4 robot-camera views, 300 antipodal candidates and up
+    # to 100 near-table ones per rest. `--max-objects` makes a balanced part of it.
+    "table": DatasetConfig(
+        name="table",
+        candidates=CandidateParams(num_candidates=300),
+        table=TableSceneParams(),
+    ),
+    # CI's table scenes: the small preset's objects, one rest, few candidates and views.
+    "table-small": DatasetConfig(
+        name="table-small",
+        per_category=2,
+        n_random=2,
+        test_fraction=0.5,
+        image_size=200,
+        candidates=CandidateParams(num_candidates=60),
+        table=TableSceneParams(
+            rests_per_object=1, views_per_rest=2, floating_views=1, near_table_candidates=40
+        ),
+    ),
     # More training objects (`train.extra_data`): 40 per procedural category and 400 random_urdfs
     # meshes after the default's and the validation preset's. 500 candidates each, not 1000:
     # the model is short of objects, not of grasps per object (its held-out loss stayed flat over
@@ -108,6 +134,8 @@ def object_seed(config_seed: int, object_id: str) -> int:
 
 def process_object(spec: objects.ObjectSpec, config: DatasetConfig, out_dir: Path) -> dict:
     """Build one object's shard; returns its summary row."""
+    if config.table is not None:
+        return _process_table_object(spec, config, out_dir)
     rng = np.random.default_rng(object_seed(config.seed, spec.object_id))
     mesh = objects.load_mesh(spec)
     t0 = time.perf_counter()
@@ -139,10 +167,10 @@ def process_object(spec: objects.ObjectSpec, config: DatasetConfig, out_dir: Pat
         "physics_s": t2 - t1,
         "views_s": t3 - t2,
     }
-    tmp = out_dir / f".{spec.object_id}.tmp.npz"
-    np.savez_compressed(
-        tmp,
-        spec=json.dumps(spec.to_dict()),
+    _write_shard(
+        out_dir,
+        spec,
+        row,
         grasps=grasps.astype(np.float32),
         labels=labels.astype(bool),
         view_points=np.stack(points).astype(np.float32),
@@ -150,10 +178,51 @@ def process_object(spec: objects.ObjectSpec, config: DatasetConfig, out_dir: Pat
         view_intrinsics=np.stack(intrinsics),
         view_raw_counts=np.asarray(raw_counts),
         view_visible_fraction=np.asarray(visible),
-        summary=json.dumps(row),
     )
-    os.replace(tmp, out_dir / f"{spec.object_id}.npz")
     return row
+
+
+def _process_table_object(spec: objects.ObjectSpec, config: DatasetConfig, out_dir: Path) -> dict:
+    """A table-scene shard (`gdn_data.table_scenes`): the floating fields plus the rests."""
+    assert config.table is not None
+    rng = np.random.default_rng(object_seed(config.seed, spec.object_id))
+    t0 = time.perf_counter()
+    scenes = build_table_scenes(
+        objects.load_mesh(spec), objects.load_convex_parts(spec), config.table, config, rng
+    )
+    row = {
+        "object_id": spec.object_id,
+        "category": spec.category,
+        "num_candidates": len(scenes.grasps),
+        "num_success": int(scenes.labels.sum()),
+        "num_success_at_rest": scenes.rest_labels[1:].sum(axis=1).tolist(),
+        "seconds": time.perf_counter() - t0,
+    }
+    _write_shard(
+        out_dir,
+        spec,
+        row,
+        grasps=scenes.grasps.astype(np.float32),
+        labels=scenes.labels.astype(bool),
+        rest_T_world_obj=scenes.rest_T_world_obj,
+        rest_labels=scenes.rest_labels.astype(bool),
+        rest_probability=scenes.rest_probability,
+        view_rest=scenes.view_rest,
+        view_points=scenes.view_points,
+        view_table_points=scenes.view_table_points,
+        view_T_world_camera=scenes.view_T_world_camera,
+        view_intrinsics=scenes.view_intrinsics,
+        view_raw_counts=scenes.view_raw_counts,
+    )
+    return row
+
+
+def _write_shard(out_dir: Path, spec: objects.ObjectSpec, row: dict, **arrays: np.ndarray) -> None:
+    """Write the shard atomically: a dot-file first, renamed once complete."""
+    tmp = out_dir / f".{spec.object_id}.tmp.npz"
+    # (key order as it always was: spec, the arrays, summary)
+    np.savez_compressed(tmp, spec=json.dumps(spec.to_dict()), **arrays, summary=json.dumps(row))
+    os.replace(tmp, out_dir / f"{spec.object_id}.npz")
 
 
 def _worker(args: tuple) -> dict:

@@ -21,23 +21,45 @@ from pathlib import Path
 import numpy as np
 
 from gdn_core import frames
+from gdn_core.table import TablePlane, cloud_with_table
 
 
 @dataclass
 class ObjectRecord:
-    """One object's shard, in memory."""
+    """One object's shard, in memory.
+
+    A floating object's world frame is its object frame. A table-scene shard
+    (`gdn_data.table_scenes`) has rests: each view sees the object in one of them, its world frame
+    is that rest's table frame, and its successful grasps are those labelled with that table.
+    """
 
     object_id: str
     category: str
     split: str
     grasps: np.ndarray  # (M, 4, 4) T_obj_hand
-    labels: np.ndarray  # (M,) bool
+    labels: np.ndarray  # (M,) bool, floating
     view_points: np.ndarray  # (V, P, 3) preprocessed, camera frame
-    view_T_world_camera: np.ndarray  # (V, 4, 4); the object frame is the world frame
+    view_T_world_camera: np.ndarray  # (V, 4, 4)
+    view_rest: np.ndarray | None = None  # (V,) each view's rest; None: no rests
+    rest_T_world_obj: np.ndarray | None = None  # (R, 4, 4)
+    rest_labels: np.ndarray | None = None  # (R, M) bool
 
     @property
     def successes(self) -> np.ndarray:
         return self.grasps[self.labels]
+
+    def view_successes(self, view: int) -> np.ndarray:
+        """(k, 4, 4) T_world_hand of the grasps that succeed in the scene of `view`."""
+        if self.view_rest is None:
+            return self.successes
+        r = int(self.view_rest[view])
+        return self.rest_T_world_obj[r] @ self.grasps[self.rest_labels[r]]
+
+    def views_with_successes(self) -> np.ndarray:
+        """Indices of the views whose scene has at least one successful grasp."""
+        if self.view_rest is None:
+            return np.arange(len(self.view_points)) if self.labels.any() else np.zeros(0, int)
+        return np.flatnonzero(self.rest_labels.any(axis=1)[self.view_rest])
 
 
 def shard_paths(root: Path) -> list[Path]:
@@ -57,6 +79,7 @@ def load_records(root: Path, split: str | None = None) -> list[ObjectRecord]:
             continue
         with np.load(path) as z:
             spec = json.loads(str(z["spec"]))
+            rests = "view_rest" in z.files
             out.append(
                 ObjectRecord(
                     object_id=object_id,
@@ -66,6 +89,9 @@ def load_records(root: Path, split: str | None = None) -> list[ObjectRecord]:
                     labels=z["labels"],
                     view_points=z["view_points"],
                     view_T_world_camera=z["view_T_world_camera"],
+                    view_rest=z["view_rest"] if rests else None,
+                    rest_T_world_obj=z["rest_T_world_obj"] if rests else None,
+                    rest_labels=z["rest_labels"] if rests else None,
                 )
             )
     return out
@@ -83,19 +109,22 @@ class GraspBatch:
 
 
 def view_in_model_frame(
-    record: ObjectRecord, view: int
+    record: ObjectRecord, view: int, num_points: int | None = None
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(points_model (P, 3), T_model_obj (4, 4), T_camera_model (4, 4)) for one stored view."""
+    """(points_model (P, 3), T_model_world (4, 4), T_camera_model (4, 4)) for one stored view
+    (world: the object frame, or the view's table frame); num_points: its first P points only
+    (the stored points are in farthest-point order: a prefix is the cloud preprocessed to P)."""
     points_model, T_camera_model = frames.points_camera_to_model(
-        record.view_points[view].astype(np.float64), record.view_T_world_camera[view]
+        record.view_points[view][:num_points].astype(np.float64), record.view_T_world_camera[view]
     )
     T_model_obj = frames.invert_rigid(record.view_T_world_camera[view] @ T_camera_model)
     return points_model, T_model_obj, T_camera_model
 
 
 class GraspBatchSampler:
-    """Samples B objects (with ≥ 1 success) × G successful grasps, a random view per object
-    (with `roll_about_optical_axis`: rolled by a uniform random angle, see the module's doc)."""
+    """Samples B objects (with ≥ 1 success) × G successful grasps, a random view per object among
+    those whose scene has a success (with `roll_about_optical_axis`: rolled by a uniform random
+    angle, see the module's doc)."""
 
     def __init__(
         self,
@@ -103,8 +132,12 @@ class GraspBatchSampler:
         objects_per_batch: int = 32,
         grasps_per_object: int = 32,
         roll_about_optical_axis: bool = False,
+        table_points: int = 0,
     ):
-        self.records = [r for r in records if r.labels.any()]
+        self.records = [r for r in records if len(r.views_with_successes())]
+        # a model that sees the table as points (`gdn_core.table.cloud_with_table`)
+        self.table_points = table_points
+        self._views = [r.views_with_successes() for r in self.records]
         if not self.records:
             raise ValueError("no object with a successful grasp: nothing to train on")
         self.objects_per_batch = objects_per_batch
@@ -118,9 +151,13 @@ class GraspBatchSampler:
         points, poses, T_cm, views = [], [], [], []
         for k in chosen:
             rec = self.records[k]
-            v = int(rng.integers(len(rec.view_points)))
-            p_model, T_model_obj, T_camera_model = view_in_model_frame(rec, v)
-            succ = rec.successes
+            if rec.view_rest is None:  # (the draw every floating dataset was trained with)
+                v = int(rng.integers(len(rec.view_points)))
+            else:
+                v = int(rng.choice(self._views[k]))
+            n_object = len(rec.view_points[v]) - self.table_points
+            p_model, T_model_obj, T_camera_model = view_in_model_frame(rec, v, n_object)
+            succ = rec.view_successes(v)
             pick = rng.choice(len(succ), size=G, replace=len(succ) < G)
             if self.roll_about_optical_axis:
                 # the view from the camera rolled by the angle: the model frame turns with it
@@ -128,6 +165,12 @@ class GraspBatchSampler:
                 p_model = p_model @ T_model_rolled[:3, :3]  # p_rolled = R⁻¹ p_model, R⁻¹ = Rᵀ
                 T_model_obj = T_model_rolled.T @ T_model_obj  # a pure rotation: inverse = Rᵀ
                 T_camera_model = T_camera_model @ T_model_rolled
+            if self.table_points:
+                table = None
+                if rec.view_rest is not None and rec.view_rest[v] > 0:  # the table z = 0
+                    T_world_model = frames.invert_rigid(T_model_obj)
+                    table = TablePlane.horizontal(0.0).expressed_in(T_world_model)
+                p_model = cloud_with_table(p_model, table, self.table_points)
             points.append(p_model.astype(np.float32))
             poses.append(T_model_obj @ succ[pick])
             T_cm.append(T_camera_model)

@@ -13,6 +13,8 @@ from gdn_data.loader import shard_paths
 def dataset_stats(root: Path) -> dict:
     """Summary of a dataset folder: per-category rows and totals."""
     manifest = json.loads((root / "manifest.json").read_text())
+    if "table" in manifest["config"]:
+        return table_stats(root, manifest)
     rows = []
     for path in shard_paths(root):
         with np.load(path) as z:
@@ -51,8 +53,73 @@ def dataset_stats(root: Path) -> dict:
     }
 
 
+def table_stats(root: Path, manifest: dict) -> dict:
+    """Summary of a table-scene dataset: per category the candidates, the floating success rate
+    and the success rate with the table present (over every rest), views and worker time."""
+    split_of = {o["object_id"]: o["split"] for o in manifest["objects"]}
+    per_cat: dict[str, dict] = {}
+    seconds = 0.0
+    for path in shard_paths(root):
+        with np.load(path) as z:
+            row = json.loads(str(z["summary"]))
+            rest_labels, view_rest = z["rest_labels"], z["view_rest"]
+        c = per_cat.setdefault(
+            row["category"],
+            {"objects": 0, "train": 0, "test": 0, "candidates": 0, "success": 0, "rests": 0,
+             "rest_candidates": 0, "rest_success": 0, "table_views": 0},
+        )  # fmt: skip
+        c["objects"] += 1
+        c[split_of[row["object_id"]]] += 1
+        c["candidates"] += row["num_candidates"]
+        c["success"] += row["num_success"]
+        c["rests"] += len(rest_labels) - 1
+        c["rest_candidates"] += (len(rest_labels) - 1) * rest_labels.shape[1]
+        c["rest_success"] += int(rest_labels[1:].sum())
+        c["table_views"] += int((view_rest > 0).sum())
+        seconds += row["seconds"]
+    for c in per_cat.values():
+        c["candidates_per_object"] = c["candidates"] / c["objects"]
+        c["success_rate"] = c["success"] / max(c["candidates"], 1)
+        c["table_success_rate"] = c["rest_success"] / max(c["rest_candidates"], 1)
+        c["table_success_per_rest"] = c["rest_success"] / max(c["rests"], 1)
+    done = sum(c["objects"] for c in per_cat.values())
+    return {
+        "table": True,
+        "objects_done": done,
+        "objects_total": len(manifest["objects"]),
+        "categories": dict(sorted(per_cat.items())),
+        "worker_seconds": seconds,
+        "worker_seconds_per_object": seconds / max(done, 1),
+    }
+
+
+def _format_table_stats(s: dict) -> str:
+    lines = [
+        f"objects: {s['objects_done']} / {s['objects_total']} (table scenes)",
+        "",
+        "| category | objects | train | test | candidates/object | floating success "
+        "| success at rest, table present | successes per rest | table views |",
+        "|---|---:|---:|---:|---:|---:|---:|---:|---:|",
+    ]
+    for name, c in s["categories"].items():
+        lines.append(
+            f"| {name} | {c['objects']} | {c['train']} | {c['test']} | "
+            f"{c['candidates_per_object']:.0f} | {100 * c['success_rate']:.1f} % | "
+            f"{100 * c['table_success_rate']:.1f} % | {c['table_success_per_rest']:.0f} | "
+            f"{c['table_views']} |"
+        )
+    lines += [
+        "",
+        f"worker seconds: {s['worker_seconds']:.0f} ({s['worker_seconds_per_object']:.1f} per "
+        "object)",
+    ]
+    return "\n".join(lines)
+
+
 def format_stats(s: dict) -> str:
     """A markdown table of dataset_stats."""
+    if s.get("table"):
+        return _format_table_stats(s)
     lines = [
         f"objects: {s['objects_done']} / {s['objects_total']}",
         "",

@@ -67,6 +67,11 @@ def evaluate(
     camera_roll: float = typer.Option(
         0.0, help="Degrees: see every view from its camera rolled about the optical axis."
     ),
+    scenes: str = typer.Option(
+        "floating",
+        help="floating | table: a table-scene dataset's (--preset table) views of the objects"
+        " resting on the table, scored with the table present (success, table collision).",
+    ),
     workers: int = typer.Option(0, help="Worker processes (0: one per core)."),
     seed: int = typer.Option(0),
     out: Path = typer.Option(Path("artifacts/eval"), help="Folder for results.md and plots."),
@@ -75,6 +80,7 @@ def evaluate(
     """Success (physics), EMD and collision rate of each method on the test split."""
     from gdn_train.evaluate import (
         DDIM_GRIDS,
+        SCENES,
         SPLITS,
         EvalConfig,
         ddim_grid_methods,
@@ -86,6 +92,8 @@ def evaluate(
 
     if split not in SPLITS:
         raise typer.BadParameter(f"one of {SPLITS}, got {split!r}", param_hint="--split")
+    if scenes not in SCENES:
+        raise typer.BadParameter(f"one of {SCENES}, got {scenes!r}", param_hint="--scenes")
     if rows == "paper":
         methods = paper_methods(model, euclidean, cvae, full=guidance_grid)
     elif rows == "headline":
@@ -108,6 +116,7 @@ def evaluate(
         workers=workers,
         methods=methods,
         camera_roll_deg=camera_roll,
+        scenes=scenes,
     )
     # finished (object, method) rows are kept in OUT/rows: rerunning an interrupted evaluation
     # goes on from there, and a method added later (a baseline) is the only one evaluated

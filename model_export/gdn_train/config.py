@@ -23,6 +23,10 @@ class ModelConfig:
 
     kind: str = "gdn"  # gdn | euclidean | cvae
     num_points: int = 1024
+    # How the model knows the table: 0, from the views alone; K > 0, the last K of the
+    # num_points input points are the table plane's (`gdn_core.table.cloud_with_table`; the
+    # object's first num_points − K when there is no table).
+    table_points: int = 0
     # Model-frame metres per normalised unit, for points and translations alike: hand origins
     # lie within ~0.3 m of the cloud's mean (objects ≤ 36 cm, the hand 0.105 m behind the grasp).
     translation_scale: float = 0.3
@@ -46,7 +50,16 @@ class ModelConfig:
     def __post_init__(self) -> None:
         if self.kind not in MODEL_KINDS:
             raise ValueError(f"model.kind must be one of {MODEL_KINDS}, got {self.kind!r}")
+        if not 0 <= self.table_points <= self.num_points // 2:
+            raise ValueError(
+                f"model.table_points must be in [0, num_points / 2], got {self.table_points}"
+            )
         self.grouping_levels()  # validates the levels
+
+    @property
+    def object_points(self) -> int:
+        """The object's share of the input cloud."""
+        return self.num_points - self.table_points
 
     def grouping_levels(self) -> list[GroupingLevel]:
         return [GroupingLevel(int(c), float(r), int(k)) for c, r, k in (self.sa1, self.sa2)]

@@ -41,6 +41,9 @@ from gdn_core.digest import file_sha256
 
 GROUND_TRUTH = "ground truth"
 SPLITS = ("test", "train", "all")
+# Which views of a table-scene dataset (`gdn data generate --preset table`) are evaluated: those
+# of the objects resting on the table, or the floating ones; a floating dataset has only those.
+SCENES = ("floating", "table")
 
 
 @dataclass(frozen=True)
@@ -65,10 +68,13 @@ class EvalConfig:
     # every view seen from its camera rolled by this much about the optical axis (a camera
     # turned on its side: 90); the dataset's cameras and the training views are upright
     camera_roll_deg: float = 0.0
+    scenes: str = "floating"
 
     def __post_init__(self) -> None:
         if self.split not in SPLITS:
             raise ValueError(f"split must be one of {SPLITS}, got {self.split!r}")
+        if self.scenes not in SCENES:
+            raise ValueError(f"scenes must be one of {SCENES}, got {self.scenes!r}")
 
 
 def paper_methods(
@@ -219,8 +225,16 @@ def view_for_evaluation(
 
 
 def evaluate_object(entry: dict[str, Any], cfg: EvalConfig) -> list[dict[str, Any]]:
-    """Per-view rows (object, view, method, success, collision, EMD, sampling time)."""
+    """Per-view rows (object, view, method, success, collision, EMD, sampling time).
+
+    A view of an object resting on the table (`cfg.scenes == "table"`) is scored with that
+    table: a grasp succeeds when the physics test holds it and its open gripper clears the table,
+    `table_collision` counts those that reach into it, the GDN rows' guidance and the service's
+    filter know the plane (as the service does from a request's `table`).
+    """
+    from gdn_core.table import TablePlane, clears_plane
     from gdn_data.generate import object_seed
+    from gdn_inference import filters
     from gdn_inference.sampling import sample_grasps
     from gdn_inference.select import filter_and_rank
     from gdn_sim import objects, physics
@@ -233,27 +247,47 @@ def evaluate_object(entry: dict[str, Any], cfg: EvalConfig) -> list[dict[str, An
     with np.load(root / "objects" / f"{spec.object_id}.npz") as z:
         grasps, labels = z["grasps"].astype(np.float64), z["labels"]
         view_points, view_T = z["view_points"], z["view_T_world_camera"]
-    successes = grasps[labels]
-    if len(successes) == 0:
+        if "view_rest" in z.files:
+            view_rest, rest_T_world_obj = z["view_rest"], z["rest_T_world_obj"]
+            rest_labels = z["rest_labels"]
+        else:
+            view_rest, rest_T_world_obj = np.zeros(len(view_points), int), np.eye(4)[None]
+            rest_labels = labels[None]
+    eligible = np.flatnonzero(view_rest > 0 if cfg.scenes == "table" else view_rest == 0)
+    eligible = eligible[rest_labels.any(axis=1)[view_rest[eligible]]]
+    if len(eligible) == 0:
         return []
     mesh = objects.load_mesh(spec)
     stream = [cfg.seed, object_seed(0, spec.object_id) % 2**32]
     rng = np.random.default_rng(stream)
-    views = rng.choice(len(view_points), size=min(cfg.views, len(view_points)), replace=False)
+    if cfg.scenes == "floating" and len(eligible) == len(view_points):
+        # (the draw of every evaluation before table scenes existed)
+        views = rng.choice(len(view_points), size=min(cfg.views, len(view_points)), replace=False)
+    else:
+        views = rng.choice(eligible, size=min(cfg.views, len(eligible)), replace=False)
+    table_world = TablePlane.horizontal(0.0)
     rows = []
     with physics.GraspPhysics(protocol) as sim:
         sim.load_object(mesh, parts=objects.load_convex_parts(spec))
         for v in views:
-            points_model, T_obj_model = view_for_evaluation(
-                view_points[v], view_T[v], cfg.camera_roll_deg
-            )
+            r = int(view_rest[v])
+            on_table = r > 0
+            T_world_obj = rest_T_world_obj[r]
+            successes = T_world_obj @ grasps[rest_labels[r]]  # in the view's world frame
             reference = sample_equal_size(successes, cfg.grasps, rng)
             for method in cfg.methods:
                 # the method's own stream: its row does not depend on which other rows run
                 method_rng = np.random.default_rng([*stream, int(v), _name_seed(method.name)])
+                # a model that sees the table as points takes the object's first P − K points
+                # (the stored points are in farthest-point order, as the service's preprocess)
+                k = 0 if method.model_dir is None else _model(method.model_dir).table_points
+                points_model, T_world_model = view_for_evaluation(
+                    view_points[v][: len(view_points[v]) - k], view_T[v], cfg.camera_roll_deg
+                )
+                table_model = table_world.expressed_in(T_world_model) if on_table else None
                 t0 = time.perf_counter()
                 if method.model_dir is None:
-                    T_obj_hand = sample_equal_size(successes, cfg.grasps, method_rng)
+                    T_world_hand = sample_equal_size(successes, cfg.grasps, method_rng)
                 else:
                     T_model_hand = sample_grasps(
                         _model(method.model_dir),
@@ -261,16 +295,25 @@ def evaluate_object(entry: dict[str, Any], cfg: EvalConfig) -> list[dict[str, An
                         cfg.grasps,
                         method.settings,
                         method_rng,
+                        table=table_model,
                     )
-                    T_obj_hand = T_obj_model @ T_model_hand
+                    T_world_hand = T_world_model @ T_model_hand
                 sample_s = time.perf_counter() - t0
+                T_obj_hand = frames.invert_rigid(T_world_obj) @ T_world_hand
                 ok = sim.evaluate(T_obj_hand, seed=int(method_rng.integers(2**31)))
                 collides = open_gripper_collisions(mesh, T_obj_hand, method_rng)
+                clear_of_table = (
+                    clears_plane(T_world_hand, table_world, 0.0)
+                    if on_table
+                    else np.ones(len(ok), bool)
+                )
+                ok = ok & clear_of_table
                 # the service's post-processing on the same grasps (`select_grasps` runs the
-                # same function): its collision filter against the observed cloud, then its
-                # ranking of the survivors, best first
-                T_model_hand = frames.invert_rigid(T_obj_model) @ T_obj_hand
-                order, _, _ = filter_and_rank(T_model_hand, points_model)
+                # same function): its table filter, its collision filter against the observed
+                # cloud, then its ranking of the survivors, best first
+                T_model_hand = frames.invert_rigid(T_world_model) @ T_world_hand
+                keep = filters.above_table(T_model_hand, table_model, 0.001) if on_table else None
+                order, _, _ = filter_and_rank(T_model_hand, points_model, keep)
                 nan = float("nan")
                 rows.append(
                     {
@@ -284,7 +327,8 @@ def evaluate_object(entry: dict[str, Any], cfg: EvalConfig) -> list[dict[str, An
                         "method": method.name,
                         "success": float(ok.mean()),
                         "collision": float(collides.mean()),
-                        "emd": grasp_emd(T_obj_hand, reference),
+                        "table_collision": float(1.0 - clear_of_table.mean()),
+                        "emd": grasp_emd(T_world_hand, reference),
                         "sample_s": sample_s,
                     }
                 )
@@ -461,6 +505,8 @@ def summarise_rows(rows: list[dict[str, Any]], methods: list[str]) -> dict[str, 
                 "success": summarise([r["success"] for r in rs]),
                 "emd": summarise([r["emd"] for r in rs]),
                 "collision": summarise([r["collision"] for r in rs]),
+                # rows saved before table scenes existed have no table (floating views)
+                "table_collision": summarise([r.get("table_collision", 0.0) for r in rs]),
                 **{
                     key: summarise([r[key] for r in rs])
                     for key in ("kept", "kept_success", "top1_success", "top10_success")
@@ -485,6 +531,7 @@ def write_report(report: dict[str, Any], out_dir: Path, json_path: Path | None =
             "emd": m["emd"]["mean"],
             "emd_std": m["emd"]["std"],
             "collision": m["collision"]["mean"],
+            "table_collision": m["table_collision"]["mean"],
             "sample_ms": m["sample_ms"],
             "views": m["views"],
         }
@@ -497,6 +544,7 @@ def write_report(report: dict[str, Any], out_dir: Path, json_path: Path | None =
         ("emd", "EMD", ".3f"),
         ("emd_std", "± (views)", ".3f"),
         ("collision", "collision", ".1%"),
+        ("table_collision", "table collision", ".1%"),
         ("sample_ms", "sampling ms / view", ".0f"),
         ("views", "views", "d"),
     ]

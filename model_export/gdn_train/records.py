@@ -57,17 +57,21 @@ def same_catalogue(record: dict[str, Any], root: Path) -> bool:
     (a `dataset_record`): the same objects on the same side, whatever the shards' bytes.
 
     Records from before `manifest_sha256` existed name their preset: the dataset at `root` must
-    then hold exactly the manifest that preset writes, and the record's object counts.
+    then hold exactly the manifest that preset writes, and the record's object counts. A dataset
+    of another configuration over the same objects on the same sides (the table preset's scenes
+    of the default catalogue) has the catalogue and split of the record's preset too.
     """
     from gdn_data.generate import PRESETS, manifest_for
 
     manifest_bytes = (root / "manifest.json").read_bytes()
-    if "manifest_sha256" in record:
-        return record["manifest_sha256"] == hashlib.sha256(manifest_bytes).hexdigest()
+    if record.get("manifest_sha256") == hashlib.sha256(manifest_bytes).hexdigest():
+        return True
     preset = PRESETS.get(record.get("name", ""))
     if preset is None:
         return False
     expected = manifest_for(preset, preset.catalogue())
+    if "manifest_sha256" in record:  # another configuration: the same objects, the same sides?
+        return json.loads(manifest_bytes)["objects"] == json.loads(json.dumps(expected["objects"]))
     counts = [o["split"] for o in expected["objects"]]
     return json.loads(manifest_bytes) == json.loads(json.dumps(expected)) and (
         record.get("num_train_objects"),

@@ -215,7 +215,12 @@ def plot_losses(history: list[tuple[int, float, float | None]], path: Path) -> N
 def _held_out_batches(records: list[ObjectRecord], cfg: Config, seed: int) -> list[GraspBatch]:
     if not records:
         return []
-    sampler = GraspBatchSampler(records, cfg.train.objects_per_batch, cfg.train.grasps_per_object)
+    sampler = GraspBatchSampler(
+        records,
+        cfg.train.objects_per_batch,
+        cfg.train.grasps_per_object,
+        table_points=cfg.model.table_points,
+    )
     rng = np.random.default_rng(seed + 10_000)
     return [sampler.sample(rng) for _ in range(2)]
 
@@ -356,7 +361,11 @@ def _setup(cfg: Config, device_name: str) -> _Run:
     if not train_records:
         raise ValueError(f"{tc.data} has no training objects")
     sampler = GraspBatchSampler(
-        train_records, tc.objects_per_batch, tc.grasps_per_object, tc.roll_augmentation
+        train_records,
+        tc.objects_per_batch,
+        tc.grasps_per_object,
+        tc.roll_augmentation,
+        cfg.model.table_points,
     )
     # the held-out batches stay unrolled: the loss on views like the service's
     held_out = _held_out_batches(load_records(Path(tc.data), split="test"), cfg, tc.seed)
@@ -480,7 +489,7 @@ def _start_from(
         start = torch.load(path, map_location=device, weights_only=False)
     else:
         raise ValueError(f"train.init_from: {path} is not a checkpoint file or a model folder")
-    if start["config"]["model"] != cfg.to_dict()["model"]:
+    if not same_network(start["config"]["model"], cfg.to_dict()["model"]):
         raise ValueError(f"train.init_from: {path} is another model ([model] differs)")
     same_bytes = start["dataset"]["hash"] == dataset["hash"]
     if not same_bytes and not same_catalogue(start["dataset"], Path(dataset["path"])):
@@ -503,6 +512,17 @@ def _start_from(
         "config": start["config"],
         "init": start.get("init"),
     }
+
+
+def same_network(start: dict[str, Any], model: dict[str, Any]) -> bool:
+    """Whether a start's [model] has this run's weights: the same config up to table_points
+    (what the input points hold, not the network's shape; a start from before the field
+    existed has none)."""
+
+    def network(d: dict[str, Any]) -> dict[str, Any]:
+        return {k: v for k, v in d.items() if k != "table_points"}
+
+    return network(start) == network(model)
 
 
 def _exported_start(model_dir: Path, device) -> dict[str, Any]:

@@ -13,7 +13,7 @@ from typing import Any
 import numpy as np
 
 from gdn_core import frames
-from gdn_core.model_metadata import METADATA_KEY, metadata_from_json
+from gdn_core.model_metadata import METADATA_KEY, OPTIONAL_FIELDS, metadata_from_json
 from gdn_core.pointcloud import preprocess_points
 from gdn_core.pointnet_groups import GroupingLevel, batch_pointnet_groups
 from gdn_core.schedule import DiffusionSchedule
@@ -58,6 +58,10 @@ class GraspModel:
         self.kind: str = self.metadata["model_kind"]
         self.rotation: str = self.metadata["rotation"]
         self.num_points: int = self.metadata["num_points"]
+        # the encoder's last table_points points are the table plane's (metadata; 0 before)
+        self.table_points: int = self.metadata.get(
+            "table_points", OPTIONAL_FIELDS["table_points"][1]
+        )
         self.translation_scale: float = self.metadata["translation_scale"]
         self.levels = [GroupingLevel.from_metadata(g) for g in self.metadata["grouping"]]
         self.schedule = (

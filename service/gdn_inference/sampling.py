@@ -20,7 +20,7 @@ import numpy as np
 from gdn_core import diffusion, diffusion_euclidean, guidance
 from gdn_core.frames import rt_to_matrix
 from gdn_core.grasp_codec import pose_to_rotmat_input, sixd_vector_to_pose
-from gdn_core.table import TABLE_MARGIN, TablePlane
+from gdn_core.table import TABLE_MARGIN, TablePlane, cloud_with_table
 from gdn_inference.model import GraspModel
 
 METHODS = ("ddim", "ddpm")
@@ -150,6 +150,7 @@ def sample_grasps(
     rng: np.random.Generator,
     timings: dict[str, float] | None = None,
     table: TablePlane | None = None,
+    guide_table: bool = True,
 ) -> np.ndarray:
     """Sample grasps for one cloud.
 
@@ -160,7 +161,9 @@ def sample_grasps(
         settings: the sampler; guidance applies to GDN models only.
         rng: drives the prior and the DDPM noise.
         timings: if given, receives the seconds spent in "encode", "denoise" and "guidance".
-        table: the table plane in the model frame: guidance pushes grasps off it too.
+        table: the table plane in the model frame: a model that sees the table as points gets
+            them (`gdn_core.table.cloud_with_table`), and with guide_table guidance pushes
+            grasps off it too.
     Returns:
         (n, 4, 4) T_model_hand.
     """
@@ -174,7 +177,7 @@ def sample_grasps(
     start = time.perf_counter()
     spent = {"guidance": 0.0}
     # 1. encode once; the generator broadcasts the (1, D) context over the grasps
-    z_p = model.encode(points_model[None])
+    z_p = model.encode(cloud_with_table(points_model, table, model.table_points)[None])
     spent["encode"] = time.perf_counter() - start
     # 2.–3. denoise (and guide)
     if model.kind == "cvae":
@@ -183,7 +186,8 @@ def sample_grasps(
     elif model.kind == "euclidean":
         t, R = _sample_euclidean(model, z_p, num_grasps, settings, rng)
     else:
-        t, R = _sample_gdn(model, z_p, points_model, num_grasps, settings, rng, spent, table)
+        guided_table = table if guide_table else None
+        t, R = _sample_gdn(model, z_p, points_model, num_grasps, settings, rng, spent, guided_table)
     if timings is not None:
         spent["denoise"] = time.perf_counter() - start - spent["encode"] - spent["guidance"]
         timings.update(spent)

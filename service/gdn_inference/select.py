@@ -100,11 +100,18 @@ def select_grasps(
             points_base = frames.transform_points(T_base_camera, points_camera)
             plane = TablePlane.horizontal(filters.estimate_table_height(points_base))
     t_pre = time.perf_counter()
-    # 3.–5. encode, denoise, guide (off the table too, in the model frame)
+    # 3.–5. encode, denoise, guide (off the table too), in the model frame
     seconds: dict[str, float] = {}
-    plane_model = plane.expressed_in(T_base_model) if plane is not None and table.guide else None
+    plane_model = plane.expressed_in(T_base_model) if plane is not None else None
     T_model_hand = sample_grasps(
-        model, points_model, num_grasps, sampler, rng, seconds, table=plane_model
+        model,
+        points_model,
+        num_grasps,
+        sampler,
+        rng,
+        seconds,
+        table=plane_model,
+        guide_table=table is not None and table.guide,
     )
     t_sampled = time.perf_counter()
     # 6. table filter, in the base frame

@@ -11,7 +11,9 @@ from gdn_core.table import (
     NoPlaneError,
     TablePlane,
     clears_plane,
+    cloud_with_table,
     fit_table_plane,
+    plane_patch,
     table_cost_and_gradient,
 )
 
@@ -130,3 +132,29 @@ def test_ransac_says_why_there_is_no_table():
     wall = np.c_[np.zeros(500), rng.uniform(-1, 1, size=(500, 2))]  # a vertical plane x = 0
     with pytest.raises(NoPlaneError, match="tilted 90°"):
         fit_table_plane(wall, rng)
+
+
+def test_a_plane_patch_is_an_even_disc_on_the_plane_about_the_centres_foot():
+    plane = TablePlane(np.array([0.0, 0.6, 0.8]), 0.1)
+    centre = np.array([0.2, -0.1, 0.5])
+    patch = plane_patch(plane, centre, 0.2, 200)
+    np.testing.assert_allclose(plane.heights(patch), 0.0, atol=1e-12)
+    foot = centre - plane.heights(centre) * plane.normal
+    radii = np.linalg.norm(patch - foot, axis=1)
+    assert radii.max() <= 0.2 and np.mean(radii) == pytest.approx(2 / 3 * 0.2, rel=0.02)
+    np.testing.assert_allclose(patch.mean(axis=0), foot, atol=5e-3)
+
+
+def test_the_encoders_cloud_ends_with_the_table_or_repeats_the_object():
+    rng = np.random.default_rng(6)
+    obj = rng.normal(scale=0.03, size=(896, 3)) + np.array([0.0, 0.0, 0.05])
+    plane = TablePlane.horizontal(0.0)
+    with_table = cloud_with_table(obj, plane, 128)
+    assert with_table.shape == (1024, 3)
+    np.testing.assert_array_equal(with_table[:896], obj)
+    np.testing.assert_allclose(with_table[896:, 2], 0.0, atol=1e-12)
+    without = cloud_with_table(obj, None, 128)
+    np.testing.assert_array_equal(without[896:], obj[:128])
+    assert cloud_with_table(obj, plane, 0) is obj
+    with pytest.raises(ValueError, match="fewer than"):
+        cloud_with_table(obj[:100], plane, 128)

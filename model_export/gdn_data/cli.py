@@ -94,11 +94,17 @@ def show(
     small: bool = typer.Option(False, "--small", help="The --small preset's folder."),
     png: Path | None = typer.Option(None, help="Output PNG (default <dataset>/show/<id>.png)."),
     num_grasps: int = typer.Option(20, help="Grasps of each outcome drawn."),
+    rest: int | None = typer.Option(
+        None, help="A table-scene dataset: the resting pose to show (default 1; 0: floating)."
+    ),
 ) -> None:
     """PNG of the mesh with successful (green) and failed (red) grasps, beside one partial view."""
     from gdn_data.plots import plot_object_grasps
 
     root = _root(out, "small" if small else "default")
     png = png or root / "show" / f"{object_id}.png"
-    plot_object_grasps(root, object_id, png, num_grasps=num_grasps)
+    try:
+        plot_object_grasps(root, object_id, png, num_grasps=num_grasps, rest=rest)
+    except ValueError as bad:
+        raise typer.BadParameter(str(bad)) from None
     typer.echo(f"wrote {png}")

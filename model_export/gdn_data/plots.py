@@ -72,9 +72,13 @@ def gripper_outline(T_frame_hand: np.ndarray, width: float | None = None) -> np.
     return np.stack([lt, lb, rb, rt, nan, 0.5 * (lb + rb), base], axis=-2)
 
 
-def plot_object_grasps(root, object_id: str, path, num_grasps: int = 20, seed: int = 0) -> None:
+def plot_object_grasps(
+    root, object_id: str, path, num_grasps: int = 20, seed: int = 0, rest: int | None = None
+) -> None:
     """PNG: the object's mesh with successful (green) and failed (red) dataset grasps drawn as
-    gripper outlines, beside one partial view (its points in the camera image)."""
+    gripper outlines, beside one partial view (its points in the camera image). A table-scene
+    shard shows the object resting on the table in `rest` (default 1; 0: floating), the labels
+    with that table, and a view of that rest with the table's points in grey."""
     import json
     from pathlib import Path
 
@@ -91,11 +95,24 @@ def plot_object_grasps(root, object_id: str, path, num_grasps: int = 20, seed: i
     shard = root / "objects" / f"{object_id}.npz"
     if not shard.exists():
         raise ValueError(f"no object {object_id!r} in {root / 'objects'}")
+    table_points = None
     with np.load(shard) as z:
         spec = objects.ObjectSpec.from_dict(json.loads(str(z["spec"])))
         grasps, labels = z["grasps"].astype(float), z["labels"]
-        points, K = z["view_points"][0], camera.Intrinsics.from_array(z["view_intrinsics"][0])
-    mesh = objects.load_mesh(spec)
+        v = 0
+        mesh = objects.load_mesh(spec)
+        if "view_rest" in z.files:
+            rest = 1 if rest is None else rest
+            if not 0 <= rest < len(z["rest_T_world_obj"]):
+                raise ValueError(f"{object_id} has rests 0 … {len(z['rest_T_world_obj']) - 1}")
+            T_world_obj = z["rest_T_world_obj"][rest]
+            mesh.apply_transform(T_world_obj)
+            grasps, labels = T_world_obj @ grasps, z["rest_labels"][rest]
+            v = int(np.flatnonzero(z["view_rest"] == rest)[0])
+            table_points = z["view_table_points"][v] if rest > 0 else None
+        elif rest:
+            raise ValueError(f"{object_id} is a floating object: it has no rests")
+        points, K = z["view_points"][v], camera.Intrinsics.from_array(z["view_intrinsics"][v])
     rng = np.random.default_rng(seed)
 
     fig = plt.figure(figsize=(11, 5), dpi=110)
@@ -105,6 +122,10 @@ def plot_object_grasps(root, object_id: str, path, num_grasps: int = 20, seed: i
     shade = 0.35 + 0.65 * np.clip(mesh.face_normals[front] @ _LIGHT, 0.0, 1.0)
     colour = np.column_stack([0.6 * shade, 0.6 * shade, 0.65 * shade, np.ones_like(shade)])
     ax.add_collection3d(Poly3DCollection(mesh.triangles[front], facecolors=colour, linewidths=0))
+    if table_points is not None:  # the table top under the object
+        (x0, y0, _), (x1, y1, _) = mesh.bounds + np.array([[-0.06, -0.06, 0.0], [0.06, 0.06, 0.0]])
+        quad = [[(x0, y0, 0.0), (x1, y0, 0.0), (x1, y1, 0.0), (x0, y1, 0.0)]]
+        ax.add_collection3d(Poly3DCollection(quad, facecolors=(0.8, 0.7, 0.55, 0.5)))
     for outcome, c in ((True, "tab:green"), (False, "tab:red")):
         idx = np.nonzero(labels == outcome)[0]
         idx = rng.choice(idx, size=min(num_grasps, len(idx)), replace=False) if len(idx) else idx
@@ -122,6 +143,9 @@ def plot_object_grasps(root, object_id: str, path, num_grasps: int = 20, seed: i
         fontsize=9,
     )
     ax2 = fig.add_subplot(1, 2, 2)
+    if table_points is not None:
+        tuv = camera.points_to_pixels(table_points, K)
+        ax2.scatter(tuv[:, 0], tuv[:, 1], c="0.75", s=2)
     uv = camera.points_to_pixels(points, K)
     ax2.scatter(uv[:, 0], uv[:, 1], c=points[:, 2], s=2, cmap="viridis")
     # crop to the object (with a margin) so its pixels are visible, image axes kept
@@ -132,7 +156,10 @@ def plot_object_grasps(root, object_id: str, path, num_grasps: int = 20, seed: i
     ax2.set_aspect("equal")
     ax2.set_xlabel("u (px)")
     ax2.set_ylabel("v (px)")
-    ax2.set_title(f"partial view 0: {len(points)} points, camera image (colour: depth)", fontsize=9)
+    scene = "" if table_points is None else f", rest {rest} on the table (grey)"
+    ax2.set_title(
+        f"partial view {v}: {len(points)} points{scene}, camera image (colour: depth)", fontsize=9
+    )
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path)

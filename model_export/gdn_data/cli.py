@@ -29,6 +29,11 @@ def generate(
     ),
     out: Path | None = typer.Option(None, help="Dataset folder (default artifacts/data/<preset>)."),
     workers: int = typer.Option(0, help="Worker processes (0: one per core)."),
+    backend: str = typer.Option(
+        "local",
+        help="local (worker processes) | ray (Ray tasks: the cluster RAY_ADDRESS names, else a"
+        " local Ray; the `ray` extra). The same shards either way.",
+    ),
     max_objects: int | None = typer.Option(
         None,
         min=1,
@@ -39,7 +44,7 @@ def generate(
     """Generate the dataset, or resume an interrupted run (finished objects are skipped)."""
     import time
 
-    from gdn_data.generate import PRESETS, generate_dataset
+    from gdn_data.generate import BACKENDS, PRESETS, generate_dataset
     from gdn_data.stats import dataset_stats, format_stats
 
     if preset not in PRESETS:
@@ -53,7 +58,9 @@ def generate(
         preset = "table-small" if preset == "table" else "small"
     root = _root(out, preset)
     t0 = time.perf_counter()
-    generate_dataset(PRESETS[preset], root, workers or None, max_objects)
+    if backend not in BACKENDS:
+        raise typer.BadParameter(f"one of {BACKENDS}, got {backend!r}", param_hint="--backend")
+    generate_dataset(PRESETS[preset], root, workers or None, max_objects, backend)
     typer.echo(f"dataset in {root} ({time.perf_counter() - t0:.0f} s this run)")
     typer.echo(format_stats(dataset_stats(root)))
 

@@ -275,17 +275,30 @@ def generation_order(manifest: dict) -> list[str]:
     return [object_id for *_, object_id in sorted(keyed)]
 
 
+BACKENDS = ("local", "ray")
+
+
 def generate_dataset(
-    config: DatasetConfig, root: Path, workers: int | None = None, max_objects: int | None = None
+    config: DatasetConfig,
+    root: Path,
+    workers: int | None = None,
+    max_objects: int | None = None,
+    backend: str = "local",
 ) -> Path:
     """Generate (or resume) a dataset under root; returns root.
 
     max_objects: generate only the first N objects of `generation_order` (a balanced part of
     the catalogue; the manifest still lists all of it). A later run with a larger N, or
     none, goes on where this one stopped.
+    backend: "local" (worker processes on this machine) or "ray" (the same per-object jobs as
+    Ray tasks, on the cluster RAY_ADDRESS names, else a local Ray; `pip install
+    'gdn-grasp[ray]'`). Each object has its own seed, so both write the same shards; root must
+    be a folder every Ray node can write (a shared file system on a cluster).
     """
     if max_objects is not None and max_objects < 1:
         raise ValueError(f"max_objects must be at least 1, got {max_objects}")
+    if backend not in BACKENDS:
+        raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
     specs = config.catalogue()
     manifest = write_manifest(config, root, specs)
     out_dir = root / "objects"
@@ -297,8 +310,10 @@ def generate_dataset(
     todo = [by_id[i] for i in order if not (out_dir / f"{i}.npz").exists()]
     workers = workers or os.cpu_count() or 1
     desc = f"objects ({len(order) - len(todo)} of {len(order)} done before)"
-    jobs = [(s, config, out_dir) for s in todo]
-    if workers == 1:
+    jobs = [(s, config, out_dir.resolve()) for s in todo]
+    if backend == "ray":
+        _run_on_ray(jobs, workers, desc)
+    elif workers == 1:
         for job in tqdm(jobs, desc=desc, unit="obj"):
             _worker(job)
     else:
@@ -308,6 +323,35 @@ def generate_dataset(
             ):
                 pass
     return root
+
+
+def _run_on_ray(jobs: list[tuple], workers: int, desc: str) -> None:
+    """The per-object jobs as Ray tasks (one CPU each), with a progress bar as they finish.
+    Without RAY_ADDRESS a local Ray of `workers` CPUs runs them."""
+    try:
+        import ray
+    except ImportError as missing:
+        raise RuntimeError("--backend ray needs Ray: pip install 'gdn-grasp[ray]'") from missing
+    address = os.environ.get("RAY_ADDRESS")
+    started = not ray.is_initialized()
+    if started:
+        ray.init(
+            address=address,
+            num_cpus=None if address else workers,
+            include_dashboard=False,
+            log_to_driver=False,
+        )
+    try:
+        task = ray.remote(num_cpus=1)(_worker)
+        pending = [task.remote(job) for job in jobs]
+        with tqdm(total=len(pending), desc=desc, unit="obj") as bar:
+            while pending:
+                done, pending = ray.wait(pending, num_returns=1)
+                ray.get(done)  # a failed object raises here
+                bar.update(len(done))
+    finally:
+        if started:
+            ray.shutdown()
 
 
 def dataset_hash(root: Path) -> str:

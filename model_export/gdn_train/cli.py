@@ -56,7 +56,8 @@ def evaluate(
     rows: str = typer.Option(
         "paper",
         help="paper: the paper's rows; headline: those of the issue's targets (ground truth,"
-        " guided DDPM and DDIM, the service's sampler, the baselines); ddim-noise: DDIM(10) +"
+        " guided DDPM and DDIM, the service's sampler, the baselines); service: ground truth and"
+        " the service's sampler; ddim-noise: DDIM(10) +"
         " guidance over DDIM's η and "
         "low temperature α; ddim-guidance: DDIM(10) at η = 1 over α and guidance K, M (both "
         "for tuning, on a validation dataset).",
@@ -87,6 +88,7 @@ def evaluate(
         headline_methods,
         paper_methods,
         run_evaluation,
+        service_methods,
         write_report,
     )
 
@@ -98,13 +100,16 @@ def evaluate(
         methods = paper_methods(model, euclidean, cvae, full=guidance_grid)
     elif rows == "headline":
         methods = headline_methods(model, euclidean, cvae)
+    elif rows == "service":
+        methods = service_methods(model)
     elif rows in DDIM_GRIDS:
         if euclidean is not None or cvae is not None:
             raise typer.BadParameter(f"the {rows} rows are GDN's only", param_hint="--rows")
         methods = ddim_grid_methods(model, rows)
     else:
         raise typer.BadParameter(
-            f"paper, headline, ddim-noise or ddim-guidance, got {rows!r}", param_hint="--rows"
+            f"paper, headline, service, ddim-noise or ddim-guidance, got {rows!r}",
+            param_hint="--rows",
         )
     cfg = EvalConfig(
         data=str(data),

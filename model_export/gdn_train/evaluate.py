@@ -164,6 +164,15 @@ def headline_methods(
     return tuple(m for m in paper_methods(gdn, euclidean, cvae) if m.name in HEADLINE)
 
 
+# What ships: the service's sampler, guided (the service's default request), beside ground truth.
+SERVICE_ROWS = (GROUND_TRUTH, "GDN DDIM(10) η=1 α=0.5 + guidance K=3 M=2")
+
+
+def service_methods(gdn: Path) -> tuple[Method, ...]:
+    """Ground truth and the service's default sampler: a quick measure of a model as it ships."""
+    return tuple(m for m in paper_methods(gdn, full=False) if m.name in SERVICE_ROWS)
+
+
 def _noise(settings: Any) -> str:
     return f"η={settings.eta:g} α={settings.temperature:g}"
 

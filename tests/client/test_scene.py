@@ -38,3 +38,23 @@ def test_a_closed_scene_says_so(bottle_spec):
     scene = PickScene(bottle_spec, seed=0)
     with pytest.raises(RuntimeError, match="context manager"):
         scene.panda  # noqa: B018
+
+
+def test_after_a_failed_try_the_scene_rests_as_it_was_left(mug_spec, small_camera):
+    """Closed loop: the object moved by a failed execution stays where it went; that state is
+    what the next try's observation and execution start from. In the tray nothing is left."""
+    with PickScene(mug_spec, seed=3, camera=small_camera) as scene:
+        moved = scene.T_base_object()
+        moved[:2, 3] += [0.05, -0.04]  # pushed by a miss
+        scene.set_object_pose(moved)
+        assert scene.rest_in_place()
+        at_rest = scene.T_base_object()
+        np.testing.assert_allclose(at_rest[:2, 3], moved[:2, 3], atol=0.01)
+        scene.step(240)  # an execution's worth of simulation, then back
+        scene.reset()
+        np.testing.assert_array_equal(scene.T_base_object(), at_rest)
+        low, high = scene.tray_bounds()
+        in_tray = scene.T_base_object()
+        in_tray[:3, 3] = [0.5 * (low[0] + high[0]), 0.5 * (low[1] + high[1]), high[2] + 0.05]
+        scene.set_object_pose(in_tray)
+        assert not scene.rest_in_place()

@@ -19,8 +19,11 @@ def pick(
         3, min=1, help="Closed loop: after a failed execution re-observe, ask again, retry."
     ),
     seed: int = typer.Option(0),
-    num_grasps: int = typer.Option(
-        1000, min=1, help="Grasps the service samples per trial (most reach the table)."
+    num_grasps: int | None = typer.Option(
+        None,
+        min=1,
+        help="Grasps the service samples per request; default 100 from a model that knows the"
+        " table (its metadata says), else 1000 (a floating-object model's mostly reach into it).",
     ),
     sampler: str = typer.Option("ddim", help="ddim or ddpm."),
     guidance: bool = typer.Option(True, help="Collision-cost guidance."),

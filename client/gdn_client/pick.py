@@ -14,7 +14,7 @@ from __future__ import annotations
 import time
 from collections.abc import Iterator
 from contextlib import contextmanager
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -28,9 +28,12 @@ from gdn_client.pictures import record_pick_gif, render_trial_png
 from gdn_client.report import NO_GRASP, summarise
 from gdn_client.scene import TABLE_TOP_Z, PickScene
 from gdn_client.sdk import GraspClient
+from gdn_core.model_metadata import knows_the_table
 from gdn_sim.objects import CATEGORIES as CAT10  # the ten procedural categories
 from gdn_sim.objects import default_test_objects
 
+TABLE_MODEL_GRASPS = 100
+FLOATING_GRASPS = 1000
 # Request seeds of a trial's tries: seed, seed + stride, … (distinct from other trials' seeds).
 TRY_SEED_STRIDE = 1_000_003
 
@@ -40,10 +43,11 @@ class PickConfig:
     categories: tuple[str, ...] = CAT10
     poses: int = 5  # trials per category (scene seeds 0 … poses − 1)
     seed: int = 0
-    # The model learnt grasps of floating objects, from every side: on a table most of them reach
-    # into it (92 of 100 on a lying shampoo bottle). 1000 (the service's limit) leaves the ranking
-    # enough on the free side: 14 / 25 picks on five categories against 6 / 25 with 100.
-    num_grasps: int = 1000
+    # Grasps per request; None: 100 from a model that knows the table
+    # (`gdn_core.model_metadata.knows_the_table`), else 1000: a model of floating objects samples
+    # grasps from every side, and on a table most of them reach into it (92 of 100 on a lying
+    # shampoo bottle), so only the service's limit leaves the ranking enough on the free side.
+    num_grasps: int | None = None
     top_k: int = 20  # the ranked list the robot goes down
     max_attempts: int = 20
     # closed loop: after a failed execution re-observe, ask again and retry, up to this many
@@ -162,6 +166,9 @@ def run_picks(cfg: PickConfig, url: str) -> dict[str, Any]:
     trials = []
     t0 = time.perf_counter()
     with GraspClient(url, timeout=60.0) as client:
+        if cfg.num_grasps is None:
+            table_model = knows_the_table(client.model()["metadata"])
+            cfg = replace(cfg, num_grasps=TABLE_MODEL_GRASPS if table_model else FLOATING_GRASPS)
         for spec, seed in tqdm(jobs, desc="picks", unit="trial"):
             trials.append(run_trial(client, spec, seed, cfg, out))
     gif = None

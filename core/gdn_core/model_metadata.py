@@ -89,6 +89,14 @@ def validate_metadata(metadata: dict[str, Any]) -> None:
         raise ValueError("dataset must carry the training data's hash")
 
 
+def knows_the_table(metadata: dict[str, Any]) -> bool:
+    """Whether a model was trained on table-top scenes (`gdn data generate --preset table`, its
+    training data or the extra data), or sees the table as points."""
+    dataset = metadata.get("dataset", {})
+    names = [dataset.get("name", "")] + [d.get("name", "") for d in dataset.get("extra", [])]
+    return metadata.get("table_points", 0) > 0 or any(n.startswith("table") for n in names)
+
+
 def metadata_to_json(metadata: dict[str, Any]) -> str:
     validate_metadata(metadata)
     return json.dumps(metadata, sort_keys=True)

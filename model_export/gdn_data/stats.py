@@ -154,8 +154,14 @@ def relabel_agreement(
 ) -> dict:
     """Relabel random stored candidates with another seed (and optionally a small pose
     perturbation: a uniform random translation ≤ perturb_mm, rotation ≤ perturb_deg) and report
-    how often the physics test agrees with the stored label."""
+    how often the physics test agrees with the stored label.
+
+    A table-scene dataset: each chosen object's labels at a random rest (the table present),
+    among the candidates whose open gripper clears that table (the others fail by geometry
+    alone, whatever the physics), relabelled as the dataset labels them: the physics test AND
+    clear of the table."""
     from gdn_core import so3
+    from gdn_core.table import TablePlane, clears_plane
     from gdn_sim import objects, physics
 
     manifest = json.loads((root / "manifest.json").read_text())
@@ -168,11 +174,21 @@ def relabel_agreement(
     num_objects = min(len(shards), max(1, num_grasps // 10))
     per_object = -(-num_grasps // num_objects)  # ceil: at least num_grasps in all
     chosen = sorted(rng.choice(len(shards), size=num_objects, replace=False))
-    agree, total = 0, 0
+    table = TablePlane.horizontal(0.0)
+    agree, total, used = 0, 0, 0
     for path in (shards[k] for k in chosen):
+        T_world_obj = None
         with np.load(path) as z:
             grasps, labels = z["grasps"].astype(float), z["labels"]
-        idx = rng.choice(len(grasps), size=min(per_object, len(grasps)), replace=False)
+            pool = np.arange(len(grasps))
+            if "rest_labels" in z.files:
+                r = 1 + int(rng.integers(len(z["rest_labels"]) - 1))
+                T_world_obj, labels = z["rest_T_world_obj"][r], z["rest_labels"][r]
+                pool = np.flatnonzero(clears_plane(T_world_obj @ grasps, table, 0.0))
+        if not len(pool):
+            continue
+        used += 1
+        idx = rng.choice(pool, size=min(per_object, len(pool)), replace=False)
         T = grasps[idx].copy()
         if perturb_mm or perturb_deg:
             axis = rng.normal(size=(len(T), 3))
@@ -191,6 +207,8 @@ def relabel_agreement(
         with physics.GraspPhysics(protocol) as sim:
             sim.load_object(objects.load_mesh(spec), parts=objects.load_convex_parts(spec))
             relabel = sim.evaluate(T, seed=int(rng.integers(2**31)))
+        if T_world_obj is not None:
+            relabel &= clears_plane(T_world_obj @ T, table, 0.0)
         agree += int(np.sum(relabel == labels[idx]))
         total += len(idx)
-    return {"grasps": total, "objects": num_objects, "agreement": agree / max(total, 1)}
+    return {"grasps": total, "objects": used, "agreement": agree / max(total, 1)}

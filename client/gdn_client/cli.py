@@ -27,6 +27,9 @@ def pick(
     ),
     sampler: str = typer.Option("ddim", help="ddim or ddpm."),
     guidance: bool = typer.Option(True, help="Collision-cost guidance."),
+    table_guidance: bool = typer.Option(
+        True, help="The table's cost in the guidance (off: the table is only filtered)."
+    ),
     gui: bool = typer.Option(False, help="Open PyBullet's window."),
     out: Path = typer.Option(Path("artifacts/pick"), help="PNGs (one per trial) and the GIF."),
     json_path: Path | None = typer.Option(None, "--json", help="Every trial and success_rate."),
@@ -48,7 +51,7 @@ def pick(
     cfg = PickConfig(
         categories=CAT10 if chosen == ["cat10"] else tuple(chosen),
         poses=poses, tries=tries, seed=seed, num_grasps=num_grasps, sampler=sampler,
-        guidance=guidance,
+        guidance=guidance, table_guidance=table_guidance,
         out=str(out), gui=gui, compare_floating=compare_floating, camera_roll_deg=camera_roll,
     )  # fmt: skip
     if url is None:

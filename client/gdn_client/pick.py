@@ -54,6 +54,7 @@ class PickConfig:
     tries: int = 3
     sampler: str = "ddim"
     guidance: bool = True
+    table_guidance: bool = True  # the table's half-space cost in the guidance (request table.guide)
     out: str = "artifacts/pick"
     gui: bool = False
     gif: bool = True  # a GIF of the first successful pick
@@ -88,7 +89,7 @@ def run_try(
         seed=seed,
         sampler={"method": cfg.sampler},
         guidance={"enabled": cfg.guidance},
-        table={"height": TABLE_TOP_Z},
+        table={"height": TABLE_TOP_Z, "guide": cfg.table_guidance},
     )
     latency_ms = 1000.0 * (time.perf_counter() - t0)
     # no grasp returned: an empty report, whose pick_outcome (None) is NO_GRASP

@@ -11,7 +11,8 @@ import pytest
 import trimesh
 
 from gdn_core import frames, gripper
-from gdn_data import generate, loader, objects, physics
+from gdn_data import generate, loader
+from gdn_sim import objects, physics
 
 
 @pytest.fixture(scope="session")

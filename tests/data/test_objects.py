@@ -12,6 +12,7 @@ import pytest
 import trimesh
 
 from gdn_core import gripper
+from gdn_core.gripper import GRASP_CENTRE_Z
 from gdn_data.plots import plot_meshes_grid
 from gdn_sim import objects
 from gdn_sim.objects import (
@@ -35,7 +36,7 @@ from gdn_sim.objects import (
     random_urdf_scale,
     split_train_test,
 )
-from gdn_sim.physics import GRASP_CENTRE_Z, GraspPhysics, Outcome
+from gdn_sim.physics import GraspPhysics, Outcome
 
 SEEDS = (0, 1, 2)
 

@@ -11,8 +11,8 @@ import pytest
 import trimesh
 from scipy.spatial.transform import Rotation
 
+from gdn_core.gripper import GRASP_CENTRE_Z
 from gdn_sim.physics import (
-    GRASP_CENTRE_Z,
     GraspPhysics,
     Outcome,
     ProtocolParams,

@@ -1,0 +1,197 @@
+"""The stage boundaries of gdn_inference.select on the shipped model (models/gdn-default) and the
+committed mug view of tests/fixtures/golden_pipeline.npz: what `filter_and_rank` returns (order,
+ties, `keep`, the collision count) and how `select_grasps` composes the frames and the two filters.
+
+Each expectation is rebuilt from the stages themselves (sample_grasps, the filters, the score),
+called on their own, so a wrong index, frame or count in the wiring fails here. onnxruntime only:
+no torch, no pybullet.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from gdn_core import frames, gripper
+from gdn_inference import filters, ranking
+from gdn_inference.model import GraspModel
+from gdn_inference.sampling import SamplerSettings, sample_grasps
+from gdn_inference.select import Selection, TableFilter, filter_and_rank, select_grasps
+from gdn_service.settings import DEFAULT_MODEL_DIR
+
+GOLDEN = Path(__file__).resolve().parents[1] / "fixtures" / "golden_pipeline.npz"
+NUM_GRASPS = 64
+SEED = 3
+SAMPLER = SamplerSettings()  # unguided DDIM(10): many grasps collide with the cloud
+
+
+@dataclass(frozen=True)
+class Stages:
+    """The pipeline's stages run one by one for the golden view and SEED."""
+
+    points_camera: np.ndarray  # (P, 3) the raw view
+    T_base_camera: np.ndarray
+    points_model: np.ndarray  # (1024, 3) preprocessed, in the model frame
+    T_camera_model: np.ndarray
+    T_model_hand: np.ndarray  # (NUM_GRASPS, 4, 4)
+
+
+@pytest.fixture(scope="module")
+def model() -> GraspModel:
+    return GraspModel(DEFAULT_MODEL_DIR)
+
+
+@pytest.fixture(scope="module")
+def stages(model) -> Stages:
+    with np.load(GOLDEN) as z:
+        points_camera = z["points_camera"].astype(np.float64)
+        T_base_camera = z["T_base_camera"]
+    cloud = model.preprocess(points_camera)
+    points_model, T_camera_model = frames.points_camera_to_model(cloud, T_base_camera)
+    T_model_hand = sample_grasps(
+        model, points_model, NUM_GRASPS, SAMPLER, np.random.default_rng(SEED)
+    )
+    return Stages(points_camera, T_base_camera, points_model, T_camera_model, T_model_hand)
+
+
+def _select(
+    model: GraspModel, stages: Stages, table: TableFilter | None, seed: int = SEED
+) -> Selection:
+    return select_grasps(
+        model,
+        stages.points_camera,
+        stages.T_base_camera,
+        NUM_GRASPS,
+        SAMPLER,
+        np.random.default_rng(seed),
+        table=table,
+        remove_outliers=False,  # the service's default: the cloud as sent
+    )
+
+
+def _lowest_z(T_base_hand: np.ndarray) -> np.ndarray:
+    """(n,) the lowest base-frame z of each open gripper's collision hulls."""
+    return gripper.hull_vertices(T_base_hand, gripper.OPEN_WIDTH)[..., 2].min(axis=-1)
+
+
+# ---------------------------------------------------------------- filter_and_rank
+
+
+def test_survivors_come_best_first_each_with_its_own_score(stages):
+    T, cloud = stages.T_model_hand, stages.points_model
+    order, scores, rejected = filter_and_rank(T, cloud)
+    clear = filters.clear_of_cloud(T, cloud)
+    assert 0 < rejected < NUM_GRASPS  # both verdicts occur: the checks below mean something
+    assert rejected == int((~clear).sum())
+    assert sorted(order.tolist()) == np.flatnonzero(clear).tolist()  # each survivor, once
+    assert np.all(np.diff(scores) <= 0)
+    # every score belongs to the grasp it is listed with (scored alone, in the model frame)
+    alone = [ranking.score_grasps(T[i : i + 1], cloud)[0] for i in order]
+    np.testing.assert_allclose(scores, alone, rtol=1e-12, atol=1e-12)
+
+
+def test_ties_keep_the_sampling_order(stages):
+    """Every grasp twice (i and i + n): each pair ties, and the first copy comes first."""
+    n = NUM_GRASPS
+    T = np.concatenate([stages.T_model_hand, stages.T_model_hand])
+    order, scores, rejected = filter_and_rank(T, stages.points_model)
+    survivors = len(order) // 2
+    assert survivors > 1 and len(order) == 2 * survivors and rejected % 2 == 0
+    tied = scores[:-1] == scores[1:]
+    assert tied.sum() >= survivors  # at least the pairs
+    assert np.all(order[:-1][tied] < order[1:][tied]), "equal scores out of sampling order"
+    # the pairs' order is the single copies' order
+    single, _, _ = filter_and_rank(stages.T_model_hand, stages.points_model)
+    first = [i for i in order if i < n]
+    assert first == single.tolist()
+    assert all(order[k] in (i, i + n) for k, i in enumerate(np.repeat(single, 2)))
+
+
+def test_keep_excludes_grasps_and_counts_only_its_own_collisions(stages):
+    T, cloud = stages.T_model_hand, stages.points_model
+    everyone, _, rejected_all = filter_and_rank(T, cloud)
+    clear = filters.clear_of_cloud(T, cloud)
+    keep = np.random.default_rng(0).random(NUM_GRASPS) < 0.6
+    keep[everyone[0]] = False  # the best grasp is out of the running
+    order, scores, rejected = filter_and_rank(T, cloud, keep)
+    assert keep.sum() < NUM_GRASPS and (~clear & ~keep).any()
+    assert not np.isin(order, np.flatnonzero(~keep)).any()
+    # the kept survivors in the same order as without `keep` (the ranking is per grasp, stable)
+    assert order.tolist() == [i for i in everyone if keep[i]]
+    assert order[0] == next(i for i in everyone if keep[i]) != everyone[0]
+    assert rejected == int((keep & ~clear).sum()) < rejected_all
+    assert len(scores) == len(order)
+
+
+def test_nothing_kept_is_nothing_rejected(stages):
+    order, scores, rejected = filter_and_rank(
+        stages.T_model_hand, stages.points_model, np.zeros(NUM_GRASPS, dtype=bool)
+    )
+    assert order.shape == scores.shape == (0,) and rejected == 0
+
+
+# ---------------------------------------------------------------- select_grasps
+
+
+def test_T_base_hand_is_base_camera_model_hand(model, stages):
+    selection = _select(model, stages, None)
+    expected = stages.T_base_camera @ stages.T_camera_model @ stages.T_model_hand
+    assert selection.T_base_hand.shape == (NUM_GRASPS, 4, 4)  # every sample, filtered or not
+    np.testing.assert_allclose(selection.T_base_hand, expected, rtol=0, atol=1e-12)
+    # (not vacuous: the camera pose moves the grasps by metres-scale amounts)
+    assert np.abs(stages.T_base_camera @ stages.T_camera_model - np.eye(4)).max() > 0.1
+
+
+def test_no_table_filter_rejects_nothing_for_the_table(model, stages):
+    selection = _select(model, stages, None)
+    order, scores, rejected = filter_and_rank(stages.T_model_hand, stages.points_model)
+    assert selection.rejected_table == 0
+    assert selection.order.tolist() == order.tolist()
+    np.testing.assert_array_equal(selection.scores, scores)
+    assert selection.rejected_collision == rejected > 0
+    # a table above every grasp: the filter that table=None leaves out rejects them all, and
+    # a grasp the table rejected is not counted again as a collision
+    high = _select(model, stages, TableFilter(height=10.0))
+    assert high.rejected_table == NUM_GRASPS
+    assert high.rejected_collision == 0 and len(high.order) == 0
+
+
+def test_order_holds_only_grasps_that_pass_both_filters(model, stages):
+    T_base_hand = _select(model, stages, None).T_base_hand
+    lowest = _lowest_z(T_base_hand)
+    # a table through the middle of the grasps: half of them reach it
+    height = float(np.median(lowest))
+    selection = _select(model, stages, TableFilter(height=height, margin=0.0))
+    above = lowest >= height
+    clear = filters.clear_of_cloud(stages.T_model_hand, stages.points_model)
+    passing = above & clear
+    assert (~above).any() and (above & ~clear).any() and passing.any()  # each verdict occurs
+    assert sorted(selection.order.tolist()) == np.flatnonzero(passing).tolist()
+    assert selection.rejected_table == int((~above).sum())
+    assert selection.rejected_collision == int((above & ~clear).sum())
+    assert np.all(np.diff(selection.scores) <= 0)
+    np.testing.assert_allclose(
+        selection.scores,
+        ranking.score_grasps(stages.T_model_hand[selection.order], stages.points_model),
+        rtol=1e-12,
+        atol=1e-12,
+    )
+
+
+def test_the_default_table_is_under_the_lowest_point_of_the_cloud(model, stages):
+    # seed 7: grasps reach within 2 mm of that plane on either side, so a table estimated even a
+    # few millimetres off changes the verdicts (SEED's nearest lie 2 cm away)
+    selection = _select(model, stages, TableFilter(), seed=7)
+    points_base = frames.transform_points(stages.T_base_camera, stages.points_camera)
+    plane = points_base[:, 2].min() + TableFilter().margin
+    lowest = _lowest_z(selection.T_base_hand)
+    assert (np.abs(lowest - plane) < 0.003).sum() >= 2
+    above = lowest >= plane
+    T_base_model = stages.T_base_camera @ stages.T_camera_model  # the same cloud: same frame
+    T_model_hand = frames.invert_rigid(T_base_model) @ selection.T_base_hand
+    clear = filters.clear_of_cloud(T_model_hand, stages.points_model)
+    assert selection.rejected_table == int((~above).sum()) > 0
+    assert sorted(selection.order.tolist()) == np.flatnonzero(above & clear).tolist()

@@ -7,7 +7,11 @@ import json
 import subprocess
 import sys
 
+import pytest
+
 from gdn_client.pick import PickConfig, run_picks
+
+pytestmark = pytest.mark.slow  # the tiny exported model and whole PyBullet pick episodes
 
 
 def test_one_pick_through_the_service(exported_models, ready_server, tmp_path):

@@ -29,6 +29,7 @@ def _max_depth_in_gripper(mesh, T, n=60000):
     return depth
 
 
+@pytest.mark.slow  # candidate generation (~3 s)
 def test_candidates_are_antipodal_within_the_opening_and_clear_of_the_box(box):
     params = CandidateParams(num_candidates=60)
     T = sample_antipodal_candidates(box, np.random.default_rng(0), params)

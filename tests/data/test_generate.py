@@ -14,6 +14,8 @@ from gdn_core import frames, gripper
 from gdn_data import generate, loader
 from gdn_sim import objects, physics
 
+pytestmark = pytest.mark.slow  # generates datasets and runs the physics test on them
+
 
 @pytest.fixture(scope="session")
 def records(small_dataset):

@@ -357,6 +357,7 @@ PIECE_CASES = [(c, 0) for c in CATEGORIES] + [
 ]
 
 
+@pytest.mark.slow  # convex decomposition of every category (~10 s)
 @pytest.mark.parametrize(("category", "seed"), PIECE_CASES)
 def test_convex_pieces_make_up_the_solid(category: str, seed: int) -> None:
     mesh, pieces = _object_and_pieces(category, seed)
@@ -454,6 +455,7 @@ def grasp(centre, approach, finger_axis) -> np.ndarray:
     return T
 
 
+@pytest.mark.slow  # a PyBullet grasp trial
 def test_cup_rim_grasp_succeeds_on_the_convex_pieces() -> None:
     spec = ObjectSpec("cup_000", "cup", seed=0)
     mesh, pieces = load_mesh(spec), load_convex_parts(spec)

@@ -23,6 +23,8 @@ from gdn_sim.physics import (
     object_mass,
 )
 
+pytestmark = pytest.mark.slow  # PyBullet grasp trials
+
 BOX = trimesh.creation.box([0.04, 0.04, 0.10])  # 4 cm × 4 cm × 10 cm, centred
 UP = np.array([0.0, 0.0, 1.0])
 

@@ -45,6 +45,8 @@ FUZZ_SETTINGS = settings(
     suppress_health_check=list(HealthCheck),
 )
 
+pytestmark = pytest.mark.slow  # schemathesis against a served tiny export
+
 
 def _schema(mode: str) -> schemathesis.openapi.OpenApiSchema:
     # an explicit config: nothing is read from a schemathesis.toml lying around

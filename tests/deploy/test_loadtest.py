@@ -120,6 +120,7 @@ def short_run(tmp_path_factory):
     return json.loads(report.read_text()), proc, wall
 
 
+@pytest.mark.slow
 def test_short_run_is_bounded_and_passes_its_checks(short_run):
     result, proc, wall = short_run
     assert wall <= SHORT_WALL_S, f"the short load test took {wall:.0f} s"
@@ -128,6 +129,7 @@ def test_short_run_is_bounded_and_passes_its_checks(short_run):
     assert not failed, proc.stdout
 
 
+@pytest.mark.slow
 def test_steady_load_has_no_errors(short_run):
     steady = short_run[0]["steady"]
     assert steady["requests"] > 0
@@ -136,6 +138,7 @@ def test_steady_load_has_no_errors(short_run):
     assert 0 < steady["p50_ms"] <= steady["p95_ms"] <= steady["p99_ms"]
 
 
+@pytest.mark.slow
 def test_overload_sheds_with_retry_after_and_nothing_else(short_run):
     result = short_run[0]
     overload, capacity = result["overload"], result["capacity"]["requests_per_s"]
@@ -144,6 +147,7 @@ def test_overload_sheds_with_retry_after_and_nothing_else(short_run):
     assert overload["retry_after"] == [str(ServiceSettings().retry_after_s)]
 
 
+@pytest.mark.slow
 def test_overload_admitted_latency_and_memory_bounded(short_run):
     result = short_run[0]
     overload, steady = result["overload"], result["steady"]
@@ -156,11 +160,13 @@ def test_overload_admitted_latency_and_memory_bounded(short_run):
     assert overload["rss"]["per_worker_mb"] <= 300.0
 
 
+@pytest.mark.slow
 def test_recovers_within_5_s(short_run):
     recovery = short_run[0]["recovery"]
     assert recovery["recovery_s"] is not None and recovery["recovery_s"] <= 5.0
 
 
+@pytest.mark.slow
 def test_sigterm_completes_in_flight_requests_and_resets_nothing(short_run):
     sigterm = short_run[0]["sigterm"]
     assert sigterm["rc"] == 0

@@ -12,6 +12,8 @@ from gdn_inference.model import GraspModel
 from gdn_inference.sampling import GuidanceSettings, SamplerSettings, describe, sample_grasps
 from gdn_train.config import MODEL_KINDS
 
+pytestmark = pytest.mark.slow  # the session's tiny exports of every model kind, and an overfit one
+
 SAMPLERS = {
     "ddim": SamplerSettings(),
     "ddpm": SamplerSettings(method="ddpm", temperature=0.5),

@@ -4,7 +4,12 @@ from __future__ import annotations
 
 import json
 
+import pytest
+
 from gdn_train.bench import benchmarks_markdown
+
+# the tiny exported model; gdn bench starts servers and loads them
+pytestmark = pytest.mark.slow
 
 
 def test_quick_bench_measures_every_figure(exported_models, tmp_path, monkeypatch):

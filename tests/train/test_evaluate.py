@@ -24,6 +24,8 @@ from gdn_train.evaluate import (
     write_report,
 )
 
+pytestmark = pytest.mark.slow  # the --small dataset and the session's tiny exported models
+
 
 def small_config(small_dataset, methods, views=1, grasps=4) -> EvalConfig:
     """One test object of each category, in this process: quick rows."""

@@ -20,6 +20,8 @@ from gdn_inference.model import GraspModel
 from gdn_train.config import MODEL_KINDS
 from gdn_train.export import load_trained
 
+pytestmark = pytest.mark.slow  # the session's tiny training runs and their exports
+
 ATOL = 1e-4  # float32 graphs: measured max |ONNX − torch| is ~1e-6 on these models
 
 

@@ -4,6 +4,7 @@ top-k figures are those of the service's own ranking."""
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from gdn_core.so3 import random_rotmat
 from gdn_inference.ranking import score_grasps
@@ -44,6 +45,7 @@ def test_the_full_scores_top_k_is_the_services_ranking():
     assert all(np.isclose(r["kept_mean"], np.mean(mean)) for r in rows.values())
 
 
+@pytest.mark.slow  # the --small dataset, a tiny export and PyBullet
 def test_labelled_views_are_simulated(small_dataset, exported_models):
     cfg = RankCheckConfig(
         model=str(exported_models["gdn"]), data=str(small_dataset), objects=1, views=1, grasps=5

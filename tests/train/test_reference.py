@@ -13,6 +13,8 @@ from gdn_inference.sampling import GuidanceSettings, SamplerSettings, sample_gra
 from gdn_train.export import export_model
 from gdn_train.reference import TorchReference
 
+pytestmark = pytest.mark.slow  # models trained 150 steps on one object
+
 SETTINGS = {
     "ddim": SamplerSettings(),
     "ddim guided K=3 M=2": SamplerSettings(guidance=GuidanceSettings(2, 3)),

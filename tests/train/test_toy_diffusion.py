@@ -32,6 +32,8 @@ from gdn_core.so3 import geodesic_distance, rotvec_to_rotmat
 from gdn_train import diffusion as td
 from gdn_train.so3 import rotvec_to_rotmat as rotvec_to_rotmat_t
 
+pytestmark = pytest.mark.slow  # trains a toy denoiser (~20 s of CPU)
+
 SCHED = cosine_schedule(100)
 WORKSPACE = 0.2  # m: translation / WORKSPACE lies in [−1, 1]
 ROT_MODES = rotvec_to_rotmat(

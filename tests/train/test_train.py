@@ -41,6 +41,7 @@ def _assert_same_state(a: dict, b: dict) -> None:
 # ---------------------------------------------------------------- a run's outputs
 
 
+@pytest.mark.slow  # trains on the --small dataset
 @pytest.mark.parametrize("kind", MODEL_KINDS)
 def test_a_tiny_run_writes_checkpoint_plot_and_finite_losses(tiny_runs, kind):
     run = tiny_runs[kind]
@@ -73,6 +74,7 @@ class _InterruptedError(Exception):
     pass
 
 
+@pytest.mark.slow  # trains on the --small dataset
 @pytest.mark.parametrize("kind", ["gdn", "cvae"])
 def test_an_interrupted_run_resumes_bit_for_bit(small_dataset, tmp_path, tiny_config, kind):
     """8 steps in one go vs 4 steps, a crash in step 5, and a rerun of the same config."""
@@ -103,6 +105,7 @@ def test_an_interrupted_run_resumes_bit_for_bit(small_dataset, tmp_path, tiny_co
     _assert_same_state(_checkpoint(Path(cfg.train.out)), _checkpoint(straight))
 
 
+@pytest.mark.slow  # trains on the --small dataset
 def test_sigterm_checkpoints_the_current_step_and_the_rerun_goes_on(
     small_dataset, tmp_path, tiny_config
 ):
@@ -145,6 +148,7 @@ def test_sigterm_checkpoints_the_current_step_and_the_rerun_goes_on(
     _assert_same_state(resumed, reference)
 
 
+@pytest.mark.slow  # trains on the --small dataset
 def test_raising_steps_extends_a_finished_run(small_dataset, tmp_path, tiny_config):
     """A user trains longer by raising train.steps: 4 steps, then 8 in the same (moved) run
     folder, ends where 8 steps in one go do."""
@@ -169,6 +173,7 @@ def test_the_learning_rate_cools_down_linearly_to_zero():
             TrainConfig(steps=10, lr_decay_start=bad)
 
 
+@pytest.mark.slow  # trains on the --small dataset
 def test_a_cool_down_set_on_resume_ends_where_a_straight_run_does(
     small_dataset, tmp_path, tiny_config
 ):
@@ -199,6 +204,7 @@ def test_a_cool_down_set_on_resume_ends_where_a_straight_run_does(
         train(tiny_config(small_dataset, old, steps=8, lr_decay_start=2, **settings), "cpu", False)
 
 
+@pytest.mark.slow  # trains on the --small dataset
 def test_a_run_started_from_another_begins_with_its_weights(
     small_dataset, tmp_path, tiny_runs, tiny_config
 ):
@@ -243,6 +249,7 @@ def test_a_run_started_from_another_begins_with_its_weights(
         train(dataclasses.replace(cfg, train=missing), "cpu", False)
 
 
+@pytest.mark.slow  # trains on the --small dataset
 def test_resume_refuses_another_model_or_optimiser(small_dataset, tmp_path, tiny_config):
     cfg = tiny_config(small_dataset, tmp_path / "run", steps=2, checkpoint_every=2, log_every=1)
     train(cfg, "cpu", progress=False)
@@ -254,6 +261,7 @@ def test_resume_refuses_another_model_or_optimiser(small_dataset, tmp_path, tiny
             train(other, "cpu", progress=False)
 
 
+@pytest.mark.slow  # trains on the --small dataset
 def test_roll_augmentation_rolls_the_training_views_not_the_held_out_ones(
     small_dataset, tmp_path, tiny_config, monkeypatch
 ):
@@ -276,6 +284,7 @@ def test_roll_augmentation_rolls_the_training_views_not_the_held_out_ones(
 # ---------------------------------------------------------------- learning
 
 
+@pytest.mark.slow  # trains on the --small dataset
 @pytest.mark.parametrize("kind", MODEL_KINDS)
 def test_the_loss_goes_down_on_one_object(overfit_run, kind):
     """150 steps of Adam 3e-4 on one object's grasps. Measured (this data): GDN 8.3 → 4.8,
@@ -290,6 +299,7 @@ def test_the_loss_goes_down_on_one_object(overfit_run, kind):
 # ---------------------------------------------------------------- DDP
 
 
+@pytest.mark.slow  # trains on the --small dataset
 def test_torchrun_with_two_cpu_processes(small_dataset, tmp_path, tiny_config):
     """`torchrun --standalone --nproc_per_node 2 -m gdn_train.train CONFIG cpu` (gloo)."""
     import torch.distributed as dist
@@ -369,6 +379,7 @@ def test_every_shipped_config_loads(path):
         assert (folder / "torch_state.pt").is_file() and (folder / "metadata.json").is_file()
 
 
+@pytest.mark.slow  # trains on the --small dataset
 def test_gdn_train_command(small_dataset, tmp_path, tiny_config):
     from typer.testing import CliRunner
 
@@ -401,6 +412,7 @@ def _split_dataset(source: Path, root: Path, object_ids: list[str]) -> Path:
     return root
 
 
+@pytest.mark.slow  # trains on the --small dataset
 def test_extra_data_trains_on_every_object_and_refuses_shared_ones(
     small_dataset, tmp_path, tiny_config, monkeypatch
 ):
@@ -444,6 +456,7 @@ def test_extra_data_trains_on_every_object_and_refuses_shared_ones(
         train_module.extra_training_records(main, [leaky])
 
 
+@pytest.mark.slow  # trains on the --small dataset
 def test_a_run_can_start_from_an_exported_model_folder(
     small_dataset, tmp_path, tiny_runs, exported_models, tiny_config
 ):
@@ -480,6 +493,7 @@ def test_a_run_can_start_from_an_exported_model_folder(
         )
 
 
+@pytest.mark.slow  # trains on the --small dataset
 def test_init_from_accepts_the_same_catalogue_regenerated(
     small_dataset, tmp_path, tiny_runs, tiny_config
 ):

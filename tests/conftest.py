@@ -1,4 +1,5 @@
-"""Session fixtures shared by the test packages: the --small dataset and tiny trained models.
+"""Session fixtures shared by the test packages: the --small dataset and tiny trained models,
+and the torch-free alternative of the service and SDK tests: the shipped model and a stored view.
 
 The dataset is generated into a temporary folder (~2 min on 2 cores), except that a complete
 `artifacts/data/small` of the same configuration is copied instead (a fresh clone has none).
@@ -18,12 +19,53 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pytest
 
 from gdn_train.config import MODEL_KINDS  # torch-free, unlike the rest of gdn_train
 
 REPO = Path(__file__).resolve().parents[1]
 CI_CONFIG = REPO / "configs" / "ci.toml"
+# The committed ONNX model the service serves by default, and a committed view of a mug: tests of
+# the service and the SDK need neither torch nor the dataset (and none of the minutes they cost).
+SHIPPED_MODEL = REPO / "models" / "gdn-default"
+GOLDEN = REPO / "tests" / "fixtures" / "golden_pipeline.npz"
+
+
+# The session fixtures that generate the dataset or train models (minutes): a test that uses one,
+# directly or through its own fixtures, is slow. Checked at collection, so the quick check
+# (`-m "not slow"`) cannot start paying for them unnoticed.
+EXPENSIVE_FIXTURES = frozenset(
+    {"small_dataset", "tiny_runs", "exported_models", "one_object_dataset", "overfit_run"}
+)
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    unmarked = [
+        f"{item.nodeid} uses {', '.join(sorted(EXPENSIVE_FIXTURES & set(item.fixturenames)))}"
+        for item in items
+        if EXPENSIVE_FIXTURES & set(getattr(item, "fixturenames", ()))
+        and item.get_closest_marker("slow") is None
+    ]
+    if unmarked:
+        raise pytest.UsageError(
+            "tests that generate the dataset or train must be marked slow:\n  "
+            + "\n  ".join(unmarked)
+        )
+
+
+@pytest.fixture(scope="session")
+def shipped_model() -> Path:
+    """models/gdn-default (the GDN model `gdn serve` serves when GDN_MODEL_DIR is unset)."""
+    return SHIPPED_MODEL
+
+
+@pytest.fixture(scope="session")
+def mug_view() -> tuple[np.ndarray, np.ndarray]:
+    """(points_camera (2710, 3) float64, T_base_camera (4, 4)): a partial view of a mug, from
+    tests/fixtures/golden_pipeline.npz (the cloud float32-exact)."""
+    with np.load(GOLDEN) as z:
+        return z["points_camera"].astype(np.float64), z["T_base_camera"].copy()
 
 
 def _reusable_small_dataset(config_dict: dict[str, Any]) -> Path | None:

@@ -14,18 +14,16 @@ import pytest
 
 from gdn_client import AsyncGraspClient, GraspClient, GraspServiceError, RetryPolicy
 from gdn_client.sdk import B64_THRESHOLD, build_request
-from gdn_data.loader import load_records
 
 
 @pytest.fixture(scope="module")
-def view(small_dataset):
-    record = load_records(small_dataset, split="test")[0]
-    return record.view_points[0].astype(np.float64), record.view_T_world_camera[0]
+def view(mug_view):
+    return mug_view
 
 
 @pytest.fixture(scope="module")
-def server(exported_models, ready_server):
-    with ready_server(exported_models["gdn"]) as srv:
+def server(shipped_model, ready_server):
+    with ready_server(shipped_model) as srv:
         yield srv
 
 

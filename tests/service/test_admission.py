@@ -18,7 +18,6 @@ import httpx
 import pytest
 from starlette.routing import Route
 
-from gdn_data.loader import load_records
 from gdn_service.admission import Admission
 from gdn_service.metrics import ServiceMetrics
 
@@ -304,16 +303,16 @@ MAX_BODY = 300_000
 
 
 @pytest.fixture(scope="module")
-def request_body(small_dataset) -> bytes:
-    """A valid request: a stored test view (1024 points, ~60 kB of JSON), 8 grasps."""
-    points = load_records(small_dataset, split="test")[0].view_points[0].astype(float)
+def request_body(mug_view) -> bytes:
+    """A valid request: a stored view (2710 points, ~180 kB of JSON), 8 grasps."""
+    points = mug_view[0]
     return json.dumps({"points": points.tolist(), "num_grasps": 8, "top_k": 4, "seed": 0}).encode()
 
 
 @pytest.fixture(scope="module")
-def server(exported_models, ready_server):
+def server(shipped_model, ready_server):
     limits = {"GDN_MAX_CONCURRENCY": "1", "GDN_MAX_BODY_BYTES": str(MAX_BODY)}
-    with ready_server(exported_models["gdn"], **limits) as srv:
+    with ready_server(shipped_model, **limits) as srv:
         yield srv
 
 

@@ -1,4 +1,5 @@
-"""API v1 over real HTTP: a uvicorn server on loopback serving an exported model."""
+"""API v1 over real HTTP: a uvicorn server on loopback serving the shipped model (models/
+gdn-default) with a committed view; only the baseline kinds need the session's tiny exports."""
 
 from __future__ import annotations
 
@@ -15,20 +16,18 @@ import pytest
 
 from gdn_core.frames import invert_rigid, transform_points
 from gdn_core.so3 import rotvec_to_rotmat
-from gdn_data.loader import load_records
 
 
 @pytest.fixture(scope="module")
-def view(small_dataset):
-    """A stored test view: camera-frame points (1024, 3) and its T_world_camera."""
-    record = load_records(small_dataset, split="test")[0]
-    return record.view_points[0].astype(np.float64), record.view_T_world_camera[0]
+def view(mug_view):
+    """A stored view: camera-frame points (2710, 3) and its T_base_camera."""
+    return mug_view
 
 
 @pytest.fixture(scope="module")
-def server(exported_models, start_server):
+def server(shipped_model, start_server):
     # warm-up long enough that the first /readyz polls see 503
-    srv = start_server(exported_models["gdn"], GDN_WARMUP_RUNS="15", GDN_MAX_BODY_BYTES="2000000")
+    srv = start_server(shipped_model, GDN_WARMUP_RUNS="15", GDN_MAX_BODY_BYTES="2000000")
     try:
         srv.wait_listening()
         srv.readiness = srv.wait_ready()
@@ -211,8 +210,8 @@ def test_model_and_metrics_endpoints(server):
     assert "gdn_stage_seconds_bucket" in text and "gdn_in_flight" in text
 
 
-def test_saturation_answers_503_with_retry_after(exported_models, view, ready_server):
-    with ready_server(exported_models["gdn"], GDN_MAX_CONCURRENCY="1") as srv:
+def test_saturation_answers_503_with_retry_after(shipped_model, view, ready_server):
+    with ready_server(shipped_model, GDN_MAX_CONCURRENCY="1") as srv:
         body = {
             "points": view[0].tolist(),
             "num_grasps": 200,
@@ -244,6 +243,7 @@ def test_the_response_names_the_sampler_that_ran(server, view):
     assert explicit["grasps"] == _post(server, body).json()["grasps"]
 
 
+@pytest.mark.slow  # the baseline kinds exist only as the session's tiny exports (training)
 @pytest.mark.parametrize("kind", ["cvae", "euclidean"])
 def test_a_baseline_model_is_served_without_guidance(exported_models, view, ready_server, kind):
     with ready_server(exported_models[kind]) as srv:  # the warm-up request must suit the model
@@ -261,19 +261,31 @@ def test_a_baseline_model_is_served_without_guidance(exported_models, view, read
             assert r.json()["sampler"]["steps"] == 0
 
 
+def _in_flight(server) -> float:
+    text = httpx.get(server.url + "/metrics", timeout=10).text
+    return next(
+        float(line.split()[-1]) for line in text.splitlines() if line.startswith("gdn_in_flight ")
+    )
+
+
 def test_gdn_serve_one_worker_finishes_in_flight_work_and_exits_0_on_sigterm(
-    exported_models, view, tmp_path
+    shipped_model, view, tmp_path
 ):
     from gdn_service.local import LocalServer
 
-    srv = LocalServer(exported_models["gdn"], serve_cli=True, log=tmp_path / "serve.log")
+    srv = LocalServer(shipped_model, serve_cli=True, log=tmp_path / "serve.log")
     try:
         srv.wait_listening()
         srv.wait_ready()
         body = {"points": view[0].tolist(), "num_grasps": 200, "sampler": {"method": "ddpm"}}
         with ThreadPoolExecutor(1) as pool:
             in_flight = pool.submit(_post, srv, body)
-            time.sleep(0.3)  # the request is being served
+            # SIGTERM once the server has admitted the request, however long that takes on a
+            # loaded machine (a fixed sleep could signal before it arrived: then nothing drains)
+            deadline = time.monotonic() + 60.0  # a hang guard, not a speed bound
+            while _in_flight(srv) < 1.0:
+                assert time.monotonic() < deadline and not in_flight.done(), "never in flight"
+                time.sleep(0.01)
             srv.proc.terminate()
             assert in_flight.result().status_code == 200
         assert srv.proc.wait(timeout=30) == 0  # not 143: a drained shutdown is a clean exit
@@ -282,13 +294,13 @@ def test_gdn_serve_one_worker_finishes_in_flight_work_and_exits_0_on_sigterm(
             srv.proc.kill()
 
 
-def test_the_service_never_imports_torch(exported_models, view):
+def test_the_service_never_imports_torch(shipped_model, view):
     code = (
         "import sys, json\n"
         "from fastapi.testclient import TestClient\n"
         "from gdn_service.main import create_app\n"
         "from gdn_service.settings import ServiceSettings\n"
-        f"app = create_app(ServiceSettings(model_dir={str(exported_models['gdn'])!r}))\n"
+        f"app = create_app(ServiceSettings(model_dir={str(shipped_model)!r}))\n"
         "import time\n"
         "with TestClient(app) as c:\n"
         "    while c.get('/readyz').status_code != 200: time.sleep(0.05)\n"

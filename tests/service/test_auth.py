@@ -11,8 +11,8 @@ from gdn_service.settings import ServiceSettings
 
 
 @pytest.fixture(scope="module")
-def client(exported_models):
-    settings = ServiceSettings(model_dir=exported_models["gdn"], api_keys="k-one, k-two")
+def client(shipped_model):
+    settings = ServiceSettings(model_dir=shipped_model, api_keys="k-one, k-two")
     with TestClient(create_app(settings)) as c:
         yield c
 
@@ -44,6 +44,6 @@ def test_health_and_metrics_stay_open(client):
     assert client.get("/readyz").status_code in (200, 503)
 
 
-def test_no_keys_configured_means_no_auth(exported_models):
-    with TestClient(create_app(ServiceSettings(model_dir=exported_models["gdn"]))) as c:
+def test_no_keys_configured_means_no_auth(shipped_model):
+    with TestClient(create_app(ServiceSettings(model_dir=shipped_model))) as c:
         assert c.get("/v1/model").status_code in (200, 503)

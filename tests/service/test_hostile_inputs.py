@@ -16,8 +16,8 @@ JSON = "application/json"
 
 
 @pytest.fixture(scope="module")
-def server(exported_models, ready_server):
-    with ready_server(exported_models["gdn"]) as srv:  # the default limits: 32 MB, 200 000 points
+def server(shipped_model, ready_server):
+    with ready_server(shipped_model) as srv:  # the default limits: 32 MB, 200 000 points
         yield srv
 
 

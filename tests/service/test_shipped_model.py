@@ -1,18 +1,19 @@
 """The shipped model (models/gdn-default): what the service loads by default is complete, agrees
-with its torch weights, and samples grasps around a real view."""
+with its torch weights, and samples grasps around a real view (the committed mug view).
+
+Only the parity test needs torch (marked `torch`, skipped without it): it is the check that the
+ONNX graphs are the weights in torch_state.pt."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
-import torch
 
 from gdn_core import frames, gripper
 from gdn_core.model_metadata import validate_metadata
 from gdn_inference.model import GraspModel
 from gdn_inference.sampling import SamplerSettings, sample_grasps
 from gdn_service.settings import DEFAULT_MODEL_DIR
-from gdn_train.reference import TorchReference
 
 
 @pytest.fixture(scope="module")
@@ -21,11 +22,8 @@ def shipped():
 
 
 @pytest.fixture(scope="module")
-def view():
-    from gdn_train.bench import bench_view
-
-    points, T_world_camera, _ = bench_view()
-    return points, T_world_camera
+def view(mug_view):
+    return mug_view
 
 
 def test_the_service_default_is_a_complete_gdn_model(shipped):
@@ -36,7 +34,11 @@ def test_the_service_default_is_a_complete_gdn_model(shipped):
     assert shipped.metadata["training"]["steps"] > 0
 
 
+@pytest.mark.torch
 def test_onnx_agrees_with_the_shipped_torch_weights(shipped, view):
+    torch = pytest.importorskip("torch")
+    from gdn_train.reference import TorchReference
+
     reference = TorchReference(DEFAULT_MODEL_DIR)
     cloud = shipped.preprocess(view[0])
     cloud_model, _ = frames.points_camera_to_model(cloud, view[1])

@@ -15,6 +15,8 @@ import contextlib
 import dataclasses
 import json
 import shutil
+import statistics
+import time
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -52,6 +54,35 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
             "tests that generate the dataset or train must be marked slow:\n  "
             + "\n  ".join(unmarked)
         )
+
+
+def _reference_work() -> int:
+    """A fixed CPU workload of ~30 ms: pure Python, one thread (no BLAS pool to skew it)."""
+    return sum(i * i % 7 for i in range(300_000))
+
+
+def measure_slowdown(repeats: int = 5) -> float:
+    """How many times longer than its CPU time a fixed workload takes on the wall clock now:
+    1 on an idle machine, about (runnable processes / cores) when other jobs share the cores.
+
+    Time bounds of a test multiply by it, so a bound set on an idle machine still says "this is
+    quick" while another test run or build keeps the cores busy. It measures contention, not the
+    speed of the machine: the bounds keep the margins they had for slower machines.
+    """
+    ratios = []
+    for _ in range(repeats):
+        wall, cpu = time.perf_counter(), time.process_time()
+        _reference_work()
+        wall, cpu = time.perf_counter() - wall, time.process_time() - cpu
+        ratios.append(wall / max(cpu, 1e-3))
+    return max(1.0, statistics.median(ratios))
+
+
+@pytest.fixture(scope="session")
+def cpu_slowdown():
+    """`cpu_slowdown()` → the machine's current slowdown ≥ 1 (`measure_slowdown`); call it at
+    the start of what a time bound covers."""
+    return measure_slowdown
 
 
 @pytest.fixture(scope="session")

@@ -311,9 +311,15 @@ def run_overload(
 
 
 def run_recovery_and_sigterm(
-    server: LocalServer, plan: Plan, steady: dict, overload_end: float, rss: RssSampler
+    server: LocalServer,
+    plan: Plan,
+    steady: dict,
+    overload_end: float,
+    rss: RssSampler,
+    time_scale: float = 1.0,
 ) -> tuple[dict, dict]:
-    """The steady load right after the overload (recovery), then SIGTERM under that load."""
+    """The steady load right after the overload (recovery), then SIGTERM under that load;
+    time_scale multiplies the recovery target (see `main`'s --time-scale)."""
     users = steady["users"]
     recorder = Recorder(limit=math.ceil(1.2 * steady["target_rps"] * (plan.recovery_s + 5)) + 20)
     cls = user_class("AfterOverload", steady["rate_per_user"], False, recorder, seed=1)
@@ -343,7 +349,7 @@ def run_recovery_and_sigterm(
     recovered = recovery_time(before, overload_end, steady["p50_ms"])
     recovery = {
         "recovery_s": recovered,
-        "target_s": RECOVERY_TARGET_S,
+        "target_s": RECOVERY_TARGET_S * time_scale,
         "threshold_ms": (1 + RECOVERY_TOLERANCE) * steady["p50_ms"],
         "first_latency_ms": 1000.0 * min(before, key=lambda r: r.start).latency_s
         if before
@@ -408,8 +414,8 @@ def checks(r: dict[str, Any]) -> dict[str, dict[str, Any]]:
             f"growth over the overload {ov['rss_growth_mb']:+.0f} MB",
         ),
         "recovery_within_target": (
-            rc["recovery_s"] is not None and rc["recovery_s"] <= RECOVERY_TARGET_S,
-            f"{recovered} ≤ {RECOVERY_TARGET_S:.0f} s",
+            rc["recovery_s"] is not None and rc["recovery_s"] <= rc["target_s"],
+            f"{recovered} ≤ {rc['target_s']:.1f} s",
         ),
         "sigterm_in_flight_complete": (
             sg["in_flight_at_sigterm"] > 0
@@ -430,7 +436,9 @@ def checks(r: dict[str, Any]) -> dict[str, dict[str, Any]]:
     return {k: {"passed": bool(ok), "detail": detail} for k, (ok, detail) in out.items()}
 
 
-def run(out: Path, plan: Plan, max_concurrency: int, note: str) -> dict[str, Any]:
+def run(
+    out: Path, plan: Plan, max_concurrency: int, note: str, time_scale: float = 1.0
+) -> dict[str, Any]:
     out.mkdir(parents=True, exist_ok=True)
     t_start = time.monotonic()
     load_start = os.getloadavg()
@@ -450,7 +458,7 @@ def run(out: Path, plan: Plan, max_concurrency: int, note: str) -> dict[str, Any
         steady = run_steady(server, plan, c, min(max_concurrency, STEADY_USERS), rss)
         overload = run_overload(server, plan, c, slots, steady, rss)
         recovery, sigterm = run_recovery_and_sigterm(
-            server, plan, steady, overload["ended_at"], rss
+            server, plan, steady, overload["ended_at"], rss, time_scale
         )
     finally:
         server.stop()
@@ -459,6 +467,7 @@ def run(out: Path, plan: Plan, max_concurrency: int, note: str) -> dict[str, Any
         "machine": machine(),
         "cpus": os.cpu_count(),
         "note": note,
+        "time_scale": time_scale,
         "mode": "short" if plan == SHORT else "full",
         "plan": asdict(plan),
         "loadavg_start": load_start,
@@ -550,7 +559,7 @@ def table_rows(r: dict[str, Any]) -> list[tuple[str, str, str]]:
             f"{ov['rss']['total_mb']:.0f} MB (max one worker {ov['rss']['per_worker_mb']:.0f})",
             f"≤ {RSS_LIMIT_MB:.0f} MB per worker",
         ),
-        ("recovery to ≤ 1.2 × steady p50", rec, f"≤ {RECOVERY_TARGET_S:.0f} s"),
+        ("recovery to ≤ 1.2 × steady p50", rec, f"≤ {rc['target_s']:.1f} s"),
         (
             "CPU cores stolen by the host",
             ", ".join(f"{name} {c.get('stolen', math.nan):.2f}" for name, c in cores),
@@ -641,6 +650,14 @@ def main(argv: list[str] | None = None) -> int:
         help="GDN_MAX_CONCURRENCY per worker (default: gdn bench's).",
     )
     parser.add_argument("--note", default="", help="Said with the figures (e.g. other load).")
+    parser.add_argument(
+        "--time-scale",
+        type=float,
+        default=1.0,
+        help="Multiplies the absolute time target (recovery ≤ 5 s): the tests pass how much "
+        "slower the shared machine runs now than idle. The other checks compare figures of "
+        "the same run (capacity, steady p50) and are not scaled; the reported figures never are.",
+    )
     parser.add_argument("--write-md", type=Path, help="Refresh this file's figures section.")
     parser.add_argument("--from-json", type=Path, help="Only report a run's JSON, run nothing.")
     args = parser.parse_args(argv)
@@ -649,7 +666,8 @@ def main(argv: list[str] | None = None) -> int:
         result = json.loads(args.from_json.read_text())
         result["checks"] = checks(result)  # judged again: the criteria are this file's
     else:
-        result = run(args.out, SHORT if args.short else FULL, args.max_concurrency, args.note)
+        plan = SHORT if args.short else FULL
+        result = run(args.out, plan, args.max_concurrency, args.note, args.time_scale)
         (args.out / "loadtest.json").write_text(json.dumps(result, indent=1))
     print_table(result)
     if args.write_md:

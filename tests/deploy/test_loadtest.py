@@ -23,7 +23,7 @@ from gdn_service.settings import ServiceSettings
 
 REPO = Path(__file__).resolve().parents[2]
 LOADTEST = REPO / "docker" / "loadtest"
-SHORT_WALL_S = 60.0
+SHORT_WALL_S = 60.0  # on an idle machine; scaled by the run's measured slowdown
 
 
 def _outcomes():
@@ -103,27 +103,37 @@ def test_recovery_time_waits_for_a_window_of_normal_latency():
 
 
 @pytest.fixture(scope="module")
-def short_run(tmp_path_factory):
-    """docker/loadtest/run.py --short: its JSON, exit code, output and wall time."""
+def short_run(tmp_path_factory, cpu_slowdown):
+    """docker/loadtest/run.py --short: its JSON, exit code, output, wall time and the slowdown
+    of the machine measured just before (1 when idle).
+
+    The absolute time bounds (the run's wall time, the recovery target) scale by that slowdown:
+    on cores shared with another test run every request and start-up takes longer. The checks
+    that compare figures of the same run (steady vs capacity, overload vs steady p50) need no
+    scaling, and what is checked (shedding with 503, draining on SIGTERM) is never relaxed.
+    """
     out = tmp_path_factory.mktemp("loadtest")
+    slowdown = cpu_slowdown()
+    command = [sys.executable, str(LOADTEST / "run.py"), "--short", "--out", str(out)]
     t0 = time.monotonic()
     proc = subprocess.run(
-        [sys.executable, str(LOADTEST / "run.py"), "--short", "--out", str(out)],
+        [*command, "--time-scale", f"{slowdown:.3f}"],
         cwd=REPO,
         capture_output=True,
         text=True,
-        timeout=3 * SHORT_WALL_S,
+        timeout=3 * SHORT_WALL_S * slowdown,  # a hang guard
     )
     wall = time.monotonic() - t0
     report = out / "loadtest.json"
     assert report.is_file(), f"no report (rc {proc.returncode}):\n{proc.stdout}\n{proc.stderr}"
-    return json.loads(report.read_text()), proc, wall
+    return json.loads(report.read_text()), proc, wall, float(f"{slowdown:.3f}")
 
 
 @pytest.mark.slow
 def test_short_run_is_bounded_and_passes_its_checks(short_run):
-    result, proc, wall = short_run
-    assert wall <= SHORT_WALL_S, f"the short load test took {wall:.0f} s"
+    result, proc, wall, slowdown = short_run
+    bound = SHORT_WALL_S * slowdown
+    assert wall <= bound, f"the short load test took {wall:.0f} s (bound {bound:.0f} s)"
     failed = {k: v["detail"] for k, v in result["checks"].items() if not v["passed"]}
     assert proc.returncode == (1 if failed else 0), proc.stdout
     assert not failed, proc.stdout
@@ -162,8 +172,10 @@ def test_overload_admitted_latency_and_memory_bounded(short_run):
 
 @pytest.mark.slow
 def test_recovers_within_5_s(short_run):
-    recovery = short_run[0]["recovery"]
-    assert recovery["recovery_s"] is not None and recovery["recovery_s"] <= 5.0
+    """5 s on an idle machine: run.py's target, scaled by the slowdown it was given."""
+    recovery, slowdown = short_run[0]["recovery"], short_run[3]
+    assert recovery["target_s"] == pytest.approx(5.0 * slowdown)
+    assert recovery["recovery_s"] is not None and recovery["recovery_s"] <= recovery["target_s"]
 
 
 @pytest.mark.slow

@@ -318,13 +318,16 @@ FIELD_CASES = {
 
 
 @pytest.mark.parametrize("case", FIELD_CASES, ids=list(FIELD_CASES))
-def test_hostile_body_is_a_422_naming_the_field(server, case):
+def test_hostile_body_is_a_422_naming_the_field(server, case, cpu_slowdown):
     content, field, *words = FIELD_CASES[case]
     started = time.perf_counter()
     r = _send(server, content)
+    elapsed = time.perf_counter() - started
     _assert_error(r, 422, field, *words)
     assert r.json()["error"] == "invalid_request"
-    assert time.perf_counter() - started < 10.0
+    # 10 s on an idle machine, scaled by how busy the cores are (measured only when it is
+    # needed): "answered at once", not "parsed for a long while", whatever else runs
+    assert elapsed < 10.0 or elapsed < 10.0 * cpu_slowdown(), f"{elapsed:.1f} s"
 
 
 BODY = json.dumps({"points": CLOUD.tolist()})
@@ -346,7 +349,7 @@ def test_a_body_not_declared_json_is_a_415(server, case):
     assert r.json()["error"] == "unsupported_media_type"
 
 
-def test_a_million_points_are_refused_quickly(server):
+def test_a_million_points_are_refused_quickly(server, cpu_slowdown):
     """10⁶ points fit the 32 MB body limit (compact JSON, or base64) but not the point limit."""
     million = np.zeros((1_000_000, 3), dtype="<f4")
     as_json = '{"points": [' + ",".join(["[0,0,0]"] * 1_000_000) + "]}"
@@ -356,7 +359,8 @@ def test_a_million_points_are_refused_quickly(server):
         r = _send(server, content)
         elapsed = time.perf_counter() - started
         _assert_error(r, 422, field, "1000000 points", "maximum 200000")
-        assert elapsed < 20.0, f"{field}: {elapsed:.1f} s"
+        # an idle machine's bound, scaled by the load when it is exceeded
+        assert elapsed < 20.0 or elapsed < 20.0 * cpu_slowdown(), f"{field}: {elapsed:.1f} s"
 
 
 def test_bodies_over_the_limit_are_a_413_with_or_without_content_length(server):

@@ -194,9 +194,15 @@ def run_overload(
 
 
 def run_recovery_and_sigterm(
-    server: LocalServer, plan: Plan, steady: dict, overload_end: float, rss: RssSampler
+    server: LocalServer,
+    plan: Plan,
+    steady: dict,
+    overload_end: float,
+    rss: RssSampler,
+    time_scale: float = 1.0,
 ) -> tuple[dict, dict]:
-    """The steady load right after the overload (recovery), then SIGTERM under that load."""
+    """The steady load right after the overload (recovery), then SIGTERM under that load;
+    time_scale multiplies the recovery target (see `run.py`'s --time-scale)."""
     users = steady["users"]
     recorder = Recorder(limit=math.ceil(1.2 * steady["target_rps"] * (plan.recovery_s + 5)) + 20)
     cls = user_class("AfterOverload", steady["rate_per_user"], False, recorder, seed=1)
@@ -226,7 +232,7 @@ def run_recovery_and_sigterm(
     recovered = recovery_time(before, overload_end, steady["p50_ms"])
     recovery = {
         "recovery_s": recovered,
-        "target_s": RECOVERY_TARGET_S,
+        "target_s": RECOVERY_TARGET_S * time_scale,
         "threshold_ms": (1 + RECOVERY_TOLERANCE) * steady["p50_ms"],
         "first_latency_ms": 1000.0 * min(before, key=lambda r: r.start).latency_s
         if before
@@ -259,7 +265,9 @@ def run_recovery_and_sigterm(
     return recovery, sigterm
 
 
-def run(out: Path, plan: Plan, max_concurrency: int, note: str) -> dict[str, Any]:
+def run(
+    out: Path, plan: Plan, max_concurrency: int, note: str, time_scale: float = 1.0
+) -> dict[str, Any]:
     out.mkdir(parents=True, exist_ok=True)
     t_start = time.monotonic()
     load_start = os.getloadavg()
@@ -279,7 +287,7 @@ def run(out: Path, plan: Plan, max_concurrency: int, note: str) -> dict[str, Any
         steady = run_steady(server, plan, c, min(max_concurrency, STEADY_USERS), rss)
         overload = run_overload(server, plan, c, slots, steady, rss)
         recovery, sigterm = run_recovery_and_sigterm(
-            server, plan, steady, overload["ended_at"], rss
+            server, plan, steady, overload["ended_at"], rss, time_scale
         )
     finally:
         server.stop()
@@ -288,6 +296,7 @@ def run(out: Path, plan: Plan, max_concurrency: int, note: str) -> dict[str, Any
         "machine": machine(),
         "cpus": os.cpu_count(),
         "note": note,
+        "time_scale": time_scale,
         "mode": "short" if plan == SHORT else "full",
         "plan": asdict(plan),
         "loadavg_start": load_start,

@@ -53,8 +53,8 @@ def checks(r: dict[str, Any]) -> dict[str, dict[str, Any]]:
             f"growth over the overload {ov['rss_growth_mb']:+.0f} MB",
         ),
         "recovery_within_target": (
-            rc["recovery_s"] is not None and rc["recovery_s"] <= RECOVERY_TARGET_S,
-            f"{recovered} ≤ {RECOVERY_TARGET_S:.0f} s",
+            rc["recovery_s"] is not None and rc["recovery_s"] <= rc["target_s"],
+            f"{recovered} ≤ {rc['target_s']:.1f} s",
         ),
         "sigterm_in_flight_complete": (
             sg["in_flight_at_sigterm"] > 0
@@ -131,7 +131,7 @@ def table_rows(r: dict[str, Any]) -> list[tuple[str, str, str]]:
             f"{ov['rss']['total_mb']:.0f} MB (max one worker {ov['rss']['per_worker_mb']:.0f})",
             f"≤ {RSS_LIMIT_MB:.0f} MB per worker",
         ),
-        ("recovery to ≤ 1.2 × steady p50", rec, f"≤ {RECOVERY_TARGET_S:.0f} s"),
+        ("recovery to ≤ 1.2 × steady p50", rec, f"≤ {rc['target_s']:.1f} s"),
         (
             "CPU cores stolen by the host",
             ", ".join(f"{name} {c.get('stolen', math.nan):.2f}" for name, c in cores),

@@ -62,6 +62,14 @@ def main(argv: list[str] | None = None) -> int:
         help="GDN_MAX_CONCURRENCY per worker (default: gdn bench's).",
     )
     parser.add_argument("--note", default="", help="Said with the figures (e.g. other load).")
+    parser.add_argument(
+        "--time-scale",
+        type=float,
+        default=1.0,
+        help="Multiplies the absolute time target (recovery ≤ 5 s): the tests pass how much "
+        "slower the shared machine runs now than idle. The other checks compare figures of "
+        "the same run (capacity, steady p50) and are not scaled; the reported figures never are.",
+    )
     parser.add_argument("--write-md", type=Path, help="Refresh this file's figures section.")
     parser.add_argument("--from-json", type=Path, help="Only report a run's JSON, run nothing.")
     args = parser.parse_args(argv)
@@ -70,7 +78,8 @@ def main(argv: list[str] | None = None) -> int:
         result = json.loads(args.from_json.read_text())
         result["checks"] = checks(result)  # judged again: the criteria are report.py's
     else:
-        result = run(args.out, SHORT if args.short else FULL, args.max_concurrency, args.note)
+        plan = SHORT if args.short else FULL
+        result = run(args.out, plan, args.max_concurrency, args.note, args.time_scale)
         (args.out / "loadtest.json").write_text(json.dumps(result, indent=1))
     print_table(result)
     if args.write_md:

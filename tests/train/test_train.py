@@ -43,6 +43,7 @@ def _assert_same_state(a: dict, b: dict) -> None:
 # ---------------------------------------------------------------- a run's outputs
 
 
+@pytest.mark.slow  # trains on the --small dataset
 @pytest.mark.parametrize("kind", MODEL_KINDS)
 def test_a_tiny_run_writes_checkpoint_plot_and_finite_losses(tiny_runs, kind):
     run = tiny_runs[kind]
@@ -75,6 +76,7 @@ class _InterruptedError(Exception):
     pass
 
 
+@pytest.mark.slow  # trains on the --small dataset
 @pytest.mark.parametrize("kind", ["gdn", "cvae"])
 def test_an_interrupted_run_resumes_bit_for_bit(small_dataset, tmp_path, tiny_config, kind):
     """8 steps in one go vs 4 steps, a crash in step 5, and a rerun of the same config."""
@@ -105,6 +107,7 @@ def test_an_interrupted_run_resumes_bit_for_bit(small_dataset, tmp_path, tiny_co
     _assert_same_state(_checkpoint(Path(cfg.train.out)), _checkpoint(straight))
 
 
+@pytest.mark.slow  # trains on the --small dataset
 def test_sigterm_checkpoints_the_current_step_and_the_rerun_goes_on(
     small_dataset, tmp_path, tiny_config
 ):
@@ -147,6 +150,7 @@ def test_sigterm_checkpoints_the_current_step_and_the_rerun_goes_on(
     _assert_same_state(resumed, reference)
 
 
+@pytest.mark.slow  # trains on the --small dataset
 def test_raising_steps_extends_a_finished_run(small_dataset, tmp_path, tiny_config):
     """A user trains longer by raising train.steps: 4 steps, then 8 in the same (moved) run
     folder, ends where 8 steps in one go do."""
@@ -171,6 +175,7 @@ def test_the_learning_rate_cools_down_linearly_to_zero():
             TrainConfig(steps=10, lr_decay_start=bad)
 
 
+@pytest.mark.slow  # trains on the --small dataset
 def test_a_cool_down_set_on_resume_ends_where_a_straight_run_does(
     small_dataset, tmp_path, tiny_config
 ):
@@ -201,6 +206,7 @@ def test_a_cool_down_set_on_resume_ends_where_a_straight_run_does(
         train(tiny_config(small_dataset, old, steps=8, lr_decay_start=2, **settings), "cpu", False)
 
 
+@pytest.mark.slow  # trains on the --small dataset
 def test_a_run_started_from_another_begins_with_its_weights(
     small_dataset, tmp_path, tiny_runs, tiny_config
 ):
@@ -245,6 +251,7 @@ def test_a_run_started_from_another_begins_with_its_weights(
         train(dataclasses.replace(cfg, train=missing), "cpu", False)
 
 
+@pytest.mark.slow  # trains on the --small dataset
 def test_resume_refuses_another_model_or_optimiser(small_dataset, tmp_path, tiny_config):
     cfg = tiny_config(small_dataset, tmp_path / "run", steps=2, checkpoint_every=2, log_every=1)
     train(cfg, "cpu", progress=False)
@@ -256,6 +263,7 @@ def test_resume_refuses_another_model_or_optimiser(small_dataset, tmp_path, tiny
             train(other, "cpu", progress=False)
 
 
+@pytest.mark.slow  # trains on the --small dataset
 def test_roll_augmentation_rolls_the_training_views_not_the_held_out_ones(
     small_dataset, tmp_path, tiny_config, monkeypatch
 ):
@@ -278,6 +286,7 @@ def test_roll_augmentation_rolls_the_training_views_not_the_held_out_ones(
 # ---------------------------------------------------------------- learning
 
 
+@pytest.mark.slow  # trains on the --small dataset
 @pytest.mark.parametrize("kind", MODEL_KINDS)
 def test_the_loss_goes_down_on_one_object(overfit_run, kind):
     """150 steps of Adam 3e-4 on one object's grasps. Measured (this data): GDN 8.3 → 4.8,
@@ -292,6 +301,7 @@ def test_the_loss_goes_down_on_one_object(overfit_run, kind):
 # ---------------------------------------------------------------- DDP
 
 
+@pytest.mark.slow  # trains on the --small dataset
 def test_torchrun_with_two_cpu_processes(small_dataset, tmp_path, tiny_config):
     """`torchrun --standalone --nproc_per_node 2 -m gdn_train.train CONFIG cpu` (gloo)."""
     import torch.distributed as dist
@@ -371,6 +381,7 @@ def test_every_shipped_config_loads(path):
         assert (folder / "torch_state.pt").is_file() and (folder / "metadata.json").is_file()
 
 
+@pytest.mark.slow  # trains on the --small dataset
 def test_gdn_train_command(small_dataset, tmp_path, tiny_config):
     from typer.testing import CliRunner
 
@@ -403,6 +414,7 @@ def _split_dataset(source: Path, root: Path, object_ids: list[str]) -> Path:
     return root
 
 
+@pytest.mark.slow  # trains on the --small dataset
 def test_extra_data_trains_on_every_object_and_refuses_shared_ones(
     small_dataset, tmp_path, tiny_config, monkeypatch
 ):
@@ -446,6 +458,7 @@ def test_extra_data_trains_on_every_object_and_refuses_shared_ones(
         extra_training_records(main, [leaky])
 
 
+@pytest.mark.slow  # trains on the --small dataset
 def test_a_run_can_start_from_an_exported_model_folder(
     small_dataset, tmp_path, tiny_runs, exported_models, tiny_config
 ):
@@ -482,6 +495,7 @@ def test_a_run_can_start_from_an_exported_model_folder(
         )
 
 
+@pytest.mark.slow  # trains on the --small dataset
 def test_init_from_accepts_the_same_catalogue_regenerated(
     small_dataset, tmp_path, tiny_runs, tiny_config
 ):

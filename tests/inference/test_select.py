@@ -16,6 +16,7 @@ import numpy as np
 import pytest
 
 from gdn_core import frames, gripper
+from gdn_core.table import TablePlane
 from gdn_inference import filters, ranking
 from gdn_inference.model import GraspModel
 from gdn_inference.sampling import SamplerSettings, sample_grasps
@@ -154,7 +155,7 @@ def test_no_table_filter_rejects_nothing_for_the_table(model, stages):
     assert selection.rejected_collision == rejected > 0
     # a table above every grasp: the filter that table=None leaves out rejects them all, and
     # a grasp the table rejected is not counted again as a collision
-    high = _select(model, stages, TableFilter(height=10.0))
+    high = _select(model, stages, TableFilter(TablePlane.horizontal(10.0), guide=False))
     assert high.rejected_table == NUM_GRASPS
     assert high.rejected_collision == 0 and len(high.order) == 0
 
@@ -164,7 +165,9 @@ def test_order_holds_only_grasps_that_pass_both_filters(model, stages):
     lowest = _lowest_z(T_base_hand)
     # a table through the middle of the grasps: half of them reach it
     height = float(np.median(lowest))
-    selection = _select(model, stages, TableFilter(height=height, margin=0.0))
+    selection = _select(
+        model, stages, TableFilter(TablePlane.horizontal(height), margin=0.0, guide=False)
+    )
     above = lowest >= height
     clear = filters.clear_of_cloud(stages.T_model_hand, stages.points_model)
     passing = above & clear
@@ -184,7 +187,7 @@ def test_order_holds_only_grasps_that_pass_both_filters(model, stages):
 def test_the_default_table_is_under_the_lowest_point_of_the_cloud(model, stages):
     # seed 7: grasps reach within 2 mm of that plane on either side, so a table estimated even a
     # few millimetres off changes the verdicts (SEED's nearest lie 2 cm away)
-    selection = _select(model, stages, TableFilter(), seed=7)
+    selection = _select(model, stages, TableFilter(guide=False), seed=7)
     points_base = frames.transform_points(stages.T_base_camera, stages.points_camera)
     plane = points_base[:, 2].min() + TableFilter().margin
     lowest = _lowest_z(selection.T_base_hand)

@@ -13,7 +13,7 @@ import pytest
 import torch
 
 from gdn_core.digest import file_sha256
-from gdn_data.loader import shard_paths
+from gdn_data.loader import load_records, shard_paths
 from gdn_train import train as train_module
 from gdn_train.config import MODEL_KINDS, TrainConfig
 from gdn_train.export import build_metadata, load_trained
@@ -531,3 +531,56 @@ def test_init_from_accepts_the_same_catalogue_regenerated(
     assert not same_catalogue(old, fewer)
     assert not same_catalogue({**old, "num_test_objects": 3}, regenerated)
     assert not same_catalogue({**old, "name": "default"}, regenerated)
+
+
+@pytest.mark.slow  # fine-tunes on the table --small dataset, exports, serves
+def test_a_table_fine_tune_starts_from_the_floating_model_and_serves_the_table(
+    table_small_dataset, tmp_path, tiny_runs, exported_models, tiny_config
+):
+    """The issue's CI fine-tune: a floating model (the tiny export) trained on the table scenes
+    seeing the table as points (model.table_points: the same weights, other inputs); its export
+    says so, and the service's pipeline gives it the table's points."""
+    from gdn_core.table import TablePlane
+    from gdn_inference.model import GraspModel
+    from gdn_inference.sampling import service_sampler
+    from gdn_inference.select import TableFilter, select_grasps
+    from gdn_train.export import export_model
+
+    cfg = tiny_config(
+        table_small_dataset,
+        tmp_path / "table",
+        steps=4,
+        checkpoint_every=4,
+        log_every=2,
+        objects_per_batch=4,
+        init_from=str(exported_models["gdn"]),
+    )
+    cfg = dataclasses.replace(cfg, model=dataclasses.replace(cfg.model, table_points=128))
+    run = train(cfg, "cpu", False)
+    started = _checkpoint(run)["init"]
+    assert started["sha256"] == file_sha256(exported_models["gdn"] / train_module.TORCH_STATE)
+    export_model(run, tmp_path / "model")
+    model = GraspModel(tmp_path / "model")
+    assert model.table_points == 128 and model.metadata["preprocess"]["num_points"] == 896
+    rest = load_records(table_small_dataset, split="test")[0]
+    v = int(np.flatnonzero(rest.view_rest > 0)[0])
+    found = select_grasps(
+        model,
+        rest.view_points[v].astype(np.float64),
+        rest.view_T_world_camera[v],
+        16,
+        service_sampler("gdn"),
+        np.random.default_rng(0),
+        TableFilter(TablePlane.horizontal(0.0)),
+    )
+    assert found.T_base_hand.shape == (16, 4, 4) and len(found.order) <= 16
+    # another network under the same name is still refused
+    other = dataclasses.replace(cfg, model=dataclasses.replace(cfg.model, hidden=32))
+    with pytest.raises(ValueError, match="another model"):
+        train(
+            dataclasses.replace(
+                other, train=dataclasses.replace(other.train, out=str(tmp_path / "other"))
+            ),
+            "cpu",
+            False,
+        )

@@ -7,8 +7,8 @@ from __future__ import annotations
 import importlib
 import json
 from dataclasses import dataclass
+from typing import Any
 
-import click
 import typer
 from typer.core import TyperGroup
 
@@ -23,14 +23,18 @@ class LazyCommand:
     help: str
     extra: str
 
-    def load(self, name: str) -> click.Command:
+    def load(self, name: str) -> Any:
+        """The command (a typer-made click command or group); exit 2 naming the extra to
+        install when its module is not installed."""
         try:
             target = getattr(importlib.import_module(self.module), self.attribute)
         except ModuleNotFoundError as missing:
-            raise click.UsageError(
+            typer.echo(
                 f"`gdn {name}` needs the '{self.extra}' extra ({missing.name} is not installed): "
-                f"pip install 'gdn-grasp[{self.extra}]'"
-            ) from None
+                f"pip install 'gdn-grasp[{self.extra}]'",
+                err=True,
+            )
+            raise typer.Exit(2) from None
         if isinstance(target, typer.Typer):
             return typer.main.get_command(target)
         single = typer.Typer()
@@ -99,15 +103,15 @@ class LazyGroup(TyperGroup):
     """A typer group whose `LAZY_COMMANDS` are imported only when one of them is invoked (or
     its own help is asked for); the group's help lists them from their stored summaries."""
 
-    def list_commands(self, ctx: click.Context) -> list[str]:
+    def list_commands(self, ctx: typer.Context) -> list[str]:
         return [*super().list_commands(ctx), *sorted(LAZY_COMMANDS)]
 
-    def get_command(self, ctx: click.Context, cmd_name: str) -> click.Command | None:
+    def get_command(self, ctx: typer.Context, cmd_name: str) -> Any:
         if cmd_name in LAZY_COMMANDS:
             return LAZY_COMMANDS[cmd_name].load(cmd_name)
         return super().get_command(ctx, cmd_name)
 
-    def format_commands(self, ctx: click.Context, formatter: click.HelpFormatter) -> None:
+    def format_commands(self, ctx: typer.Context, formatter: Any) -> None:
         rows = [
             (name, command.get_short_help_str(limit=formatter.width))
             for name, command in sorted(self.commands.items())

@@ -133,10 +133,13 @@ class GraspBatchSampler:
         grasps_per_object: int = 32,
         roll_about_optical_axis: bool = False,
         table_points: int = 0,
+        floating_share: float | None = None,
     ):
         self.records = [r for r in records if len(r.views_with_successes())]
         # a model that sees the table as points (`gdn_core.table.cloud_with_table`)
         self.table_points = table_points
+        # table scenes: the share of objects seen floating (rest 0); None: any view alike
+        self.floating_share = floating_share
         self._views = [r.views_with_successes() for r in self.records]
         if not self.records:
             raise ValueError("no object with a successful grasp: nothing to train on")
@@ -154,7 +157,13 @@ class GraspBatchSampler:
             if rec.view_rest is None:  # (the draw every floating dataset was trained with)
                 v = int(rng.integers(len(rec.view_points)))
             else:
-                v = int(rng.choice(self._views[k]))
+                candidates = self._views[k]
+                if self.floating_share is not None:
+                    floating = rec.view_rest[candidates] == 0
+                    want = rng.random() < self.floating_share
+                    if (floating == want).any():  # else whichever kind the object has
+                        candidates = candidates[floating == want]
+                v = int(rng.choice(candidates))
             n_object = len(rec.view_points[v]) - self.table_points
             p_model, T_model_obj, T_camera_model = view_in_model_frame(rec, v, n_object)
             succ = rec.view_successes(v)

@@ -93,8 +93,13 @@ class TrainConfig:
     # Turn each training view by a uniform random angle about the camera's optical axis, points
     # and grasps together (`gdn_data.loader`): more views of each object for free.
     roll_augmentation: bool = False
+    # Table-scene data (`gdn data generate --preset table`): the share of a batch's objects seen
+    # floating (their rest 0), the rest on the table; None: every view alike (1 in 5 floating).
+    floating_share: float | None = None
 
     def __post_init__(self) -> None:
+        if self.floating_share is not None and not 0.0 <= self.floating_share <= 1.0:
+            raise ValueError(f"train.floating_share must lie in [0, 1], got {self.floating_share}")
         if self.lr_decay_start is not None and not 0 <= self.lr_decay_start < self.steps:
             raise ValueError(
                 f"train.lr_decay_start must lie in [0, steps = {self.steps}), "

@@ -366,6 +366,7 @@ def _setup(cfg: Config, device_name: str) -> _Run:
         tc.grasps_per_object,
         tc.roll_augmentation,
         cfg.model.table_points,
+        tc.floating_share,
     )
     # the held-out batches stay unrolled: the loss on views like the service's
     held_out = _held_out_batches(load_records(Path(tc.data), split="test"), cfg, tc.seed)

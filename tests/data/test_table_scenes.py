@@ -131,3 +131,21 @@ def test_batches_hold_each_views_successes_in_its_own_table_frame(
                 np.testing.assert_array_equal(
                     batch.points[b, -table_points:], batch.points[b, :table_points]
                 )
+
+
+@pytest.mark.parametrize("share", [0.0, 1.0])
+def test_the_floating_share_picks_the_kind_of_view(table_small_dataset, share):
+    records = load_records(table_small_dataset, split="train")
+    sampler = GraspBatchSampler(records, 16, 4, floating_share=share)
+    batch = sampler.sample(np.random.default_rng(1))
+    by_id = {r.object_id: r for r in records}
+    rests = [
+        by_id[o].view_rest[v] for o, v in zip(batch.object_ids, batch.view_indices, strict=True)
+    ]
+    # an object without a success on the table is seen floating whatever the share
+    table_ok = {o for o, r in by_id.items() if r.rest_labels[1:].any()}
+    for object_id, rest in zip(batch.object_ids, rests, strict=True):
+        if share == 1.0:
+            assert rest == 0
+        elif object_id in table_ok:
+            assert rest > 0

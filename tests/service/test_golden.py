@@ -1,7 +1,8 @@
 """Behaviour pinned: the shipped model, a fixed view and seeds give the grasps, scores and counts
-recorded in tests/fixtures/golden_pipeline.npz (written by the pipeline before the packages were
-re-layered). A change that moves a sampled grasp, a filter verdict or a ranking fails here; a
-deliberate change of behaviour rewrites the fixture and says why in its commit."""
+recorded in tests/fixtures/golden_pipeline.npz. A change that moves a sampled grasp, a filter
+verdict or a ranking fails here; a deliberate change of behaviour (a new shipped model) rewrites
+the fixture and says why in its commit. (The packages' re-layering kept the fixture bit for bit;
+the table-aware model of session 11 rewrote it.)"""
 
 from __future__ import annotations
 

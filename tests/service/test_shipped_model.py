@@ -11,6 +11,7 @@ import pytest
 
 from gdn_core import frames, gripper
 from gdn_core.model_metadata import validate_metadata
+from gdn_core.table import TablePlane, cloud_with_table
 from gdn_inference.model import GraspModel
 from gdn_inference.sampling import SamplerSettings, sample_grasps
 from gdn_service.settings import DEFAULT_MODEL_DIR
@@ -42,6 +43,8 @@ def test_onnx_agrees_with_the_shipped_torch_weights(shipped, view):
     reference = TorchReference(DEFAULT_MODEL_DIR)
     cloud = shipped.preprocess(view[0])
     cloud_model, _ = frames.points_camera_to_model(cloud, view[1])
+    # the encoder's whole input: with a model that sees the table as points, the table's points
+    cloud_model = cloud_with_table(cloud_model, TablePlane.horizontal(-0.1), shipped.table_points)
     z_onnx = shipped.encode(cloud_model[None])
     z_torch = reference.encode(cloud_model).numpy()
     assert np.abs(z_onnx - z_torch).max() < 1e-4

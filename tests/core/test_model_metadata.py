@@ -18,7 +18,11 @@ def metadata():
 
 
 def test_a_model_knows_the_table_from_its_data_or_its_input_points(metadata):
-    floating = {**metadata, "dataset": {"name": "default", "extra": [{"name": "extra"}]}}
+    floating = {
+        **metadata,
+        "table_points": 0,
+        "dataset": {"name": "default", "extra": [{"name": "extra"}]},
+    }
     assert not knows_the_table(floating)
     assert knows_the_table({**floating, "dataset": {"name": "table", "extra": []}})
     assert knows_the_table(

@@ -161,15 +161,16 @@ def test_no_table_filter_rejects_nothing_for_the_table(model, stages):
 
 
 def test_order_holds_only_grasps_that_pass_both_filters(model, stages):
-    T_base_hand = _select(model, stages, None).T_base_hand
-    lowest = _lowest_z(T_base_hand)
-    # a table through the middle of the grasps: half of them reach it
-    height = float(np.median(lowest))
-    selection = _select(
-        model, stages, TableFilter(TablePlane.horizontal(height), margin=0.0, guide=False)
-    )
-    above = lowest >= height
-    clear = filters.clear_of_cloud(stages.T_model_hand, stages.points_model)
+    # a table through the middle of the unfiltered grasps: about half of them reach it
+    height = float(np.median(_lowest_z(_select(model, stages, None).T_base_hand)))
+    table = TableFilter(TablePlane.horizontal(height), margin=0.0, guide=False)
+    selection = _select(model, stages, table)
+    # the verdicts on the grasps this run sampled (a model that sees the table as points samples
+    # for the table it is given); the same cloud, so the same model frame as `stages`
+    T_base_model = stages.T_base_camera @ stages.T_camera_model
+    T_model_hand = frames.invert_rigid(T_base_model) @ selection.T_base_hand
+    above = _lowest_z(selection.T_base_hand) >= height
+    clear = filters.clear_of_cloud(T_model_hand, stages.points_model)
     passing = above & clear
     assert (~above).any() and (above & ~clear).any() and passing.any()  # each verdict occurs
     assert sorted(selection.order.tolist()) == np.flatnonzero(passing).tolist()
@@ -178,20 +179,24 @@ def test_order_holds_only_grasps_that_pass_both_filters(model, stages):
     assert np.all(np.diff(selection.scores) <= 0)
     np.testing.assert_allclose(
         selection.scores,
-        ranking.score_grasps(stages.T_model_hand[selection.order], stages.points_model),
+        ranking.score_grasps(T_model_hand[selection.order], stages.points_model),
         rtol=1e-12,
         atol=1e-12,
     )
 
 
 def test_the_default_table_is_under_the_lowest_point_of_the_cloud(model, stages):
-    # seed 7: grasps reach within 2 mm of that plane on either side, so a table estimated even a
-    # few millimetres off changes the verdicts (SEED's nearest lie 2 cm away)
-    selection = _select(model, stages, TableFilter(guide=False), seed=7)
     points_base = frames.transform_points(stages.T_base_camera, stages.points_camera)
     plane = points_base[:, 2].min() + TableFilter().margin
-    lowest = _lowest_z(selection.T_base_hand)
-    assert (np.abs(lowest - plane) < 0.003).sum() >= 2
+    # a seed whose grasps reach within 3 mm of that plane: a table estimated even a few
+    # millimetres off would change the verdicts
+    for seed in range(40):
+        selection = _select(model, stages, TableFilter(guide=False), seed=seed)
+        lowest = _lowest_z(selection.T_base_hand)
+        if (np.abs(lowest - plane) < 0.003).sum() >= 2 and (lowest < plane).any():
+            break
+    else:
+        pytest.fail("no seed puts grasps within 3 mm of the table")
     above = lowest >= plane
     T_base_model = stages.T_base_camera @ stages.T_camera_model  # the same cloud: same frame
     T_model_hand = frames.invert_rigid(T_base_model) @ selection.T_base_hand

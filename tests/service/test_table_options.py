@@ -96,9 +96,11 @@ def test_a_plane_is_served_as_given(pipeline, view):
 
 
 def test_guidance_pushes_grasps_off_the_table_instead_of_leaving_them_to_the_filter(pipeline, view):
-    """With the table at the cloud's lowest point some unguided grasps reach into it and are
-    filtered; with the table's cost in the guidance (the default) none are."""
+    """With a table through the mug (5 cm above the cloud's lowest point) many unguided grasps
+    reach into it and are filtered; with the table's cost in the guidance (the default) fewer.
+    (At the mug's foot the shipped model, which sees the table, puts none into it either way.)"""
     points, T = view
+    height = transform_points(T, points)[:, 2].min() + 0.05
     rejected = {}
     for guide in (False, True):
         rejected[guide] = 0
@@ -108,7 +110,7 @@ def test_guidance_pushes_grasps_off_the_table_instead_of_leaving_them_to_the_fil
                 camera_pose=T.tolist(),
                 num_grasps=100,
                 seed=seed,
-                table={"guide": guide},
+                table={"height": height, "guide": guide},
             )
             rejected[guide] += pipeline.run(request).counts.rejected_table
     assert rejected[False] > 0 and rejected[True] < rejected[False]

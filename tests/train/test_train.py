@@ -432,9 +432,9 @@ def test_extra_data_trains_on_every_object_and_refuses_shared_ones(
     samplers = []  # the training sampler first, then the held-out batches'
 
     class Recording(train_module.GraspBatchSampler):
-        def __init__(self, records, *args):
+        def __init__(self, records, *args, **kwargs):
             samplers.append([r.object_id for r in records])
-            super().__init__(records, *args)
+            super().__init__(records, *args, **kwargs)
 
     monkeypatch.setattr(train_module, "GraspBatchSampler", Recording)
     settings = dict(steps=2, checkpoint_every=2, log_every=1, objects_per_batch=4)

@@ -26,6 +26,7 @@ Per object (its own seed, as `generate.process_object`):
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 import trimesh
@@ -42,6 +43,9 @@ from gdn_data.candidates import (
     sample_antipodal_candidates,
 )
 from gdn_sim import physics, views
+
+if TYPE_CHECKING:  # generate imports this module
+    from gdn_data.generate import DatasetConfig
 
 # A table quad this wide (m) fills every view's background around the object.
 _TABLE_SIZE = 3.0
@@ -185,10 +189,11 @@ def build_table_scenes(
     mesh: trimesh.Trimesh,
     parts: list[trimesh.Trimesh],
     params: TableSceneParams,
-    config,
+    config: DatasetConfig,
     rng: np.random.Generator,
 ) -> TableSceneData:
-    """Steps 1–4 of the module docstring for one object (`config` a `DatasetConfig`)."""
+    """Steps 1–4 of the module docstring for one object (its candidates, protocol, image size
+    and point count from `config`)."""
     # 1. rests
     T_world_obj, probability = sample_rests(mesh, params.rests_per_object, rng)
     # 2. candidates: antipodal, then near-table per rest (in the object frame)
@@ -217,7 +222,10 @@ def build_table_scenes(
         obj = views.render_view(mesh, T, K).points_camera
         points.append(preprocess_points(obj, config.num_points))
         table_points.append(empty_table)
-        T_wc.append(T), intrinsics.append(K.as_array()), raw.append(len(obj)), view_rest.append(0)
+        T_wc.append(T)
+        intrinsics.append(K.as_array())
+        raw.append(len(obj))
+        view_rest.append(0)
     top = table_mesh()
     for r, T_rest in enumerate(T_world_obj, 1):
         mesh_world = mesh.copy().apply_transform(T_rest)
@@ -230,7 +238,9 @@ def build_table_scenes(
             table_points.append(
                 preprocess_points(tab, params.table_points) if len(tab) else empty_table
             )
-            T_wc.append(T), intrinsics.append(K.as_array()), raw.append(len(obj))
+            T_wc.append(T)
+            intrinsics.append(K.as_array())
+            raw.append(len(obj))
             view_rest.append(r)
     return TableSceneData(
         grasps=grasps,

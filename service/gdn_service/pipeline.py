@@ -53,6 +53,8 @@ def sampler_settings(request: GraspRequest, model_kind: str) -> SamplerSettings:
             max_translation=g.max_translation,
             max_rotation=math.radians(g.max_rotation_deg),
             margin=g.margin,
+            # the table's term keeps the gripper the filter's clearance above it
+            table_margin=request.table.margin,
         )
         if g.enabled
         else None

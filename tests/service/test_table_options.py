@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 
 from gdn_core.frames import invert_rigid, transform_points
-from gdn_core.table import clears_plane
-from gdn_service.pipeline import GraspPipeline
+from gdn_core.table import TablePlane, clears_plane
+from gdn_service.pipeline import GraspPipeline, sampler_settings
 from gdn_service.schemas import GraspRequest
 from gdn_service.settings import ServiceSettings
 from gdn_service.validate import InputError
@@ -114,3 +114,20 @@ def test_guidance_pushes_grasps_off_the_table_instead_of_leaving_them_to_the_fil
             )
             rejected[guide] += pipeline.run(request).counts.rejected_table
     assert rejected[False] > 0 and rejected[True] < rejected[False]
+
+
+def test_the_guidance_keeps_the_filters_clearance(pipeline, view):
+    """The table's term in the guidance uses the request's table.margin: grasps guided off a
+    table through the mug clear the filter at a 2 cm margin too, none rejected."""
+    points, T = view
+    height = transform_points(T, points)[:, 2].min() + 0.05
+    for seed in range(3):
+        request = _request(view, height=height, margin=0.02).model_copy(
+            update={"num_grasps": 100, "seed": seed}
+        )
+        response = pipeline.run(request)
+        assert response.counts.rejected_table == 0
+        poses = np.array([g.pose for g in response.grasps])
+        assert clears_plane(poses, TablePlane.horizontal(height), 0.02).all()
+    guided = sampler_settings(_request(view, margin=0.02), "gdn").guidance
+    assert guided is not None and guided.table_margin == 0.02

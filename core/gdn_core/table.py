@@ -75,6 +75,11 @@ class TablePlane:
             raise ValueError(f"T_this_other must have shape (4, 4), got {T.shape}")
         return TablePlane(T[:3, :3].T @ self.normal, self.offset - float(self.normal @ T[:3, 3]))
 
+    @property
+    def tilt_deg(self) -> float:
+        """The angle between the normal and the base frame's +z (a level table: 0)."""
+        return float(np.degrees(np.arccos(np.clip(self.normal @ UP_BASE, -1.0, 1.0))))
+
     def heights(self, points: np.ndarray) -> np.ndarray:
         """Signed heights (...,) of points (..., 3) above the plane."""
         return np.asarray(points) @ self.normal - self.offset
@@ -210,11 +215,11 @@ def fit_table_plane(
         )
     if normal @ UP_BASE < 0:
         normal = -normal
-    tilt = float(np.degrees(np.arccos(np.clip(normal @ UP_BASE, -1.0, 1.0))))
-    if tilt > MAX_TABLE_TILT_DEG:
-        raise NoPlaneError(
-            f"the best plane is tilted {tilt:.0f}° from the base frame's +z (a table is within"
-            f" {MAX_TABLE_TILT_DEG:g}°)"
-        )
     normal = normal / np.linalg.norm(normal)
-    return TablePlane(normal, float(normal @ centre))
+    plane = TablePlane(normal, float(normal @ centre))
+    if plane.tilt_deg > MAX_TABLE_TILT_DEG:
+        raise NoPlaneError(
+            f"the best plane is tilted {plane.tilt_deg:.0f}° from the base frame's +z (a table"
+            f" is within {MAX_TABLE_TILT_DEG:g}°)"
+        )
+    return plane

@@ -241,7 +241,7 @@ def evaluate_object(entry: dict[str, Any], cfg: EvalConfig) -> list[dict[str, An
     `table_collision` counts those that reach into it, the GDN rows' guidance and the service's
     filter know the plane (as the service does from a request's `table`).
     """
-    from gdn_core.table import TablePlane, clears_plane
+    from gdn_core.table import TABLE_MARGIN, TablePlane, clears_plane
     from gdn_data.generate import object_seed
     from gdn_inference import filters
     from gdn_inference.sampling import sample_grasps
@@ -321,7 +321,11 @@ def evaluate_object(entry: dict[str, Any], cfg: EvalConfig) -> list[dict[str, An
                 # same function): its table filter, its collision filter against the observed
                 # cloud, then its ranking of the survivors, best first
                 T_model_hand = frames.invert_rigid(T_world_model) @ T_world_hand
-                keep = filters.above_table(T_model_hand, table_model, 0.001) if on_table else None
+                keep = (
+                    filters.above_table(T_model_hand, table_model, TABLE_MARGIN)
+                    if on_table
+                    else None
+                )
                 order, _, _ = filter_and_rank(T_model_hand, points_model, keep)
                 nan = float("nan")
                 rows.append(

@@ -13,6 +13,8 @@ from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, WithJsonSchema
 
+from gdn_core.table import TABLE_MARGIN
+
 
 def _whole_number(value: Any) -> Any:
     """5.0 is the integer 5 (in JSON Schema too) and NumPy's integers are integers; anything
@@ -138,7 +140,7 @@ class TableOptions(_Options):
         None, description="Instead of table.points: base64 of little-endian float32, n × 3."
     )
     margin: float = Field(
-        0.001,
+        TABLE_MARGIN,
         ge=0.0,
         le=0.1,
         description="Clearance the gripper's collision hulls (the meshes PyBullet collides, "

@@ -245,15 +245,15 @@ def _checked_plane(normal: list[float], offset: float, settings: ServiceSettings
             "table.plane.normal",
             f"must be a unit vector within {settings.pose_tolerance:g}; its norm is {norm:g}",
         )
-    tilt = float(np.degrees(np.arccos(np.clip(n[2] / norm, -1.0, 1.0))))
-    if tilt > MAX_TABLE_TILT_DEG:
-        raise InputError(
-            "table.plane.normal",
-            f"{tilt:.0f}° from the base frame's +z; a table faces up (within "
-            f"{MAX_TABLE_TILT_DEG:g}°)",
-        )
     if abs(offset) > settings.max_coordinate:
         raise InputError(
             "table.plane.offset", f"{offset:g} m is beyond ±{settings.max_coordinate:g} m"
         )
-    return TablePlane(n / norm, offset)
+    plane = TablePlane(n / norm, offset)
+    if plane.tilt_deg > MAX_TABLE_TILT_DEG:
+        raise InputError(
+            "table.plane.normal",
+            f"{plane.tilt_deg:.0f}° from the base frame's +z; a table faces up (within "
+            f"{MAX_TABLE_TILT_DEG:g}°)",
+        )
+    return plane

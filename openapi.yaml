@@ -138,6 +138,10 @@ components:
         rejected_collision:
           type: integer
           title: Rejected Collision
+        rejected_score:
+          type: integer
+          title: Rejected Score
+          description: Ranked grasps below min_score.
         returned:
           type: integer
           title: Returned
@@ -146,6 +150,7 @@ components:
       - sampled
       - rejected_table
       - rejected_collision
+      - rejected_score
       - returned
       title: Counts
     ErrorDetail:
@@ -212,7 +217,9 @@ components:
           maximum: 1.0
           minimum: 0.0
           title: Score
-          description: Ranking score, higher is better.
+          description: 'With ranking ''evaluator'': the calibrated probability that
+            the grasp lifts the object (the physics test''s success). With ''heuristic'':
+            a score in [0, 1], higher is better, not a probability.'
         rank:
           type: integer
           minimum: 1.0
@@ -284,6 +291,26 @@ components:
           $ref: '#/components/schemas/GuidanceOptions'
         table:
           $ref: '#/components/schemas/TableOptions'
+        ranking:
+          anyOf:
+          - type: string
+            enum:
+            - evaluator
+            - heuristic
+          - type: 'null'
+          title: Ranking
+          description: 'What ranks the grasps: the model''s learned evaluator (score
+            = calibrated P(success)) or the hand-tuned heuristic (support × antipodal²
+            × clearance); default the evaluator when the model has one (GET /v1/model:
+            metadata.evaluator).'
+        min_score:
+          type: number
+          maximum: 1.0
+          minimum: 0.0
+          title: Min Score
+          description: Drop ranked grasps scoring below this (counts.rejected_score
+            says how many).
+          default: 0.0
         seed:
           anyOf:
           - type: integer
@@ -304,6 +331,13 @@ components:
           title: Grasps
         counts:
           $ref: '#/components/schemas/Counts'
+        ranking:
+          type: string
+          enum:
+          - evaluator
+          - heuristic
+          title: Ranking
+          description: What ranked the grasps.
         sampler:
           $ref: '#/components/schemas/SamplerUsed'
         model:
@@ -314,6 +348,7 @@ components:
       required:
       - grasps
       - counts
+      - ranking
       - sampler
       - model
       - timings_ms

@@ -45,6 +45,8 @@ EXPENSIVE_FIXTURES = frozenset(
         "exported_models",
         "one_object_dataset",
         "overfit_run",
+        "evaluator_data",
+        "tiny_evaluator",
     }
 )
 
@@ -286,3 +288,49 @@ def ready_server(start_server):
             srv.stop()
 
     return serve
+
+
+# Per view of the table-small dataset: few grasps of each source (`gdn data evaluator`).
+TINY_EVALUATOR_DATA = dict(
+    table_views=1, floating_views=1, guided=8, diverse=4, stored=8, perturbed=4
+)
+
+
+@pytest.fixture(scope="session")
+def evaluator_data(table_small_dataset, tmp_path_factory) -> Path:
+    """`gdn data evaluator` on the table-small dataset with the shipped generator (~1 min)."""
+    from gdn_data.evaluator_data import EvaluatorDataConfig, generate_evaluator_data
+
+    cfg = EvaluatorDataConfig(
+        data=str(table_small_dataset), model=str(SHIPPED_MODEL), **TINY_EVALUATOR_DATA
+    )
+    out = tmp_path_factory.mktemp("evaluator-data")
+    return generate_evaluator_data(cfg, out, "all", workers=2, progress=False)
+
+
+@pytest.fixture(scope="session")
+def tiny_evaluator(evaluator_data, tmp_path_factory) -> dict[str, Any]:
+    """Every evaluator design trained for 2 epochs on `evaluator_data`; "both" exported and
+    installed in a copy of the shipped model: {"out", "model", "report"}."""
+    from gdn_core.model_metadata import EVALUATOR_FILE
+    from gdn_train.evaluator import EvaluatorConfig
+    from gdn_train.evaluator_run import train_evaluators
+
+    out = tmp_path_factory.mktemp("evaluator")
+    report = train_evaluators(
+        evaluator_data, SHIPPED_MODEL, out, chosen="both", base=EvaluatorConfig(epochs=2)
+    )
+    model = tmp_path_factory.mktemp("model-with-evaluator") / "gdn"
+    shutil.copytree(SHIPPED_MODEL, model, ignore=shutil.ignore_patterns(EVALUATOR_FILE))
+    shutil.copy2(out / EVALUATOR_FILE, model / EVALUATOR_FILE)
+    return {"out": out, "model": model, "report": report}
+
+
+@pytest.fixture(scope="session")
+def model_without_evaluator(tmp_path_factory) -> Path:
+    """The shipped model's generator alone (no evaluator.onnx): ranks by the heuristic."""
+    from gdn_core.model_metadata import EVALUATOR_FILE
+
+    model = tmp_path_factory.mktemp("model-without-evaluator") / "gdn"
+    shutil.copytree(SHIPPED_MODEL, model, ignore=shutil.ignore_patterns(EVALUATOR_FILE))
+    return model

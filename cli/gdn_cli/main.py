@@ -78,6 +78,12 @@ LAZY_COMMANDS: dict[str, LazyCommand] = {
         "Top-1 / top-10 success of the service's ranking, and of the score without each factor.",
         "train",
     ),
+    "train-evaluator": LazyCommand(
+        "gdn_train.cli",
+        "train_evaluator",
+        "Train the learned grasp evaluator's designs, calibrate, measure on held-out views.",
+        "train",
+    ),
     "serve": LazyCommand(
         "gdn_service.cli",
         "serve",

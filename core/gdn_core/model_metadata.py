@@ -106,3 +106,39 @@ def metadata_from_json(text: str) -> dict[str, Any]:
     metadata = json.loads(text)
     validate_metadata(metadata)
     return metadata
+
+
+# The learned grasp evaluator beside a generator (`gdn_train.evaluator`, `gdn_inference.evaluator`):
+# its graph file in the model folder, the key of its own metadata record in that graph, and the
+# fields the record must hold.
+EVALUATOR_FILE = "evaluator.onnx"
+EVALUATOR_KEY = "gdn_evaluator"
+EVALUATOR_FIELDS: dict[str, tuple[type | tuple[type, ...], str]] = {
+    "design": (str, "latent | crop | both (gdn_train.evaluator)"),
+    "inputs": (list, "the graph's input names, in order"),
+    "crop": (dict, "gdn_core.hand_crop arguments: num_points, box_min, box_max, scale"),
+    "calibration": (dict, "Platt scaling of the logit: P = σ(a · logit + b)"),
+    "generator_digest": (str, "metadata_digest of the generator whose latent it reads"),
+    "training": (dict, "data, objects, grasps, wall time, figures on held-out views"),
+}
+
+
+def metadata_digest(metadata: dict[str, Any]) -> str:
+    """SHA-256 of a model's metadata JSON: names the generator an evaluator was trained for."""
+    import hashlib
+
+    return hashlib.sha256(metadata_to_json(metadata).encode()).hexdigest()
+
+
+def validate_evaluator_record(record: dict[str, Any]) -> None:
+    """ValueError naming every missing or malformed field of an evaluator's record."""
+    problems = [
+        f"missing {name!r} ({what})" if name not in record else f"{name!r} must be {kind}"
+        for name, (kind, what) in EVALUATOR_FIELDS.items()
+        if name not in record or not isinstance(record[name], kind)
+    ]
+    if problems:
+        raise ValueError("evaluator metadata: " + "; ".join(problems))
+    calibration = record["calibration"]
+    if not all(isinstance(calibration.get(k), float) for k in ("a", "b")):
+        raise ValueError("evaluator metadata: calibration needs floats 'a' and 'b'")

@@ -115,3 +115,46 @@ def show(
     except ValueError as bad:
         raise typer.BadParameter(str(bad)) from None
     typer.echo(f"wrote {png}")
+
+
+@app.command()
+def evaluator(
+    data: Path = typer.Option(Path("artifacts/data/table"), help="A table-scene dataset."),
+    model: Path = typer.Option(Path("models/gdn-default"), help="The generator whose samples."),
+    out: Path = typer.Option(Path("artifacts/data/evaluator"), help="Output folder."),
+    split: str = typer.Option("all", help="train | test | all: the dataset objects used."),
+    workers: int = typer.Option(0, help="Worker processes (0: one per core)."),
+    max_objects: int | None = typer.Option(None, min=1, help="Only the first N objects."),
+    guided: int = typer.Option(48, help="Service-sampler grasps per view."),
+    diverse: int = typer.Option(16, help="Unguided temperature-1 grasps per view."),
+    stored: int = typer.Option(32, help="Stored candidates per view (balanced)."),
+    perturbed: int = typer.Option(16, help="Perturbed stored successes per view."),
+) -> None:
+    """The learned evaluator's data: the generator's own grasps labelled by physics (resumable)."""
+    import json
+    import time
+
+    from gdn_data.evaluator_data import (
+        EvaluatorDataConfig,
+        generate_evaluator_data,
+        label_balance,
+        load_evaluator_data,
+    )
+
+    if split not in ("train", "test", "all"):
+        raise typer.BadParameter(f"train, test or all, got {split!r}", param_hint="--split")
+    cfg = EvaluatorDataConfig(
+        data=str(data),
+        model=str(model),
+        guided=guided,
+        diverse=diverse,
+        stored=stored,
+        perturbed=perturbed,
+    )
+    t0 = time.perf_counter()
+    try:
+        generate_evaluator_data(cfg, out, split, workers or None, max_objects)
+    except ValueError as bad:
+        raise typer.BadParameter(str(bad), param_hint="--out") from None
+    typer.echo(f"evaluator data in {out} ({time.perf_counter() - t0:.0f} s this run)")
+    typer.echo(json.dumps(label_balance(load_evaluator_data(out)), indent=1))

@@ -173,3 +173,42 @@ def bench(
     # a str, not a Path: Path("") is "." (the folder), so '' could not mean "skip"
     write_outputs(result, json_path, Path(markdown) if markdown else None)
     typer.echo(benchmarks_markdown(result))
+
+
+def train_evaluator(
+    data: Path = typer.Option(
+        Path("artifacts/data/evaluator"), help="Evaluator data (gdn data evaluator)."
+    ),
+    model: Path = typer.Option(DEFAULT_MODEL, help="The generator the data was sampled with."),
+    out: Path = typer.Option(Path("artifacts/evaluator"), help="Report, graph and weights here."),
+    designs: str = typer.Option("latent,crop,both", help="Designs to train and measure."),
+    chosen: str = typer.Option("crop", help="The design exported to <out>/evaluator.onnx."),
+    epochs: int = typer.Option(12, min=1),
+    install: bool = typer.Option(
+        False, help="Copy the exported evaluator into the model folder (the service ranks with it)."
+    ),
+) -> None:
+    """Train the learned grasp evaluator's designs, calibrate, measure on held-out views."""
+    import shutil
+
+    from gdn_core.model_metadata import EVALUATOR_FILE
+    from gdn_train.evaluator import DESIGNS, EvaluatorConfig
+    from gdn_train.evaluator_run import report_markdown, train_evaluators
+
+    chosen_designs = tuple(d.strip() for d in designs.split(",") if d.strip())
+    unknown = [d for d in (*chosen_designs, chosen) if d not in DESIGNS]
+    if unknown:
+        raise typer.BadParameter(f"designs are {DESIGNS}, got {unknown}", param_hint="--designs")
+    if chosen not in chosen_designs:
+        raise typer.BadParameter(f"{chosen!r} is not among --designs", param_hint="--chosen")
+    try:
+        report = train_evaluators(
+            data, model, out, chosen_designs, chosen, EvaluatorConfig(epochs=epochs)
+        )
+    except ValueError as bad:
+        raise typer.BadParameter(str(bad), param_hint="--data") from None
+    typer.echo(report_markdown(report))
+    if install:
+        shutil.copy2(out / EVALUATOR_FILE, model / EVALUATOR_FILE)
+        typer.echo(f"installed {out / EVALUATOR_FILE} into {model}")
+    typer.echo(f"report in {out / 'evaluator_report.json'} ({report['total_s']:.0f} s)")

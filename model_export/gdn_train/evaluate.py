@@ -326,7 +326,11 @@ def evaluate_object(entry: dict[str, Any], cfg: EvalConfig) -> list[dict[str, An
                     if on_table
                     else None
                 )
-                order, _, _ = filter_and_rank(T_model_hand, points_model, keep)
+                # (ranked by the model's learned evaluator when it has one, as the service)
+                model = None if method.model_dir is None else _model(method.model_dir)
+                evaluator = None if model is None else model.evaluator
+                z_p = None if evaluator is None else model.encode_view(points_model, table_model)
+                order, _, _ = filter_and_rank(T_model_hand, points_model, keep, evaluator, z_p)
                 nan = float("nan")
                 rows.append(
                     {

@@ -2,7 +2,8 @@
 
 Everything the pre- and post-processing needs is read from the graphs' metadata
 (`gdn_core.model_metadata`): nothing here restates a training constant. The model folder holds
-`encoder.onnx` and `denoiser.onnx` (diffusion kinds) or `decoder.onnx` (CVAE).
+`encoder.onnx` and `denoiser.onnx` (diffusion kinds) or `decoder.onnx` (CVAE), and optionally
+`evaluator.onnx` (the learned grasp evaluator, `gdn_inference.evaluator`).
 """
 
 from __future__ import annotations
@@ -17,6 +18,7 @@ from gdn_core.model_metadata import METADATA_KEY, OPTIONAL_FIELDS, metadata_from
 from gdn_core.pointcloud import preprocess_points
 from gdn_core.pointnet_groups import GroupingLevel, batch_pointnet_groups
 from gdn_core.schedule import DiffusionSchedule
+from gdn_core.table import TablePlane, cloud_with_table
 
 
 def _session(path: Path, threads: int) -> Any:
@@ -72,11 +74,20 @@ class GraspModel:
         self.latent_dim: int | None = self.metadata["latent_dim"]
         self._encoder_inputs = graphs["encoder"]["inputs"]
         self._generator_inputs = graphs["generator"]["inputs"]
+        # the learned evaluator trained for this generator, when the folder holds one
+        from gdn_inference.evaluator import load_evaluator
+
+        self.evaluator = load_evaluator(model_dir, self.metadata, threads)
 
     def preprocess(self, points_camera: np.ndarray) -> np.ndarray:
         """A raw camera-frame cloud (n, 3) → the model's input cloud (num_points, 3)."""
         p = self.metadata["preprocess"]
         return preprocess_points(points_camera, p["num_points"], p["max_candidates"], p["seed"])
+
+    def encode_view(self, points_model: np.ndarray, table: TablePlane | None) -> np.ndarray:
+        """One model-frame object cloud (P, 3) and the table plane (model frame, or None) → z_p
+        (1, D): the encoder's input as the model was trained (`gdn_core.table.cloud_with_table`)."""
+        return self.encode(cloud_with_table(points_model, table, self.table_points)[None])
 
     def encode(self, points_model: np.ndarray) -> np.ndarray:
         """Model-frame clouds (B, num_points, 3) in metres → z_p (B, D) float32."""

@@ -20,7 +20,7 @@ import numpy as np
 from gdn_core import diffusion, diffusion_euclidean, guidance
 from gdn_core.frames import rt_to_matrix
 from gdn_core.grasp_codec import pose_to_rotmat_input, sixd_vector_to_pose
-from gdn_core.table import TABLE_MARGIN, TablePlane, cloud_with_table
+from gdn_core.table import TABLE_MARGIN, TablePlane
 from gdn_inference.model import GraspModel
 
 METHODS = ("ddim", "ddpm")
@@ -151,6 +151,7 @@ def sample_grasps(
     timings: dict[str, float] | None = None,
     table: TablePlane | None = None,
     guide_table: bool = True,
+    z_p: np.ndarray | None = None,
 ) -> np.ndarray:
     """Sample grasps for one cloud.
 
@@ -164,6 +165,8 @@ def sample_grasps(
         table: the table plane in the model frame: a model that sees the table as points gets
             them (`gdn_core.table.cloud_with_table`), and with guide_table guidance pushes
             grasps off it too.
+        z_p: the cloud's latent (1, D) when the caller has encoded it (`GraspModel.encode_view`
+            with the same cloud and table); else it is encoded here.
     Returns:
         (n, 4, 4) T_model_hand.
     """
@@ -177,7 +180,8 @@ def sample_grasps(
     start = time.perf_counter()
     spent = {"guidance": 0.0}
     # 1. encode once; the generator broadcasts the (1, D) context over the grasps
-    z_p = model.encode(cloud_with_table(points_model, table, model.table_points)[None])
+    if z_p is None:
+        z_p = model.encode_view(points_model, table)
     spent["encode"] = time.perf_counter() - start
     # 2.–3. denoise (and guide)
     if model.kind == "cvae":

@@ -2,7 +2,9 @@
 
 `select_grasps` is the pipeline the service runs for every request (`gdn_service.pipeline` wraps
 it in the API's types); `gdn eval` and `gdn rank-check` call its `filter_and_rank` on their own
-samples, so the evaluation measures the ranking that ships.
+samples, so the evaluation measures the ranking that ships. The ranking is the model folder's
+learned evaluator (`gdn_inference.evaluator`: calibrated P(success)) when it has one, else the
+hand-tuned score (`gdn_inference.ranking`); a request may ask for either.
 """
 
 from __future__ import annotations
@@ -16,11 +18,13 @@ from gdn_core import frames
 from gdn_core.pointcloud import remove_statistical_outliers
 from gdn_core.table import TABLE_MARGIN, TablePlane
 from gdn_inference import filters, ranking
+from gdn_inference.evaluator import GraspEvaluator
 from gdn_inference.model import GraspModel
 from gdn_inference.sampling import SamplerSettings, sample_grasps
 
 OUTLIER_NEIGHBOURS = 16
 OUTLIER_STD_RATIO = 2.5
+RANKINGS = ("evaluator", "heuristic")
 
 
 @dataclass(frozen=True)
@@ -39,8 +43,10 @@ class Selection:
     """What `select_grasps` found.
 
     T_base_hand: (num_grasps, 4, 4) every sampled grasp, in the base frame.
-    order: (k,) indices into T_base_hand of the grasps that passed both filters, best first.
-    scores: (k,) their ranking scores, descending.
+    order: (k,) indices into T_base_hand of the grasps that passed both filters and scored at
+        least min_score, best first.
+    scores: (k,) their ranking scores, descending (P(success) with the evaluator).
+    ranking: "evaluator" or "heuristic", the score that ranked them.
     """
 
     T_base_hand: np.ndarray
@@ -48,11 +54,17 @@ class Selection:
     scores: np.ndarray
     rejected_table: int
     rejected_collision: int
+    rejected_score: int = 0
+    ranking: str = "heuristic"
     seconds: dict[str, float] = field(default_factory=dict)
 
 
 def filter_and_rank(
-    T_model_hand: np.ndarray, points_model: np.ndarray, keep: np.ndarray | None = None
+    T_model_hand: np.ndarray,
+    points_model: np.ndarray,
+    keep: np.ndarray | None = None,
+    evaluator: GraspEvaluator | None = None,
+    z_p: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray, int]:
     """The collision filter against the observed cloud, then the ranking of the survivors.
 
@@ -60,6 +72,8 @@ def filter_and_rank(
         T_model_hand: (n, 4, 4) grasps in the model frame.
         points_model: (P, 3) the observed cloud in the model frame.
         keep: (n,) bool, grasps still in the running (default all): the table filter's verdict.
+        evaluator: rank by its calibrated P(success) (needs the cloud's latent z_p (1, D), the
+            one the sampler used); None: the hand-tuned score.
     Returns:
         (order (k,) indices of the survivors best first (ties keep sampling order),
         scores (k,) descending, how many of `keep` the collision filter rejected).
@@ -67,7 +81,12 @@ def filter_and_rank(
     candidates = np.arange(len(T_model_hand)) if keep is None else np.flatnonzero(keep)
     clear = filters.clear_of_cloud(T_model_hand[candidates], points_model)
     survivors = candidates[clear]
-    scores = ranking.score_grasps(T_model_hand[survivors], points_model)
+    if evaluator is None:
+        scores = ranking.score_grasps(T_model_hand[survivors], points_model)
+    else:
+        if z_p is None:
+            raise ValueError("the evaluator needs the cloud's latent z_p")
+        scores = evaluator.probability(T_model_hand[survivors], points_model, z_p)
     order = np.argsort(-scores, kind="stable")
     return survivors[order], scores[order], int((~clear).sum())
 
@@ -81,9 +100,19 @@ def select_grasps(
     rng: np.random.Generator,
     table: TableFilter | None = TableFilter(),
     remove_outliers: bool = True,
+    ranking_by: str | None = None,
+    min_score: float = 0.0,
 ) -> Selection:
     """Sample, filter and rank grasps for one camera-frame cloud (P, 3) seen from T_base_camera
-    (4, 4); table None: no table filter."""
+    (4, 4); table None: no table filter. ranking_by: "evaluator" | "heuristic" | None (the
+    evaluator when the model has one); grasps scoring below min_score are dropped."""
+    if ranking_by is None:
+        ranking_by = "evaluator" if model.evaluator is not None else "heuristic"
+    if ranking_by not in RANKINGS:
+        raise ValueError(f"ranking_by must be one of {RANKINGS}, got {ranking_by!r}")
+    if ranking_by == "evaluator" and model.evaluator is None:
+        raise ValueError(f"{model.model_dir} holds no evaluator to rank with")
+    evaluator = model.evaluator if ranking_by == "evaluator" else None
     t_start = time.perf_counter()
     # 1. frames: outliers off the camera's cloud, then the model frame (as in training)
     if remove_outliers and len(points_camera) > OUTLIER_NEIGHBOURS:
@@ -103,6 +132,8 @@ def select_grasps(
     # 3.–5. encode, denoise, guide (off the table too), in the model frame
     seconds: dict[str, float] = {}
     plane_model = plane.expressed_in(T_base_model) if plane is not None else None
+    z_p = model.encode_view(points_model, plane_model)  # the sampler's and the evaluator's
+    encode_s = time.perf_counter() - t_pre
     T_model_hand = sample_grasps(
         model,
         points_model,
@@ -112,22 +143,29 @@ def select_grasps(
         seconds,
         table=plane_model,
         guide_table=table is not None and table.guide,
+        z_p=z_p,
     )
+    seconds["encode"] = encode_s
     t_sampled = time.perf_counter()
     # 6. table filter, in the base frame
     T_base_hand = T_base_model @ T_model_hand
     keep = np.ones(len(T_base_hand), dtype=bool)
     if plane is not None:
         keep = filters.above_table(T_base_hand, plane, table.margin)
-    # 7.–8. collision filter against the observed points, rank
-    order, scores, rejected_collision = filter_and_rank(T_model_hand, points_model, keep)
+    # 7.–8. collision filter against the observed points, rank, drop the low scores
+    order, scores, rejected_collision = filter_and_rank(
+        T_model_hand, points_model, keep, evaluator, z_p
+    )
+    confident = scores >= min_score
     t_end = time.perf_counter()
     seconds.update(preprocess=t_pre - t_start, filter=t_end - t_sampled, total=t_end - t_start)
     return Selection(
         T_base_hand=T_base_hand,
-        order=order,
-        scores=scores,
+        order=order[confident],
+        scores=scores[confident],
         rejected_table=int((~keep).sum()),
         rejected_collision=rejected_collision,
+        rejected_score=int((~confident).sum()),
+        ranking=ranking_by,
         seconds=seconds,
     )

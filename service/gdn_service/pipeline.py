@@ -86,7 +86,13 @@ class GraspPipeline:
         return None if self.model.schedule is None else self.model.schedule.num_steps
 
     def check(self, request: GraspRequest) -> CheckedRequest:
-        return check_request(request, self.settings, self.num_diffusion_steps, self.model.kind)
+        return check_request(
+            request,
+            self.settings,
+            self.num_diffusion_steps,
+            self.model.kind,
+            has_evaluator=self.model.evaluator is not None,
+        )
 
     def _sampler_used(self, s: SamplerSettings) -> SamplerUsed:
         """What ran, defaults filled in: a request may leave eta and temperature out."""
@@ -123,6 +129,8 @@ class GraspPipeline:
             np.random.default_rng(request.seed),
             table,
             remove_outliers=self.settings.remove_outliers,
+            ranking_by=request.ranking,
+            min_score=request.min_score,
         )
         chosen = found.order[: request.top_k]
         grasps = [
@@ -136,8 +144,10 @@ class GraspPipeline:
                 sampled=request.num_grasps,
                 rejected_table=found.rejected_table,
                 rejected_collision=found.rejected_collision,
+                rejected_score=found.rejected_score,
                 returned=len(grasps),
             ),
+            ranking=found.ranking,
             sampler=self._sampler_used(sampler),
             model=self.model_info,
             timings_ms=Timings(

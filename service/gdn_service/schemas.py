@@ -170,6 +170,18 @@ class GraspRequest(_Strict):
     sampler: SamplerOptions = Field(default_factory=SamplerOptions)
     guidance: GuidanceOptions = Field(default_factory=GuidanceOptions)
     table: TableOptions = Field(default_factory=TableOptions)
+    ranking: Literal["evaluator", "heuristic"] | None = Field(
+        None,
+        description="What ranks the grasps: the model's learned evaluator (score = calibrated "
+        "P(success)) or the hand-tuned heuristic (support × antipodal² × clearance); default "
+        "the evaluator when the model has one (GET /v1/model: metadata.evaluator).",
+    )
+    min_score: float = Field(
+        0.0,
+        ge=0.0,
+        le=1.0,
+        description="Drop ranked grasps scoring below this (counts.rejected_score says how many).",
+    )
     seed: Annotated[int, Field(ge=0, lt=2**63), BeforeValidator(_whole_number)] | None = Field(
         None, description="Same request + seed + model ⇒ the same grasps."
     )
@@ -180,7 +192,13 @@ class Grasp(BaseModel):
     position: list[float] = Field(description="[x, y, z] of the panda_hand origin, base frame.")
     quaternion: list[float] = Field(description="[x, y, z, w] orientation, base frame.")
     width: float = Field(description="Opening to approach with (m).")
-    score: float = Field(ge=0.0, le=1.0, description="Ranking score, higher is better.")
+    score: float = Field(
+        ge=0.0,
+        le=1.0,
+        description="With ranking 'evaluator': the calibrated probability that the grasp lifts "
+        "the object (the physics test's success). With 'heuristic': a score in [0, 1], higher "
+        "is better, not a probability.",
+    )
     rank: int = Field(ge=1, description="1 for the best grasp.")
 
 
@@ -188,6 +206,7 @@ class Counts(BaseModel):
     sampled: int
     rejected_table: int
     rejected_collision: int
+    rejected_score: int = Field(description="Ranked grasps below min_score.")
     returned: int
 
 
@@ -218,6 +237,7 @@ class Timings(BaseModel):
 class GraspResponse(BaseModel):
     grasps: list[Grasp]
     counts: Counts
+    ranking: Literal["evaluator", "heuristic"] = Field(description="What ranked the grasps.")
     sampler: SamplerUsed
     model: ModelInfo
     timings_ms: Timings

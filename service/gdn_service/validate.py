@@ -141,6 +141,7 @@ def check_request(
     settings: ServiceSettings,
     num_diffusion_steps: int | None,
     model_kind: str = "gdn",
+    has_evaluator: bool = False,
 ) -> CheckedRequest:
     """Everything `GraspRequest`'s schema cannot check; InputError names the field.
 
@@ -171,6 +172,8 @@ def check_request(
         raise InputError(
             "sampler.steps", f"{s.steps} exceeds the model's {num_diffusion_steps} steps"
         )
+    if request.ranking == "evaluator" and not has_evaluator:
+        raise InputError("ranking", "the served model has no learned evaluator: use 'heuristic'")
     if request.points is not None:
         points = _points_array(request.points, "points")
         field = "points"

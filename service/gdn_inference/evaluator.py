@@ -1,0 +1,92 @@
+"""Step 8 of the pipeline with a learned evaluator: P(success) of each grasp, in onnxruntime.
+
+The model folder's `evaluator.onnx` (`gdn train-evaluator`, `gdn_train.evaluator`) was trained on
+the generator's own samples labelled by physics, for the generator beside it (its record names
+the generator's metadata digest; another generator's latent would mean nothing to it). Its
+inputs, per design: the grasps in the generator's layout ([R flat, t / scale], model frame), the
+cloud's latent z_p (the encoder's output the sampler already computed), and/or the hand-frame
+crop of the cloud around each grasp's closing region (`gdn_core.hand_crop`). Its logit is
+calibrated by the record's Platt scaling: the score is σ(a · logit + b), a probability.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from gdn_core import hand_crop
+from gdn_core.grasp_codec import pose_to_rotmat_input
+from gdn_core.model_metadata import (
+    EVALUATOR_FILE,
+    EVALUATOR_KEY,
+    metadata_digest,
+    validate_evaluator_record,
+)
+
+
+class GraspEvaluator:
+    """An exported evaluator: `probability(T_model_hand, points_model, z_p)` → (n,) in [0, 1]."""
+
+    def __init__(self, path: Path | str, generator_metadata: dict[str, Any], threads: int = 1):
+        from gdn_inference.model import _session
+
+        path = Path(path)
+        self.session = _session(path, threads)
+        meta = self.session.get_modelmeta().custom_metadata_map
+        if EVALUATOR_KEY not in meta:
+            raise ValueError(f"{path} carries no {EVALUATOR_KEY}")
+        self.record: dict[str, Any] = json.loads(meta[EVALUATOR_KEY])
+        validate_evaluator_record(self.record)
+        if self.record["generator_digest"] != metadata_digest(generator_metadata):
+            raise ValueError(
+                f"{path} was trained for another generator (its metadata digest differs): "
+                "train the evaluator again for this model (gdn train-evaluator)"
+            )
+        self.path = path
+        self.design: str = self.record["design"]
+        self.inputs: list[str] = self.record["inputs"]
+        self.translation_scale = float(generator_metadata["translation_scale"])
+        crop = self.record["crop"]
+        self.crop_points = int(crop["num_points"])
+        self.box_min = tuple(crop["box_min"])
+        self.box_max = tuple(crop["box_max"])
+        if float(crop["scale"]) != hand_crop.CROP_SCALE:
+            raise ValueError(f"{path}: crop scale {crop['scale']} differs from this version's")
+        self.a = float(self.record["calibration"]["a"])
+        self.b = float(self.record["calibration"]["b"])
+
+    def logits(
+        self, T_model_hand: np.ndarray, points_model: np.ndarray, z_p: np.ndarray
+    ) -> np.ndarray:
+        """Uncalibrated logits (n,) of grasps (n, 4, 4) of one cloud (P, 3), z_p (1, D)."""
+        T = np.asarray(T_model_hand, dtype=np.float64)
+        if len(T) == 0:
+            return np.zeros(0)
+        feeds: dict[str, np.ndarray] = {
+            "grasp": pose_to_rotmat_input(
+                T[:, :3, 3] / self.translation_scale, T[:, :3, :3]
+            ).astype(np.float32),
+        }
+        if "z_p" in self.inputs:
+            feeds["z_p"] = np.asarray(z_p, dtype=np.float32).reshape(1, -1)
+        if "crop" in self.inputs:
+            feeds["crop"], feeds["mask"] = hand_crop.hand_crop(
+                points_model, T, self.crop_points, self.box_min, self.box_max
+            )
+        return self.session.run(None, {k: feeds[k] for k in self.inputs})[0].astype(np.float64)
+
+    def probability(
+        self, T_model_hand: np.ndarray, points_model: np.ndarray, z_p: np.ndarray
+    ) -> np.ndarray:
+        """Calibrated P(success) (n,) of grasps (n, 4, 4) of one cloud (P, 3), z_p (1, D)."""
+        x = self.a * self.logits(T_model_hand, points_model, z_p) + self.b
+        return 0.5 * (1.0 + np.tanh(0.5 * x))
+
+
+def load_evaluator(model_dir: Path | str, generator_metadata: dict[str, Any], threads: int = 1):
+    """The model folder's evaluator, or None when it has none."""
+    path = Path(model_dir) / EVALUATOR_FILE
+    return GraspEvaluator(path, generator_metadata, threads) if path.is_file() else None

@@ -25,7 +25,8 @@ def generate(
         help="default (600 objects) | small (as --small) | val (36 objects outside the default"
         " dataset, for tuning sampler settings) | extra (800 more training objects, outside both:"
         " train.extra_data) | table (the default objects resting on a table, robot cameras;"
-        " with --small: table-small).",
+        " with --small: table-small) | novel-table (72 objects of six new shape families on a"
+        " table, its test split the held-out validation set; with --small: novel-table-small).",
     ),
     out: Path | None = typer.Option(None, help="Dataset folder (default artifacts/data/<preset>)."),
     workers: int = typer.Option(0, help="Worker processes (0: one per core)."),
@@ -49,13 +50,15 @@ def generate(
 
     if preset not in PRESETS:
         raise typer.BadParameter(f"one of {sorted(PRESETS)}, got {preset!r}", param_hint="--preset")
-    if small and preset not in ("default", "table"):
+    smaller = {"default": "small", "table": "table-small", "novel-table": "novel-table-small"}
+    if small and preset not in smaller:
         raise typer.BadParameter(
-            "--small is --preset small (or with --preset table, table-small)",
+            "--small is --preset small (or with --preset table, table-small; with --preset"
+            " novel-table, novel-table-small)",
             param_hint="--small",
         )
     if small:
-        preset = "table-small" if preset == "table" else "small"
+        preset = smaller[preset]
     root = _root(out, preset)
     t0 = time.perf_counter()
     if backend not in BACKENDS:

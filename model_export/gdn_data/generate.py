@@ -54,23 +54,33 @@ class DatasetConfig:
     # table-top scenes (`gdn_data.table_scenes`): resting poses, near-table grasps, labels with
     # the table present and views from a robot's cameras; None: floating objects only
     table: TableSceneParams | None = None
+    # the procedural categories (`objects.build_object_catalogue`): None, CAT10's; the novel
+    # presets name `objects.NOVEL_CATEGORIES`
+    categories: tuple[str, ...] | None = None
 
     def to_dict(self) -> dict:
         d = asdict(self)
         # added after the default dataset was hashed: recorded only when set, so the manifests
-        # (and hashes) of datasets that start at 0 (or have no table) are what they were
+        # (and hashes) of datasets that start at 0 (or have no table, or CAT10's categories)
+        # are what they were
         for name in ("first_index", "first_random"):
             if d[name] == 0:
                 del d[name]
-        if d["table"] is None:
-            del d["table"]
+        for name in ("table", "categories"):
+            if d[name] is None:
+                del d[name]
         d["gripper_version"] = gripper.GRIPPER_VERSION
         return d
 
     def catalogue(self) -> list[objects.ObjectSpec]:
         """This configuration's objects."""
         return objects.build_object_catalogue(
-            self.per_category, self.n_random, self.seed, self.first_index, self.first_random
+            self.per_category,
+            self.n_random,
+            self.seed,
+            self.first_index,
+            self.first_random,
+            objects.CATEGORIES if self.categories is None else self.categories,
         )
 
 
@@ -109,6 +119,32 @@ PRESETS: dict[str, DatasetConfig] = {
         table=TableSceneParams(
             rests_per_object=1, views_per_rest=2, floating_views=1, near_table_candidates=40
         ),
+    ),
+    # Table scenes of the six novel procedural families (`objects.NOVEL_CATEGORIES`: superquadric,
+    # csg, kettle, prism, bin, toy; no random_urdfs), 12 objects each, labelled like the table
+    # preset. Its test split (4 of 12 per family) is the held-out validation set for shapes
+    # outside CAT10: `gdn eval --data artifacts/data/novel-table`.
+    "novel-table": DatasetConfig(
+        name="novel-table",
+        per_category=12,
+        n_random=0,
+        test_fraction=0.34,
+        candidates=CandidateParams(num_candidates=300),
+        table=TableSceneParams(),
+        categories=objects.NOVEL_CATEGORIES,
+    ),
+    # CI's novel table scenes: two objects per family (one train, one test), as table-small.
+    "novel-table-small": DatasetConfig(
+        name="novel-table-small",
+        per_category=2,
+        n_random=0,
+        test_fraction=0.5,
+        image_size=200,
+        candidates=CandidateParams(num_candidates=60),
+        table=TableSceneParams(
+            rests_per_object=1, views_per_rest=2, floating_views=1, near_table_candidates=40
+        ),
+        categories=objects.NOVEL_CATEGORIES,
     ),
     # More training objects (`train.extra_data`): 40 per procedural category and 400 random_urdfs
     # meshes after the default's and the validation preset's. 500 candidates each, not 1000:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 from collections import Counter
@@ -275,3 +276,39 @@ def test_datasets_that_start_at_zero_record_no_offsets():
     default = generate.PRESETS["default"]
     # datasets that start at 0 record no offsets: the default manifest (and hash) is unchanged
     assert "first_index" not in default.to_dict() and "first_random" not in default.to_dict()
+
+
+# sha256 of each preset's manifest as written (json.dumps(manifest, indent=1)) before the novel
+# families and presets were added: adding categories must not change an existing dataset
+PRESET_MANIFEST_SHA256 = {
+    "default": "ad943687bcb6a6668ad212f1288f79eda4d9626e9d2857a845839d92ebecc299",
+    "small": "58b395209ca978a9c2a7edd0f41e92144298dd5f029fa57d08adae8f58bf3663",
+    "val": "31002615e35b48b88c69f2d0b0aeed8ddb64c0894cf978e1abcecfd8cff08513",
+    "table": "643e5232a0e8928b8af4ab74ff482de939d7fceb40c08756da9c29028d6cafa1",
+    "table-small": "c0e79cc7751d88d6650c852ef4fbad48a55bd72cef4d638d6a8550519533fa55",
+    "extra": "26dfa8156b92273fa86bbcdc97500f7947f2ff0e0157495597eb51a328b5ad90",
+}
+
+
+@pytest.mark.slow  # the catalogues of the large presets (~10 s each on 2 busy cores)
+@pytest.mark.parametrize("preset", sorted(PRESET_MANIFEST_SHA256))
+def test_existing_presets_manifests_are_unchanged(preset):
+    config = generate.PRESETS[preset]
+    manifest = json.dumps(generate.manifest_for(config, config.catalogue()), indent=1)
+    assert hashlib.sha256(manifest.encode()).hexdigest() == PRESET_MANIFEST_SHA256[preset]
+    assert "categories" not in config.to_dict()
+
+
+def test_novel_presets_hold_the_novel_families_with_a_held_out_split():
+    config = generate.PRESETS["novel-table"]
+    manifest = generate.manifest_for(config, config.catalogue())
+    entries = manifest["objects"]
+    assert Counter(o["category"] for o in entries) == {c: 12 for c in objects.NOVEL_CATEGORIES}
+    assert Counter(o["split"] for o in entries) == {"test": 24, "train": 48}  # 4 of 12 each
+    assert list(manifest["config"]["categories"]) == list(objects.NOVEL_CATEGORIES)
+    assert config.table is not None and not any(o["category"] == "random" for o in entries)
+    small = generate.PRESETS["novel-table-small"]
+    ids = {s.object_id for s in small.catalogue()}
+    assert len(ids) == 12 and ids <= {o["object_id"] for o in entries}
+    # round trip through a written manifest
+    assert json.loads(json.dumps(manifest["config"]))["categories"] == list(small.categories)

@@ -52,6 +52,11 @@ shampoo    height 0.14-0.25, width 0.055-0.09 (x), depth 0.40-0.65 x width, 0.03
 Every object has a part the Panda's 8 cm opening can close on: `graspable_width_ok` looks for
 antipodal surface point pairs narrower than 7.5 cm (see there).
 
+Six more procedural families beyond CAT10 widen the shape distribution (`novel_families`,
+`NOVEL_CATEGORIES`: superquadric, csg, kettle, prism, bin, toy; their own table there), for the
+novel-table dataset presets; `build_object_catalogue(categories=NOVEL_CATEGORIES)` lists them and
+`load_mesh` / `load_convex_parts` load them like CAT10 objects.
+
 The 11th category, "random", is a deterministic subset of `pybullet_data/random_urdfs` (1000
 objects, each a set of 1-127 touching or overlapping convex parts in one .obj).
 `load_random_urdf_mesh` applies the URDF's mesh scale, keeps each convex part as its own watertight
@@ -60,9 +65,9 @@ rejects objects that are not closed, have a piece floating apart from the rest, 
 (thinner than 5 mm) or are not graspable.
 
 Modules, bottom-up: `convex` (convex pieces of a construction), `primitives` (watertight parts
-that carry their decomposition), `families` (the category generators), `graspability`,
-`random_urdfs`, `catalogue` (object specs, the split, loading meshes and pieces). The names below
-are the package's public surface.
+that carry their decomposition), `families` (the category generators), `novel_families` (the
+six more), `graspability`, `random_urdfs`, `catalogue` (object specs, the split, loading meshes
+and pieces). The names below are the package's public surface.
 """
 
 from gdn_sim.objects.catalogue import (
@@ -84,6 +89,12 @@ from gdn_sim.objects.families import (
     generate_object_parts,
 )
 from gdn_sim.objects.graspability import GRASP_WIDTH_LIMIT, antipodal_widths, graspable_width_ok
+from gdn_sim.objects.novel_families import (
+    NOVEL_CATEGORIES,
+    NOVEL_EXTENT_RANGES,
+    generate_novel_object,
+    generate_novel_object_parts,
+)
 from gdn_sim.objects.random_urdfs import (
     RANDOM_CATEGORY,
     load_random_urdf_mesh,
@@ -99,12 +110,16 @@ __all__ = [
     "DEFAULT_TEST_FRACTION",
     "EXTENT_RANGES",
     "GRASP_WIDTH_LIMIT",
+    "NOVEL_CATEGORIES",
+    "NOVEL_EXTENT_RANGES",
     "PIECE_TOLERANCE",
     "RANDOM_CATEGORY",
     "ObjectSpec",
     "antipodal_widths",
     "build_object_catalogue",
     "default_test_objects",
+    "generate_novel_object",
+    "generate_novel_object_parts",
     "generate_object",
     "generate_object_parts",
     "graspable_width_ok",

@@ -15,6 +15,11 @@ from gdn_sim.objects.families import (
     generate_object,
     generate_object_parts,
 )
+from gdn_sim.objects.novel_families import (
+    NOVEL_CATEGORIES,
+    generate_novel_object,
+    generate_novel_object_parts,
+)
 from gdn_sim.objects.random_urdfs import (
     RANDOM_CATEGORY,
     load_random_urdf_mesh,
@@ -67,10 +72,12 @@ def build_object_catalogue(
     seed: int = 0,
     first_index: int = 0,
     first_random: int = 0,
+    categories: Sequence[str] = CATEGORIES,
 ) -> list[ObjectSpec]:
-    """Every dataset object: `per_category` procedural objects of each CAT10 category, indices
-    from `first_index` (object i uses generate_object seed `seed * 1_000_000 + i`), and `n_random`
-    random_urdfs objects after the first `first_random` usable ones (`random_urdf_objects`).
+    """Every dataset object: `per_category` procedural objects of each of `categories` (CAT10 by
+    default, or `NOVEL_CATEGORIES`), indices from `first_index` (object i uses generator seed
+    `seed * 1_000_000 + i`), and `n_random` random_urdfs objects after the first `first_random`
+    usable ones (`random_urdf_objects`).
 
     A catalogue with `first_index = per_category` and `first_random = n_random` of another one
     (same seed) shares no object with it: the validation preset's objects follow the default's.
@@ -80,9 +87,12 @@ def build_object_catalogue(
             f"counts must be non-negative, got {per_category}, {n_random}, {first_index}, "
             f"{first_random}"
         )
+    unknown = [c for c in categories if c not in CATEGORIES and c not in NOVEL_CATEGORIES]
+    if unknown:
+        raise ValueError(f"unknown categories {unknown}")
     specs = [
         ObjectSpec(f"{category}_{i:03d}", category, seed=seed * 1_000_000 + i)
-        for category in CATEGORIES
+        for category in categories
         for i in range(first_index, first_index + per_category)
     ]
     for path in random_urdf_objects(n_random, seed, first_random) if n_random else []:
@@ -127,7 +137,10 @@ def load_mesh(spec: ObjectSpec) -> trimesh.Trimesh:
         return load_random_urdf_mesh(spec.source, spec.scale)
     if spec.seed is None:
         raise ValueError(f"{spec.object_id}: procedural objects need a seed")
-    mesh = generate_object(spec.category, spec.seed)
+    if spec.category in NOVEL_CATEGORIES:
+        mesh = generate_novel_object(spec.category, spec.seed)
+    else:
+        mesh = generate_object(spec.category, spec.seed)
     if spec.scale != 1.0:
         mesh.apply_scale(spec.scale)
     return mesh
@@ -139,15 +152,18 @@ def load_convex_parts(
     """Convex pieces whose union is the solid of `load_mesh(spec)`, in the same frame: the
     collision shape for `GraspPhysics.load_object(mesh, parts=...)`.
 
-    Procedural objects: `generate_object_parts`, within `tolerance` (m). random_urdfs objects:
-    the mesh's connected parts, the convex blocks of the source .obj (all convex in the
-    250-object subset), so exact.
+    Procedural objects: `generate_object_parts` (`generate_novel_object_parts`), within
+    `tolerance` (m). random_urdfs objects: the mesh's connected parts, the convex blocks of the
+    source .obj (all convex in the 250-object subset), so exact.
     """
     if spec.category == RANDOM_CATEGORY:
         return list(load_mesh(spec).split(only_watertight=False))
     if spec.seed is None:
         raise ValueError(f"{spec.object_id}: procedural objects need a seed")
-    _, pieces = generate_object_parts(spec.category, spec.seed, tolerance / spec.scale)
+    generate = (
+        generate_novel_object_parts if spec.category in NOVEL_CATEGORIES else generate_object_parts
+    )
+    _, pieces = generate(spec.category, spec.seed, tolerance / spec.scale)
     if spec.scale != 1.0:
         for piece in pieces:
             piece.apply_scale(spec.scale)

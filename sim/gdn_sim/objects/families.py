@@ -4,7 +4,7 @@ CAT10 categories; dimensions in the package docstring)."""
 from __future__ import annotations
 
 import zlib
-from collections.abc import Callable
+from collections.abc import Callable, Mapping, Sequence
 
 import numpy as np
 import trimesh
@@ -550,14 +550,36 @@ _GENERATORS: dict[str, Callable[[np.random.Generator], list[Part]]] = {
 }
 
 
-def _generate(category: str, seed: int) -> tuple[trimesh.Trimesh, list[Part]]:
-    if category not in _GENERATORS:
-        raise ValueError(f"unknown category {category!r}; expected one of {CATEGORIES}")
+Generator = Callable[[np.random.Generator], list[Part]]
+
+
+def generate_with(
+    generators: Mapping[str, Generator], category: str, seed: int
+) -> tuple[trimesh.Trimesh, list[Part]]:
+    """The assembled mesh and parts of object `seed` of `category`, drawn by its generator in
+    `generators` from an RNG of (category, seed) (CAT10 here, `novel_families` for its own)."""
+    if category not in generators:
+        raise ValueError(f"unknown category {category!r}; expected one of {tuple(generators)}")
     if seed < 0:
         raise ValueError(f"seed must be non-negative, got {seed}")
     # The category name enters the seed so that e.g. cup 3 and bowl 3 draw unrelated numbers.
     rng = np.random.default_rng([zlib.crc32(category.encode()), int(seed)])
-    return assemble(_GENERATORS[category](rng))
+    return assemble(generators[category](rng))
+
+
+def convex_pieces(parts: Sequence[Part], tolerance: float) -> list[trimesh.Trimesh]:
+    """The convex hulls of every part's pieces at `tolerance` (m), in the object frame."""
+    # On a 0.1 um grid no two points are within trimesh's merge distance (10 nm), which would
+    # fuse near-coincident ones (rings a rounding apart) and leave holes in the hull.
+    return [
+        trimesh.convex.convex_hull(np.round(points, 7))
+        for part in parts
+        for points in part.convex_points(tolerance)
+    ]
+
+
+def _generate(category: str, seed: int) -> tuple[trimesh.Trimesh, list[Part]]:
+    return generate_with(_GENERATORS, category, seed)
 
 
 def generate_object(category: str, seed: int) -> trimesh.Trimesh:
@@ -582,11 +604,4 @@ def generate_object_parts(
     pieces of different parts overlap where the parts do.
     """
     mesh, parts = _generate(category, seed)
-    # On a 0.1 um grid no two points are within trimesh's merge distance (10 nm), which would
-    # fuse near-coincident ones (rings a rounding apart) and leave holes in the hull.
-    pieces = [
-        trimesh.convex.convex_hull(np.round(points, 7))
-        for part in parts
-        for points in part.convex_points(tolerance)
-    ]
-    return mesh, pieces
+    return mesh, convex_pieces(parts, tolerance)

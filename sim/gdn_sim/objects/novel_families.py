@@ -16,7 +16,7 @@ superquadric   superellipsoid, exponents eps1 (vertical) and eps2 (plan) 0.3-2.0
 csg            a union of 2-4 primitives (chamfered boxes, chamfered cylinders, ellipsoids,
                2-8 cm each, each one's centre on the surface of an earlier one), or a chamfered
                block 6-15 x 4-10 x 2-6 cm with a difference cut out: a rectangular through-slot,
-               a round through-hole, a rectangular notch, a V-groove or a step; 2-12 pieces
+               a round through-hole, a rectangular notch, a V-groove or a step; 2-40 pieces
 kettle         revolved solid body D 0.10-0.18, height 0.09-0.18, lid and knob; a side D-handle
                or a top arch handle (oval tube 12-20 mm); a tapered spout 5-10 cm long
 prism          extrusion 1.5-7 cm high (or 8-20 cm for a slim convex bar) of a random convex
@@ -26,7 +26,7 @@ prism          extrusion 1.5-7 cm high (or 8-20 cm for a slim convex bar) of a r
 bin            open box: 0.10-0.27 x 0.07-0.22 x 0.03-0.12, walls 2-5 mm, floor 2-6 mm, walls
                flared outwards 0-15 mm; optional rim flange and a divider; 5-10 pieces, exact
 toy            an ellipsoid body (6-14 cm long), a round head, capsule limbs (4 legs and a
-               tail, or an upright body with 2 legs and 2 arms), 7-10 convex pieces
+               tail, or an upright body with 2 legs and 2 arms), 6-7 convex pieces
 =============  ===============================================================================
 
 `NOVEL_EXTENT_RANGES` gives the bounding-box extents per axis the generators stay within.

@@ -8,6 +8,7 @@ samples, so the evaluation measures the ranking that ships.
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -81,9 +82,11 @@ def select_grasps(
     rng: np.random.Generator,
     table: TableFilter | None = TableFilter(),
     remove_outliers: bool = True,
+    between_stages: Callable[[str], None] | None = None,
 ) -> Selection:
     """Sample, filter and rank grasps for one camera-frame cloud (P, 3) seen from T_base_camera
-    (4, 4); table None: no table filter."""
+    (4, 4); table None: no table filter. `between_stages(name)` is called after the stages
+    "preprocess" and "sample": it may raise to stop the work (a deadline that has passed)."""
     t_start = time.perf_counter()
     # 1. frames: outliers off the camera's cloud, then the model frame (as in training)
     if remove_outliers and len(points_camera) > OUTLIER_NEIGHBOURS:
@@ -100,6 +103,8 @@ def select_grasps(
             points_base = frames.transform_points(T_base_camera, points_camera)
             plane = TablePlane.horizontal(filters.estimate_table_height(points_base))
     t_pre = time.perf_counter()
+    if between_stages is not None:
+        between_stages("preprocess")
     # 3.–5. encode, denoise, guide (off the table too), in the model frame
     seconds: dict[str, float] = {}
     plane_model = plane.expressed_in(T_base_model) if plane is not None else None
@@ -114,6 +119,8 @@ def select_grasps(
         guide_table=table is not None and table.guide,
     )
     t_sampled = time.perf_counter()
+    if between_stages is not None:
+        between_stages("sample")
     # 6. table filter, in the base frame
     T_base_hand = T_base_model @ T_model_hand
     keep = np.ones(len(T_base_hand), dtype=bool)

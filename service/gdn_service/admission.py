@@ -9,15 +9,50 @@ A slot is therefore also held while a body uploads: a slow uploader counts again
 Requests with a wrong or missing API key (when keys are configured) are passed through without a
 slot: the route answers them 401, so a client without a key never learns whether the service is
 busy, and cannot take slots from those with one.
+
+The slots are a `Slots`, which the gRPC server of the same process shares (gdn_service.
+grpc_server): the limit counts grasp requests of both protocols together.
 """
 
 from __future__ import annotations
+
+import threading
 
 from starlette.routing import BaseRoute, Match
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
 from gdn_service.metrics import ServiceMetrics
 from gdn_service.routes import bearer_key_matches, error_response
+
+
+class Slots:
+    """At most `limit` grasp requests admitted at once, over REST and gRPC (thread-safe: REST
+    takes slots on the event loop, gRPC on its thread pool)."""
+
+    def __init__(self, limit: int, metrics: ServiceMetrics):
+        self.limit = limit
+        self.metrics = metrics
+        self.in_flight = 0
+        self._lock = threading.Lock()
+
+    def take(self) -> bool:
+        """Take a slot; False (and counted as shed) when all are taken."""
+        with self._lock:
+            if self.in_flight >= self.limit:
+                taken = False
+            else:
+                self.in_flight += 1
+                taken = True
+        if taken:
+            self.metrics.in_flight.inc()
+        else:
+            self.metrics.rejected_busy.inc()
+        return taken
+
+    def give_back(self) -> None:
+        with self._lock:
+            self.in_flight -= 1
+        self.metrics.in_flight.dec()
 
 
 class Admission:
@@ -31,14 +66,22 @@ class Admission:
         retry_after_s: int,
         metrics: ServiceMetrics,
         api_keys: list[str],
+        slots: Slots | None = None,
     ):
         self.app = app
         self.route = route
-        self.limit = limit
         self.retry_after_s = retry_after_s
         self.metrics = metrics
         self.api_keys = api_keys
-        self.in_flight = 0
+        self.slots = slots or Slots(limit, metrics)
+
+    @property
+    def limit(self) -> int:
+        return self.slots.limit
+
+    @property
+    def in_flight(self) -> int:
+        return self.slots.in_flight
 
     def _authorized(self, scope: Scope) -> bool:
         if not self.api_keys:
@@ -46,12 +89,11 @@ class Admission:
         authorization = next((v for k, v in scope.get("headers", []) if k == b"authorization"), b"")
         return bearer_key_matches(authorization.decode("latin-1"), self.api_keys)
 
-    async def _shed(self, scope: Scope, receive: Receive, send: Send) -> None:
-        self.metrics.rejected_busy.inc()
+    async def _shed(self, scope: Scope, receive: Receive, send: Send, in_flight: int) -> None:
         response = error_response(
             503,
             "busy",
-            [{"field": "", "reason": f"{self.in_flight} requests in flight, the limit"}],
+            [{"field": "", "reason": f"{in_flight} requests in flight, the limit"}],
             {"Retry-After": str(self.retry_after_s)},
         )
         await response(scope, receive, send)
@@ -64,22 +106,18 @@ class Admission:
         if match is not Match.FULL or not self._authorized(scope):
             await self.app(scope, receive, send)
             return
-        if self.in_flight >= self.limit:
+        if not self.slots.take():
             # as the router would: the request metrics count the 503 under its route
             scope.update(child_scope, route=self.route)
-            await self._shed(scope, receive, send)
+            await self._shed(scope, receive, send, self.slots.limit)
             return
-        # no await between the check and the increment: one event loop admits one at a time
-        self.in_flight += 1
-        self.metrics.in_flight.inc()
         held = True
 
         def release() -> None:
             nonlocal held
             if held:
                 held = False
-                self.in_flight -= 1
-                self.metrics.in_flight.dec()
+                self.slots.give_back()
 
         async def send_and_release(message: Message) -> None:
             # given back just before the last bytes go out: a client that has its answer and

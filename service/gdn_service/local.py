@@ -39,7 +39,9 @@ class LocalServer:
     `capture` keeps the server's output (shown when it dies before listening); otherwise it
     goes to `log` when given (a file: a long run logs more than a pipe holds), else to this
     process's stdout. `serve_cli` runs `gdn serve` instead, the shipped entry point with its
-    graceful-shutdown handling (it logs every request). Use as a context manager, or call `stop`.
+    graceful-shutdown handling (it logs every request). `grpc`: the gRPC API too, on another
+    free port (`grpc_target`, `grpc_url`); without it GDN_GRPC_PORT is 0 (no gRPC server) unless
+    `env` says otherwise. Use as a context manager, or call `stop`.
     """
 
     def __init__(
@@ -51,10 +53,14 @@ class LocalServer:
         cwd: Path | str | None = None,
         serve_cli: bool = False,
         log: Path | str | None = None,
+        grpc: bool = False,
     ):
         self.port = free_port()
         self.url = f"http://127.0.0.1:{self.port}"
-        environ = {**os.environ, **(env or {})}
+        self.grpc_port = free_port() if grpc else None
+        self.grpc_target = f"127.0.0.1:{self.grpc_port}" if grpc else None
+        self.grpc_url = f"grpc://{self.grpc_target}" if grpc else None
+        environ = {**os.environ, "GDN_GRPC_PORT": str(self.grpc_port or 0), **(env or {})}
         if model_dir is not None:
             environ["GDN_MODEL_DIR"] = str(Path(model_dir).resolve())
         self.started = time.perf_counter()

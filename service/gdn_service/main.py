@@ -4,19 +4,22 @@ from __future__ import annotations
 
 import threading
 import time
+from collections.abc import Callable
 from contextlib import asynccontextmanager
+from typing import Any
 
+import anyio
 import numpy as np
 from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
 from starlette.exceptions import HTTPException
 
-from gdn_service.admission import Admission
+from gdn_service.admission import Admission, Slots
 from gdn_service.body_limit import BodySizeLimit
 from gdn_service.metrics import ServiceMetrics
 from gdn_service.pipeline import GraspPipeline
-from gdn_service.routes import error_response, post_grasps, router, v1
+from gdn_service.routes import error_response, post_grasps, router, v1, validation_details
 from gdn_service.schemas import GraspRequest
 from gdn_service.settings import ServiceSettings, get_settings
 
@@ -38,29 +41,52 @@ def warm_up_request(model_kind: str = "gdn") -> GraspRequest:
     )
 
 
-def _load(app: FastAPI, settings: ServiceSettings) -> None:
-    """Load the model and run one inference; only then is the service ready."""
+def load_pipeline(
+    state: Any, settings: ServiceSettings, on_ready: Callable[[], None] | None = None
+) -> None:
+    """Load the model and run the warm-up inferences; only then is the service ready (`state`:
+    the app's, whose .pipeline both APIs serve with; `on_ready`: gRPC's health turns SERVING)."""
     try:
         t0 = time.perf_counter()
         pipeline = GraspPipeline(settings)
         for _ in range(settings.warmup_runs):
             pipeline.run(warm_up_request(pipeline.model.kind))
-        app.state.startup_s = time.perf_counter() - t0
-        app.state.pipeline = pipeline
+        state.startup_s = time.perf_counter() - t0
+        state.pipeline = pipeline
     except Exception as exc:  # the reason is served by /readyz
-        app.state.load_error = f"model failed to load: {exc}"
+        state.load_error = f"model failed to load: {exc}"
         raise
+    if on_ready is not None:
+        on_ready()
 
 
-def create_app(settings: ServiceSettings | None = None) -> FastAPI:
+def create_app(settings: ServiceSettings | None = None, serve_grpc: bool = False) -> FastAPI:
+    """The REST app; with `serve_grpc` (the uvicorn factory `app`, hence `gdn serve`) its
+    lifespan also runs the gRPC server on settings.grpc_port (0: none) in this process, sharing
+    the model, the admission slots and the metrics (gdn_service.grpc_server)."""
     settings = settings or get_settings()
 
     @asynccontextmanager
     async def lifespan(app: FastAPI):
+        grpc_server = None
+        if serve_grpc and settings.grpc_port:
+            from gdn_service.grpc_server import GrpcServer
+
+            grpc_server = GrpcServer(app.state, settings.host, settings.grpc_port)
+            grpc_server.start()
+            grpc_server.drain_on_signals()  # SIGTERM: NOT_SERVING and refuse new RPCs at once
+        app.state.grpc_server = grpc_server
+        on_ready = grpc_server.set_serving if grpc_server is not None else None
         # Load in a thread: /healthz answers at once, /readyz says 503 until the warm-up is done.
-        loader = threading.Thread(target=_load, args=(app, settings), daemon=True)
+        loader = threading.Thread(
+            target=load_pipeline, args=(app.state, settings, on_ready), daemon=True
+        )
         loader.start()
         yield
+        if grpc_server is not None:
+            # REST has drained; gRPC's in-flight RPCs get the same grace
+            stopped = grpc_server.drain()
+            await anyio.to_thread.run_sync(stopped.wait, 35.0)
 
     app = FastAPI(
         title="GDN grasp service",
@@ -74,6 +100,8 @@ def create_app(settings: ServiceSettings | None = None) -> FastAPI:
     app.state.load_error = None
     app.state.metrics = ServiceMetrics()
     app.state.api_keys = settings.api_key_list()
+    # the concurrency limit, shared with the gRPC server of this process
+    app.state.slots = Slots(settings.max_concurrency, app.state.metrics)
     app.include_router(v1)
     app.include_router(router)
     # Inside the body limit (a body over it is a 413, not a 503, even when busy), outside the
@@ -85,19 +113,13 @@ def create_app(settings: ServiceSettings | None = None) -> FastAPI:
         retry_after_s=settings.retry_after_s,
         metrics=app.state.metrics,
         api_keys=app.state.api_keys,
+        slots=app.state.slots,
     )
     app.add_middleware(BodySizeLimit, max_bytes=settings.max_body_bytes)
 
     @app.exception_handler(RequestValidationError)
     async def invalid_request(request: Request, exc: RequestValidationError):
-        details = [
-            {
-                "field": ".".join(str(p) for p in e["loc"] if p != "body") or "body",
-                "reason": e["msg"],
-            }
-            for e in exc.errors()
-        ]
-        return error_response(422, "invalid_request", details)
+        return error_response(422, "invalid_request", validation_details(exc.errors()))
 
     @app.exception_handler(HTTPException)
     async def http_error(request: Request, exc: HTTPException):
@@ -122,5 +144,6 @@ def create_app(settings: ServiceSettings | None = None) -> FastAPI:
 
 
 def app() -> FastAPI:
-    """uvicorn factory: `uvicorn --factory gdn_service.main:app`."""
-    return create_app()
+    """uvicorn factory: `uvicorn --factory gdn_service.main:app` (REST, and gRPC on
+    GDN_GRPC_PORT unless it is 0)."""
+    return create_app(serve_grpc=True)

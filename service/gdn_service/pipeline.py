@@ -8,6 +8,7 @@ from __future__ import annotations
 import hashlib
 import math
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -101,11 +102,18 @@ class GraspPipeline:
             temperature=s.temperature,
         )
 
-    def run(self, request: GraspRequest) -> GraspResponse:
+    def run(
+        self, request: GraspRequest, between_stages: Callable[[str], None] | None = None
+    ) -> GraspResponse:
+        """The response to one request (InputError: a field that cannot be served). Both APIs
+        call it. `between_stages(name)` runs after "validate", "preprocess" and "sample" and may
+        raise to stop the work (gRPC: a deadline that has passed)."""
         t_start = time.perf_counter()
         # 1. validate
         checked = self.check(request)
         t_checked = time.perf_counter()
+        if between_stages is not None:
+            between_stages("validate")
         # 2.–8. frames, preprocess, encode, denoise, guide, filter, rank (gdn_inference.select)
         sampler = sampler_settings(request, self.model.kind)
         options = request.table
@@ -123,6 +131,7 @@ class GraspPipeline:
             np.random.default_rng(request.seed),
             table,
             remove_outliers=self.settings.remove_outliers,
+            between_stages=between_stages,
         )
         chosen = found.order[: request.top_k]
         grasps = [

@@ -26,6 +26,15 @@ def error_response(status: int, error: str, details: list[dict[str, str]], heade
     return JSONResponse(status_code=status, content=body, headers=headers)
 
 
+def validation_details(errors: list[dict[str, Any]]) -> list[dict[str, str]]:
+    """pydantic's errors as ErrorResponse details: the dotted field path and the reason (REST's
+    422 and gRPC's INVALID_ARGUMENT alike)."""
+    return [
+        {"field": ".".join(str(p) for p in e["loc"] if p != "body") or "body", "reason": e["msg"]}
+        for e in errors
+    ]
+
+
 def bearer_key_matches(authorization: str, keys: list[str]) -> bool:
     """Whether an Authorization header value is `Bearer <one of keys>`.
 

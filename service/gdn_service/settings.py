@@ -7,12 +7,20 @@ from __future__ import annotations
 
 from functools import lru_cache
 from pathlib import Path
+from typing import Annotated, Any
 
-from pydantic import Field
+from pydantic import BeforeValidator, Field
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
 # The shipped model, relative to the repository root (or wherever GDN_MODEL_DIR points).
 DEFAULT_MODEL_DIR = Path(__file__).resolve().parents[2] / "models" / "gdn-default"
+
+
+def _port_or_off(value: Any) -> Any:
+    """ "off" (or "none", "") is port 0: the server is not started."""
+    if isinstance(value, str) and value.strip().lower() in ("off", "none", ""):
+        return 0
+    return value
 
 
 class ServiceSettings(BaseSettings):
@@ -57,6 +65,19 @@ class ServiceSettings(BaseSettings):
         description="Statistical outlier removal (k = 16, 2.5 σ) before downsampling, for noisy "
         "sensors. Off by default: training's clouds had none, and on clean views it deletes the "
         "sparse far ends of grazing surfaces (gdn_core.pointcloud).",
+    )
+
+    host: str = Field(
+        "127.0.0.1",
+        description="Interface the gRPC server binds (`gdn serve --host` sets it for REST and "
+        "gRPC alike; 0.0.0.0 in a container).",
+    )
+    grpc_port: Annotated[int, BeforeValidator(_port_or_off)] = Field(
+        50051,
+        ge=0,
+        le=65535,
+        description="Port of API v1 over gRPC, served beside REST by each worker (SO_REUSEPORT); "
+        "0 or off: no gRPC server. Messages over max_body_bytes are refused.",
     )
 
     def api_key_list(self) -> list[str]:

@@ -1,0 +1,244 @@
+"""API v1 over gRPC (gdn/v1/grasp_service.proto), beside REST in the same process.
+
+Design: one gRPC server per service process, on a thread pool, sharing that process's state with
+the FastAPI app (`app.state`: the loaded `GraspPipeline`, the settings, the admission `Slots`,
+the metrics, the API keys). The app's lifespan starts it, so each uvicorn worker of `gdn serve
+--workers N` runs its own, all bound to GDN_GRPC_PORT with SO_REUSEPORT: the kernel spreads gRPC
+connections over the workers as it spreads REST's. With REST off (`gdn serve --port off`),
+`serve_grpc_only` runs it alone in one process.
+
+`GenerateGrasps` converts the message to the REST schema's `GraspRequest` (gdn_service.
+grpc_convert) and calls the same `GraspPipeline.run`; errors are REST's, as status codes:
+INVALID_ARGUMENT "field: reason" (422's texts), UNAUTHENTICATED (401), RESOURCE_EXHAUSTED + the
+trailing metadata `retry-after-ms` (503 busy + Retry-After), UNAVAILABLE (503 not ready; a
+draining server), DEADLINE_EXCEEDED (checked before the work and between the pipeline's stages,
+so a request whose deadline passed stops computing). Every error carries REST's ErrorResponse,
+serialized, in the trailing metadata `gdn-error-bin`. Messages over GDN_MAX_BODY_BYTES are
+refused by gRPC itself (RESOURCE_EXHAUSTED). Health (grpc.health.v1: NOT_SERVING until the model
+is loaded and once draining) and reflection stay open without an API key, as /healthz does.
+"""
+
+from __future__ import annotations
+
+import signal
+import threading
+from concurrent.futures import ThreadPoolExecutor
+from types import SimpleNamespace
+from typing import Any
+
+import grpc
+from grpc_health.v1 import health, health_pb2, health_pb2_grpc
+from grpc_reflection.v1alpha import reflection
+from pydantic import ValidationError
+
+from gdn_service import grpc_convert
+from gdn_service.admission import Slots
+from gdn_service.metrics import STAGES, ServiceMetrics
+from gdn_service.proto.gdn.v1 import grasp_service_pb2 as pb
+from gdn_service.proto.gdn.v1 import grasp_service_pb2_grpc as pb_grpc
+from gdn_service.routes import bearer_key_matches, validation_details
+from gdn_service.schemas import ErrorResponse, GraspRequest
+from gdn_service.settings import ServiceSettings
+from gdn_service.validate import InputError
+
+SERVICE_NAME = pb.DESCRIPTOR.services_by_name["GraspService"].full_name  # gdn.v1.GraspService
+GRACE_S = 30.0  # in-flight RPCs may finish for this long after a drain begins (as uvicorn's)
+ERROR_KEY = "gdn-error-bin"  # trailing metadata: REST's ErrorResponse, serialized
+RETRY_KEY = "retry-after-ms"
+
+
+class _DeadlinePassedError(Exception):
+    pass
+
+
+def _abort(
+    context: grpc.ServicerContext,
+    code: grpc.StatusCode,
+    error: str,
+    details: list[dict[str, str]],
+    retry_after_ms: int | None = None,
+) -> None:
+    """End the RPC with `code`; the message is "field: reason; …" (or the error's name), the
+    trailing metadata REST's ErrorResponse (and the retry delay)."""
+    details = [
+        {"field": grpc_convert.grpc_field(d["field"]), "reason": grpc_convert.grpc_reason(r)}
+        for d in details
+        for r in [d["reason"]]
+    ]
+    body = grpc_convert.error_message(ErrorResponse(error=error, details=details))
+    metadata: list[tuple[str, str | bytes]] = [(ERROR_KEY, body.SerializeToString())]
+    if retry_after_ms is not None:
+        metadata.append((RETRY_KEY, str(retry_after_ms)))
+    context.set_trailing_metadata(metadata)
+    # invalid_request: "field: reason; …" (REST's 422 details); others: "busy: reason", …
+    text = "; ".join(f"{d['field']}: {d['reason']}" if d["field"] else d["reason"] for d in details)
+    if error != "invalid_request":
+        text = f"{error}: {text}" if text else error
+    context.abort(code, text)
+
+
+class GraspServicer(pb_grpc.GraspServiceServicer):
+    """`state`: the FastAPI app's state (or a namespace like it): .settings, .pipeline (None
+    until loaded), .slots, .metrics, .api_keys."""
+
+    def __init__(self, state: Any):
+        self.state = state
+
+    def _authorize(self, context: grpc.ServicerContext) -> None:
+        keys = self.state.api_keys
+        if not keys:
+            return
+        metadata = dict(context.invocation_metadata())
+        authorization = metadata.get("authorization", "")
+        if not isinstance(authorization, str) or not bearer_key_matches(authorization, keys):
+            _abort(context, grpc.StatusCode.UNAUTHENTICATED, "unauthorized", [])
+
+    def _pipeline(self, context: grpc.ServicerContext) -> Any:
+        pipeline = self.state.pipeline
+        if pipeline is None:
+            _abort(context, grpc.StatusCode.UNAVAILABLE, "not_ready", [], retry_after_ms=1000)
+        return pipeline
+
+    def GenerateGrasps(self, request: pb.GraspRequest, context: grpc.ServicerContext):
+        self._authorize(context)
+        slots: Slots = self.state.slots
+        if not slots.take():
+            reason = f"{slots.limit} requests in flight, the limit"
+            retry_ms = 1000 * self.state.settings.retry_after_s
+            code = grpc.StatusCode.RESOURCE_EXHAUSTED
+            _abort(context, code, "busy", [{"field": "", "reason": reason}], retry_ms)
+        try:
+            return self._generate(request, context)
+        finally:
+            slots.give_back()
+
+    def _generate(self, message: pb.GraspRequest, context: grpc.ServicerContext):
+        def between_stages(stage: str) -> None:
+            remaining = context.time_remaining()
+            if (remaining is not None and remaining <= 0) or not context.is_active():
+                raise _DeadlinePassedError(stage)
+
+        try:
+            request = GraspRequest.model_validate(grpc_convert.request_fields(message))
+        except ValidationError as exc:
+            details = validation_details(exc.errors())
+            _abort(context, grpc.StatusCode.INVALID_ARGUMENT, "invalid_request", details)
+        pipeline = self._pipeline(context)
+        try:
+            between_stages("start")
+            response = pipeline.run(request, between_stages)
+        except InputError as exc:
+            details = [{"field": exc.field, "reason": exc.reason}]
+            _abort(context, grpc.StatusCode.INVALID_ARGUMENT, "invalid_request", details)
+        except _DeadlinePassedError as passed:
+            reason = f"the deadline passed before the stage after {passed}; the work stopped"
+            detail = [{"field": "", "reason": reason}]
+            _abort(context, grpc.StatusCode.DEADLINE_EXCEEDED, "deadline_exceeded", detail)
+        metrics: ServiceMetrics = self.state.metrics
+        for name in STAGES:
+            metrics.stage.labels(name).observe(getattr(response.timings_ms, name) / 1000.0)
+        return grpc_convert.response_message(response)
+
+    def GetModel(self, request: pb.GetModelRequest, context: grpc.ServicerContext):
+        self._authorize(context)
+        pipeline = self._pipeline(context)
+        limits = self.state.settings.model_dump(mode="json", exclude={"api_keys"})
+        return grpc_convert.model_message(
+            pipeline.model_info.model_dump(), pipeline.model.metadata, limits
+        )
+
+
+def _address(host: str, port: int) -> str:
+    return f"[{host}]:{port}" if ":" in host else f"{host}:{port}"
+
+
+class GrpcServer:
+    """The gRPC server of one process: GraspService, health and reflection on host:port."""
+
+    def __init__(self, state: Any, host: str, port: int):
+        settings: ServiceSettings = state.settings
+        self.state = state
+        # the grasp requests admitted at once, and room for health checks, GetModel and the
+        # RPCs that are answered RESOURCE_EXHAUSTED at once
+        workers = settings.max_concurrency + 4
+        self.server = grpc.server(
+            ThreadPoolExecutor(max_workers=workers, thread_name_prefix="gdn-grpc"),
+            options=[
+                ("grpc.max_receive_message_length", settings.max_body_bytes),
+                ("grpc.so_reuseport", 1),  # one server per uvicorn worker on the same port
+            ],
+        )
+        pb_grpc.add_GraspServiceServicer_to_server(GraspServicer(state), self.server)
+        self.health = health.HealthServicer()
+        for name in ("", SERVICE_NAME):
+            self.health.set(name, health_pb2.HealthCheckResponse.NOT_SERVING)
+        health_pb2_grpc.add_HealthServicer_to_server(self.health, self.server)
+        names = (SERVICE_NAME, health.SERVICE_NAME, reflection.SERVICE_NAME)
+        reflection.enable_server_reflection(names, self.server)
+        self.port = self.server.add_insecure_port(_address(host, port))
+        self._stopped: threading.Event | None = None
+        self._lock = threading.Lock()
+
+    def start(self) -> None:
+        self.server.start()
+
+    def set_serving(self) -> None:
+        """The model is loaded: health says SERVING (not after a drain began)."""
+        for name in ("", SERVICE_NAME):
+            self.health.set(name, health_pb2.HealthCheckResponse.SERVING)
+
+    def drain(self, grace: float = GRACE_S) -> threading.Event:
+        """Health NOT_SERVING for good, new RPCs refused, in-flight ones given `grace` seconds;
+        the event is set when the server has stopped. Idempotent."""
+        with self._lock:
+            if self._stopped is None:
+                self.health.enter_graceful_shutdown()
+                self._stopped = self.server.stop(grace)
+            return self._stopped
+
+    def drain_on_signals(self) -> None:
+        """Begin the drain as SIGTERM / SIGINT arrive, before the handlers already installed
+        (uvicorn's, which drain REST). Only from the main thread, and only over handlers that
+        are functions (not SIG_DFL / SIG_IGN)."""
+        if threading.current_thread() is not threading.main_thread():
+            return
+        for sig in (signal.SIGTERM, signal.SIGINT):
+            previous = signal.getsignal(sig)
+            if not callable(previous):
+                continue
+
+            def handler(signum: int, frame: Any, previous: Any = previous) -> None:
+                # in a thread: a signal handler must not wait on gRPC's locks
+                threading.Thread(target=self.drain, daemon=True).start()
+                previous(signum, frame)
+
+            signal.signal(sig, handler)
+
+
+def serve_grpc_only(settings: ServiceSettings, host: str) -> None:
+    """gRPC without REST (`gdn serve --port off`): load the model, serve until SIGTERM or
+    SIGINT, drain."""
+    from gdn_service.main import load_pipeline
+
+    metrics = ServiceMetrics()
+    state = SimpleNamespace(
+        settings=settings,
+        pipeline=None,
+        load_error=None,
+        metrics=metrics,
+        api_keys=settings.api_key_list(),
+        slots=Slots(settings.max_concurrency, metrics),
+    )
+    server = GrpcServer(state, host, settings.grpc_port)
+    server.start()
+    print(f"gRPC API v1 on {_address(host, server.port)}", flush=True)
+    stop = threading.Event()
+    for sig in (signal.SIGTERM, signal.SIGINT):
+        signal.signal(sig, lambda *_: stop.set())
+    loader = threading.Thread(
+        target=load_pipeline, args=(state, settings, server.set_serving), daemon=True
+    )
+    loader.start()
+    while not stop.wait(0.5):
+        pass
+    server.drain().wait(GRACE_S + 5)

@@ -90,6 +90,12 @@ LAZY_COMMANDS: dict[str, LazyCommand] = {
         "Regenerate openapi.yaml from the app (a test fails when the file drifts).",
         "service",
     ),
+    "proto": LazyCommand(
+        "gdn_service.cli",
+        "proto",
+        "Regenerate the gRPC code from grasp_service.proto (a test fails when it drifts).",
+        "dev",
+    ),
     "pick": LazyCommand(
         "gdn_client.cli",
         "pick",

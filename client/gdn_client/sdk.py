@@ -12,10 +12,20 @@ Example (with a server from `gdn serve` on the default port)::
     result.scores         # (k,)
     result.response.counts
 
-Request and response models are the service's own (`gdn_service.schemas`), so the SDK cannot
-drift from the API. Clouds above `B64_THRESHOLD` points travel as `points_b64` (float32).
-Connection errors, 429 and 503 are retried with exponential backoff and jitter, honouring the
-server's Retry-After; other errors raise `GraspServiceError` carrying the server's error body.
+The URL's scheme picks the protocol: `http://` / `https://` REST, `grpc://host:port` (or
+`grpcs://`, TLS) the gRPC API (gdn/v1/grasp_service.proto), with the same arguments, results and
+exceptions::
+
+    with GraspClient("grpc://127.0.0.1:50051") as client:
+        result = client.grasps(points, T_base_camera=np.eye(4), num_grasps=100, top_k=5, seed=0)
+
+Request and response models are the service's own (`gdn_service.schemas`; over gRPC converted
+by `gdn_service.grpc_convert`), so the SDK cannot drift from the API. Clouds above
+`B64_THRESHOLD` points travel as float32 (`points_b64`; gRPC: raw bytes, `points_f32`).
+Connection errors, 429 and 503 (gRPC: UNAVAILABLE, and RESOURCE_EXHAUSTED when busy) are
+retried with exponential backoff and jitter, honouring the server's Retry-After (gRPC:
+`retry-after-ms`); other errors raise `GraspServiceError` carrying the server's error body.
+`timeout` bounds each attempt (gRPC: its deadline, which the server honours too).
 """
 
 from __future__ import annotations
@@ -26,6 +36,7 @@ import random
 import time
 from dataclasses import dataclass
 from typing import Any
+from urllib.parse import urlsplit
 
 import httpx
 import numpy as np
@@ -36,14 +47,35 @@ B64_THRESHOLD = 5000
 RETRY_STATUS = (429, 503)
 
 
-class GraspServiceError(RuntimeError):
-    """A non-retryable error answer (or retries exhausted); `.error` holds the server's body."""
+RETRY_GRPC = ("UNAVAILABLE", "RESOURCE_EXHAUSTED")  # the latter only when busy (retry-after-ms)
+# gRPC status → the HTTP status REST answers the same error with (GraspServiceError.status)
+GRPC_TO_HTTP = {
+    "INVALID_ARGUMENT": 422,
+    "UNAUTHENTICATED": 401,
+    "UNAVAILABLE": 503,
+    "DEADLINE_EXCEEDED": 504,
+    "NOT_FOUND": 404,
+    "UNIMPLEMENTED": 501,
+}
 
-    def __init__(self, status: int, error: ErrorResponse | None, text: str):
+
+class GraspServiceError(RuntimeError):
+    """A non-retryable error answer (or retries exhausted); `.error` holds the server's body.
+
+    `.status` is the HTTP status (over gRPC: the one REST answers the same error with, e.g. 422
+    for INVALID_ARGUMENT, 503 for busy, 413 for a message over the limit, 504 for a deadline);
+    `.grpc_code` the gRPC status name, None over REST.
+    """
+
+    def __init__(
+        self, status: int, error: ErrorResponse | None, text: str, grpc_code: str | None = None
+    ):
         detail = "; ".join(f"{d.field}: {d.reason}" for d in error.details) if error else text
-        super().__init__(f"HTTP {status}: {error.error if error else 'error'} ({detail})")
+        protocol = f"gRPC {grpc_code}, HTTP {status}" if grpc_code else f"HTTP {status}"
+        super().__init__(f"{protocol}: {error.error if error else 'error'} ({detail})")
         self.status = status
         self.error = error
+        self.grpc_code = grpc_code
 
 
 @dataclass(frozen=True)
@@ -76,6 +108,19 @@ class RetryPolicy:
         if response.status_code in RETRY_STATUS:
             return self.delay(attempt, response.headers.get("Retry-After"))
         return None
+
+    def next_grpc_delay(self, attempt: int, code: str, retry_after_ms: str | None) -> float | None:
+        """As `next_delay` for a gRPC error: UNAVAILABLE, and RESOURCE_EXHAUSTED when the server
+        said when to retry (busy; a message over the size limit is final)."""
+        if attempt == self.attempts - 1 or code not in RETRY_GRPC:
+            return None
+        if code == "RESOURCE_EXHAUSTED" and retry_after_ms is None:
+            return None
+        try:
+            seconds = None if retry_after_ms is None else str(float(retry_after_ms) / 1000.0)
+        except ValueError:  # not a number: backoff, as for a missing one
+            seconds = None
+        return self.delay(attempt, seconds)
 
     def delay(self, attempt: int, retry_after: str | None) -> float:
         if retry_after is not None:
@@ -137,8 +182,68 @@ def _headers(api_key: str | None) -> dict[str, str]:
     return {"Authorization": f"Bearer {api_key}"} if api_key else {}
 
 
+def _scheme(url: str) -> str:
+    scheme = urlsplit(url).scheme.lower()
+    if scheme not in ("http", "https", "grpc", "grpcs"):
+        raise ValueError(f"{url!r}: the scheme must be http(s):// (REST) or grpc(s):// (gRPC)")
+    return scheme
+
+
+def _grpc_channel(url: str, aio: bool = False) -> Any:
+    import grpc
+
+    parts = urlsplit(url)
+    secure = parts.scheme.lower() == "grpcs"
+    target = parts.netloc or parts.path
+    module = grpc.aio if aio else grpc
+    if secure:
+        return module.secure_channel(target, grpc.ssl_channel_credentials())
+    return module.insecure_channel(target)
+
+
+def _grpc_error(exc: Any) -> GraspServiceError:
+    """A grpc.RpcError as REST's error: the ErrorResponse the server put in `gdn-error-bin`."""
+    from gdn_service import grpc_convert
+    from gdn_service.proto.gdn.v1 import grasp_service_pb2 as pb
+
+    code = exc.code().name
+    trailers = dict(exc.trailing_metadata() or ())
+    body = None
+    if "gdn-error-bin" in trailers:
+        body = grpc_convert.error_model(pb.ErrorResponse.FromString(trailers["gdn-error-bin"]))
+    if code == "RESOURCE_EXHAUSTED":
+        status = 503 if body is not None and body.error == "busy" else 413
+    else:
+        status = GRPC_TO_HTTP.get(code, 500)
+    return GraspServiceError(status, body, exc.details() or "", grpc_code=code)
+
+
+def _retry_after_ms(exc: Any) -> str | None:
+    value = dict(exc.trailing_metadata() or ()).get("retry-after-ms")
+    return value if isinstance(value, str) else None
+
+
+class _GrpcTransport:
+    """The stubs of one channel, the call options of every RPC."""
+
+    def __init__(self, url: str, timeout: float, api_key: str | None, aio: bool = False):
+        from gdn_service.proto.gdn.v1 import grasp_service_pb2_grpc as pb_grpc
+
+        self.channel = _grpc_channel(url, aio)
+        self.stub = pb_grpc.GraspServiceStub(self.channel)
+        self.timeout = timeout
+        self.metadata = (("authorization", f"Bearer {api_key}"),) if api_key else ()
+
+    def health_request(self) -> tuple[Any, Any]:
+        from grpc_health.v1 import health_pb2, health_pb2_grpc
+
+        request = health_pb2.HealthCheckRequest(service="gdn.v1.GraspService")
+        return health_pb2_grpc.HealthStub(self.channel), request
+
+
 class GraspClient:
-    """Synchronous client. `timeout` in seconds per attempt; `api_key` sent as a bearer token."""
+    """Synchronous client. `url`: http(s)://host:port (REST) or grpc(s)://host:port (gRPC);
+    `timeout` in seconds per attempt; `api_key` sent as a bearer token."""
 
     def __init__(
         self,
@@ -148,7 +253,13 @@ class GraspClient:
         api_key: str | None = None,
     ):
         self.retry = retry or RetryPolicy()
-        self._http = httpx.Client(base_url=url, timeout=timeout, headers=_headers(api_key))
+        self.protocol = "grpc" if _scheme(url).startswith("grpc") else "rest"
+        self._grpc = _GrpcTransport(url, timeout, api_key) if self.protocol == "grpc" else None
+        self._http = (
+            httpx.Client(base_url=url, timeout=timeout, headers=_headers(api_key))
+            if self._grpc is None
+            else None
+        )
 
     def __enter__(self) -> GraspClient:
         return self
@@ -157,7 +268,26 @@ class GraspClient:
         self.close()
 
     def close(self) -> None:
-        self._http.close()
+        if self._http is not None:
+            self._http.close()
+        if self._grpc is not None:
+            self._grpc.channel.close()
+
+    def _call(self, rpc: str, message: Any) -> Any:
+        import grpc
+
+        transport = self._grpc
+        for attempt in range(self.retry.attempts):
+            try:
+                method = getattr(transport.stub, rpc)
+                return method(message, timeout=transport.timeout, metadata=transport.metadata)
+            except grpc.RpcError as exc:
+                code = exc.code().name
+                delay = self.retry.next_grpc_delay(attempt, code, _retry_after_ms(exc))
+                if delay is None:
+                    raise _grpc_error(exc) from None
+            time.sleep(delay)
+        raise AssertionError("the retry loop returns or raises on its last attempt")
 
     def _send(self, method: str, path: str, **kwargs: Any) -> httpx.Response:
         for attempt in range(self.retry.attempts):
@@ -178,15 +308,34 @@ class GraspClient:
         self, points: np.ndarray, T_base_camera: np.ndarray | None = None, **options: Any
     ) -> GraspResult:
         """Ranked grasps for an (n, 3) camera-frame cloud; options as `GraspRequest`'s fields."""
+        if self._grpc is not None:
+            from gdn_service import grpc_convert
+
+            request = grpc_convert.request_message(build_request(points, T_base_camera, **options))
+            return _result(grpc_convert.response_model(self._call("GenerateGrasps", request)))
         response = self._send("POST", "/v1/grasps", json=_body(points, T_base_camera, options))
         return _result(GraspResponse.model_validate(response.json()))
 
     def model(self) -> dict[str, Any]:
         """The served model's metadata and the service's limits."""
+        if self._grpc is not None:
+            from gdn_service import grpc_convert
+            from gdn_service.proto.gdn.v1 import grasp_service_pb2 as pb
+
+            return grpc_convert.model_dict(self._call("GetModel", pb.GetModelRequest()))
         return self._send("GET", "/v1/model").json()
 
     def ready(self) -> bool:
-        """True once the service has loaded its model (no retries)."""
+        """True once the service has loaded its model (no retries; gRPC: its health service)."""
+        if self._grpc is not None:
+            import grpc
+
+            stub, request = self._grpc.health_request()
+            try:
+                answer = stub.Check(request, timeout=self._grpc.timeout)
+            except grpc.RpcError:
+                return False
+            return answer.status == answer.SERVING
         try:
             return self._http.get("/readyz").status_code == 200
         except httpx.TransportError:
@@ -204,7 +353,14 @@ class AsyncGraspClient:
         api_key: str | None = None,
     ):
         self.retry = retry or RetryPolicy()
-        self._http = httpx.AsyncClient(base_url=url, timeout=timeout, headers=_headers(api_key))
+        self.protocol = "grpc" if _scheme(url).startswith("grpc") else "rest"
+        grpc_wanted = self.protocol == "grpc"
+        self._grpc = _GrpcTransport(url, timeout, api_key, aio=True) if grpc_wanted else None
+        self._http = (
+            httpx.AsyncClient(base_url=url, timeout=timeout, headers=_headers(api_key))
+            if self._grpc is None
+            else None
+        )
 
     async def __aenter__(self) -> AsyncGraspClient:
         return self
@@ -213,7 +369,26 @@ class AsyncGraspClient:
         await self.close()
 
     async def close(self) -> None:
-        await self._http.aclose()
+        if self._http is not None:
+            await self._http.aclose()
+        if self._grpc is not None:
+            await self._grpc.channel.close()
+
+    async def _call(self, rpc: str, message: Any) -> Any:
+        import grpc
+
+        transport = self._grpc
+        for attempt in range(self.retry.attempts):
+            try:
+                method = getattr(transport.stub, rpc)
+                return await method(message, timeout=transport.timeout, metadata=transport.metadata)
+            except grpc.RpcError as exc:
+                code = exc.code().name
+                delay = self.retry.next_grpc_delay(attempt, code, _retry_after_ms(exc))
+                if delay is None:
+                    raise _grpc_error(exc) from None
+            await asyncio.sleep(delay)
+        raise AssertionError("the retry loop returns or raises on its last attempt")
 
     async def _send(self, method: str, path: str, **kwargs: Any) -> httpx.Response:
         for attempt in range(self.retry.attempts):
@@ -233,14 +408,34 @@ class AsyncGraspClient:
     async def grasps(
         self, points: np.ndarray, T_base_camera: np.ndarray | None = None, **options: Any
     ) -> GraspResult:
+        if self._grpc is not None:
+            from gdn_service import grpc_convert
+
+            request = grpc_convert.request_message(build_request(points, T_base_camera, **options))
+            answer = await self._call("GenerateGrasps", request)
+            return _result(grpc_convert.response_model(answer))
         body = _body(points, T_base_camera, options)
         response = await self._send("POST", "/v1/grasps", json=body)
         return _result(GraspResponse.model_validate(response.json()))
 
     async def model(self) -> dict[str, Any]:
+        if self._grpc is not None:
+            from gdn_service import grpc_convert
+            from gdn_service.proto.gdn.v1 import grasp_service_pb2 as pb
+
+            return grpc_convert.model_dict(await self._call("GetModel", pb.GetModelRequest()))
         return (await self._send("GET", "/v1/model")).json()
 
     async def ready(self) -> bool:
+        if self._grpc is not None:
+            import grpc
+
+            stub, request = self._grpc.health_request()
+            try:
+                answer = await stub.Check(request, timeout=self._grpc.timeout)
+            except grpc.RpcError:
+                return False
+            return answer.status == answer.SERVING
         try:
             return (await self._http.get("/readyz")).status_code == 200
         except httpx.TransportError:

@@ -1,4 +1,4 @@
-"""`gdn serve` and `gdn openapi`."""
+"""`gdn serve`, `gdn openapi` and `gdn proto`."""
 
 from __future__ import annotations
 
@@ -15,25 +15,61 @@ if TYPE_CHECKING:
 OPENAPI_PATH = Path(__file__).resolve().parents[2] / "openapi.yaml"
 
 
+def _port(value: str, option: str) -> int:
+    """A port number; 0 for "0" or "off" (that server is not started)."""
+    text = value.strip().lower()
+    if text in ("off", "none", ""):
+        return 0
+    try:
+        port = int(text)
+    except ValueError:
+        raise typer.BadParameter(f"{option} {value!r}: not a port (1-65535, 0 or off)") from None
+    if not 0 <= port <= 65535:
+        raise typer.BadParameter(f"{option} {port}: not a port (1-65535, 0 or off)")
+    return port
+
+
 def serve(
     host: str = typer.Option(
         "127.0.0.1", envvar="GDN_HOST", help="Interface to bind (0.0.0.0 in a container)."
     ),
-    port: int = typer.Option(8000, envvar="GDN_PORT"),
+    port: str = typer.Option("8000", envvar="GDN_PORT", help="REST port; 0 or off: no REST."),
+    grpc_port: str = typer.Option(
+        "50051", envvar="GDN_GRPC_PORT", help="gRPC port; 0 or off: no gRPC."
+    ),
     workers: int = typer.Option(
         1, min=1, envvar="GDN_WORKERS", help="Worker processes, each with its own model."
     ),
     model: Path | None = typer.Option(None, help="Model folder (default: GDN_MODEL_DIR)."),
 ) -> None:
-    """Serve API v1 with uvicorn. Limits and threads come from GDN_* environment variables."""
+    """Serve API v1 with uvicorn. Limits and threads come from GDN_* environment variables.
+
+    REST and gRPC are served together: each uvicorn worker runs a gRPC server beside its app,
+    sharing its model and concurrency limit, all bound to the gRPC port with SO_REUSEPORT (the
+    kernel spreads connections over the workers). With REST off, one process serves gRPC.
+    """
     import uvicorn
 
+    rest, grpc = _port(port, "--port"), _port(grpc_port, "--grpc-port")
+    if not rest and not grpc:
+        raise typer.BadParameter("both REST and gRPC are off: nothing to serve")
     if model is not None:
         os.environ["GDN_MODEL_DIR"] = str(model.resolve())
+    # the workers' ServiceSettings read these (the gRPC server binds the same interface)
+    os.environ["GDN_HOST"] = host
+    os.environ["GDN_GRPC_PORT"] = str(grpc)
+    if not rest:
+        from gdn_service.grpc_server import serve_grpc_only
+        from gdn_service.settings import ServiceSettings
+
+        if workers > 1:
+            typer.echo("--workers applies to REST; gRPC alone runs one process", err=True)
+        serve_grpc_only(ServiceSettings(), host)
+        return
     options = dict(
         factory=True,
         host=host,
-        port=port,
+        port=rest,
         workers=workers,
         log_level="info",
         # SIGTERM: stop accepting, let in-flight requests finish (bounded), then exit
@@ -92,3 +128,11 @@ def openapi(out: Path = typer.Option(OPENAPI_PATH, help="Where to write it.")) -
     """Regenerate openapi.yaml from the app (a test fails when the file drifts)."""
     out.write_text(openapi_text())
     typer.echo(f"wrote {out}")
+
+
+def proto() -> None:
+    """Regenerate the gRPC code from grasp_service.proto (a test fails when it drifts)."""
+    from gdn_service.proto import SERVICE_ROOT, generate
+
+    for path in generate(SERVICE_ROOT):
+        typer.echo(f"wrote {path}")

@@ -1,0 +1,272 @@
+"""API v1 over gRPC against a real `gdn serve` (REST and gRPC in one process) on the shipped
+model: health NOT_SERVING → SERVING, reflection, parity with REST (same request and seed, same
+grasps), REST's 422 texts as INVALID_ARGUMENT, RESOURCE_EXHAUSTED + retry-after-ms at the
+concurrency limit, DEADLINE_EXCEEDED; and, in-process without a model, UNAUTHENTICATED, the
+message-size limit and UNAVAILABLE while loading."""
+
+from __future__ import annotations
+
+import threading
+import time
+from types import SimpleNamespace
+
+import grpc
+import httpx
+import numpy as np
+import pytest
+from grpc_health.v1 import health_pb2, health_pb2_grpc
+from grpc_reflection.v1alpha import reflection_pb2, reflection_pb2_grpc
+
+from gdn_service import grpc_convert
+from gdn_service.admission import Slots
+from gdn_service.grpc_server import SERVICE_NAME, GrpcServer
+from gdn_service.local import LocalServer
+from gdn_service.metrics import ServiceMetrics
+from gdn_service.proto.gdn.v1 import grasp_service_pb2 as pb
+from gdn_service.proto.gdn.v1 import grasp_service_pb2_grpc as pb_grpc
+from gdn_service.schemas import GraspRequest, GuidanceOptions, SamplerOptions
+from gdn_service.settings import ServiceSettings
+
+SERVING = health_pb2.HealthCheckResponse.SERVING
+NOT_SERVING = health_pb2.HealthCheckResponse.NOT_SERVING
+
+
+def _health(channel: grpc.Channel, service: str = SERVICE_NAME) -> int | None:
+    try:
+        request = health_pb2.HealthCheckRequest(service=service)
+        return health_pb2_grpc.HealthStub(channel).Check(request, timeout=2).status
+    except grpc.RpcError:
+        return None
+
+
+@pytest.fixture(scope="module")
+def server(shipped_model, tmp_path_factory):
+    """`gdn serve` with REST and gRPC, at most one grasp request at a time; `.health_seen`: the
+    health statuses polled from its start until SERVING."""
+    log = tmp_path_factory.mktemp("grpc") / "serve.log"
+    env = {"GDN_WARMUP_RUNS": "25", "GDN_MAX_CONCURRENCY": "1", "GDN_MAX_BODY_BYTES": "2000000"}
+    srv = LocalServer(shipped_model, env=env, serve_cli=True, grpc=True, log=log)
+    try:
+        # reconnect at once while the server starts (the default backoff is 1 s and growing)
+        fast = [("grpc.initial_reconnect_backoff_ms", 20), ("grpc.max_reconnect_backoff_ms", 50),
+                ("grpc.min_reconnect_backoff_ms", 20)]  # fmt: skip
+        channel = grpc.insecure_channel(srv.grpc_target, options=fast)
+        seen: list[int] = []
+        deadline = time.monotonic() + 90
+        while time.monotonic() < deadline and (not seen or seen[-1] != SERVING):
+            srv._check_alive()
+            status = _health(channel)
+            if status is not None:
+                seen.append(status)
+            time.sleep(0.02)
+        srv.health_seen = seen
+        srv.channel = channel
+        srv.stub = pb_grpc.GraspServiceStub(channel)
+        srv.wait_ready()
+        yield srv
+    finally:
+        srv.stop()
+
+
+def _request(view, **options) -> GraspRequest:
+    points, T = view
+    return GraspRequest(points=points.tolist(), camera_pose=T.tolist(), **options)
+
+
+def test_health_goes_from_not_serving_to_serving(server):
+    assert server.health_seen[0] == NOT_SERVING and server.health_seen[-1] == SERVING
+    assert _health(server.channel, "") == SERVING  # the server as a whole
+
+
+def test_reflection_lists_the_services(server):
+    stub = reflection_pb2_grpc.ServerReflectionStub(server.channel)
+    request = reflection_pb2.ServerReflectionRequest(list_services="")
+    (answer,) = list(stub.ServerReflectionInfo(iter([request]), timeout=5))
+    names = {s.name for s in answer.list_services_response.service}
+    assert {"gdn.v1.GraspService", "grpc.health.v1.Health"} <= names
+
+
+def test_grpc_and_rest_give_the_same_grasps(server, mug_view):
+    request = _request(mug_view, num_grasps=30, top_k=8, seed=5, table={"margin": 0.01})
+    rest = httpx.post(
+        server.url + "/v1/grasps", json=request.model_dump(mode="json", exclude_none=True),
+        timeout=60,
+    )  # fmt: skip
+    assert rest.status_code == 200, rest.text
+    answer = server.stub.GenerateGrasps(grpc_convert.request_message(request), timeout=60)
+    over_grpc = grpc_convert.response_model(answer).model_dump(exclude={"timings_ms"})
+    over_rest = rest.json()
+    del over_rest["timings_ms"]
+    assert over_grpc == over_rest
+    assert len(over_grpc["grasps"]) > 0
+
+
+def test_packed_float32_points_are_the_b64_ones(server, mug_view):
+    points, T = mug_view
+    raw = np.ascontiguousarray(points, dtype="<f4").tobytes()
+    common = {"camera_pose": T.ravel().tolist(), "num_grasps": 10, "seed": 3}
+    packed = server.stub.GenerateGrasps(pb.GraspRequest(points_f32=raw, **common), timeout=60)
+    listed = server.stub.GenerateGrasps(
+        pb.GraspRequest(points=points.ravel().tolist(), **common), timeout=60
+    )  # the mug's cloud is float32-exact
+    assert [g.pose for g in packed.grasps] == [g.pose for g in listed.grasps]
+
+
+def _unchecked(body: dict) -> GraspRequest:
+    """A GraspRequest of `body` without validation (to send what REST refuses)."""
+    nested = {"sampler": SamplerOptions, "guidance": GuidanceOptions}
+    fields = {k: nested[k].model_construct(**v) if k in nested else v for k, v in body.items()}
+    return GraspRequest.model_construct(**fields)
+
+
+@pytest.mark.parametrize(
+    "change",
+    [{"camera_pose": np.diag([1.0, 2.0, 1.0, 1.0]).tolist()}, {"num_grasps": 0},
+     {"top_k": 50, "num_grasps": 10}, {"sampler": {"method": "ddpx"}},
+     {"guidance": {"max_translation": -1.0}}],
+)  # fmt: skip
+def test_invalid_requests_have_rests_422_texts(server, mug_view, change):
+    points, T = mug_view
+    body = {"points": points.tolist(), "camera_pose": T.tolist(), **change}
+    rest = httpx.post(server.url + "/v1/grasps", json=body, timeout=60)
+    assert rest.status_code == 422
+    message = grpc_convert.request_message(_unchecked(body))
+    with pytest.raises(grpc.RpcError) as info:
+        server.stub.GenerateGrasps(message, timeout=60)
+    error = info.value
+    assert error.code() == grpc.StatusCode.INVALID_ARGUMENT
+    details = rest.json()["details"]
+    assert error.details() == "; ".join(f"{d['field']}: {d['reason']}" for d in details)
+    body_bin = dict(error.trailing_metadata())["gdn-error-bin"]
+    assert grpc_convert.error_model(pb.ErrorResponse.FromString(body_bin)).model_dump() == {
+        "error": "invalid_request", "details": details
+    }  # fmt: skip
+
+
+def test_points_that_are_not_triples_name_the_field(server):
+    with pytest.raises(grpc.RpcError) as info:
+        server.stub.GenerateGrasps(pb.GraspRequest(points_f32=b"\0" * 100), timeout=10)
+    assert info.value.code() == grpc.StatusCode.INVALID_ARGUMENT
+    assert info.value.details().startswith("points_f32: 100 bytes is not a whole number")
+
+
+def _in_flight(server) -> float:
+    text = httpx.get(server.url + "/metrics", timeout=5).text
+    line = next(x for x in text.splitlines() if x.startswith("gdn_in_flight "))
+    return float(line.split()[1])
+
+
+def test_over_the_limit_is_resource_exhausted_with_retry_info(server, mug_view):
+    slow = grpc_convert.request_message(_request(mug_view, num_grasps=1000, seed=0))
+    first = server.stub.GenerateGrasps.future(slow, timeout=120)
+    deadline = time.monotonic() + 30
+    while _in_flight(server) < 1 and time.monotonic() < deadline:
+        time.sleep(0.01)
+    with pytest.raises(grpc.RpcError) as info:
+        server.stub.GenerateGrasps(slow, timeout=30)
+    assert info.value.code() == grpc.StatusCode.RESOURCE_EXHAUSTED
+    trailers = dict(info.value.trailing_metadata())
+    assert trailers["retry-after-ms"] == "1000"
+    assert info.value.details() == "busy: 1 requests in flight, the limit"
+    # REST shares the limit: it is busy too
+    assert httpx.post(server.url + "/v1/grasps", json={}, timeout=10).status_code == 503
+    assert len(first.result().grasps) == 10  # the admitted one finishes
+
+
+def test_a_passed_deadline_is_deadline_exceeded_and_frees_the_slot(server, mug_view):
+    slow = grpc_convert.request_message(_request(mug_view, num_grasps=1000, seed=0))
+    with pytest.raises(grpc.RpcError) as info:
+        server.stub.GenerateGrasps(slow, timeout=0.05)
+    assert info.value.code() == grpc.StatusCode.DEADLINE_EXCEEDED
+    deadline = time.monotonic() + 30
+    while _in_flight(server) > 0 and time.monotonic() < deadline:
+        time.sleep(0.02)
+    assert _in_flight(server) == 0
+
+
+def test_get_model_is_rests_v1_model(server):
+    answer = grpc_convert.model_dict(server.stub.GetModel(pb.GetModelRequest(), timeout=10))
+    assert answer == httpx.get(server.url + "/v1/model", timeout=10).json()
+
+
+# ---- in-process, no model: what is decided before the pipeline
+
+
+@pytest.fixture
+def bare(shipped_model):
+    """`bare(**settings)` → (GrpcServer, channel) of a state whose model is not loaded."""
+    made = []
+
+    def make(**overrides):
+        settings = ServiceSettings(model_dir=shipped_model, **overrides)
+        metrics = ServiceMetrics()
+        state = SimpleNamespace(
+            settings=settings, pipeline=None, metrics=metrics,
+            api_keys=settings.api_key_list(), slots=Slots(settings.max_concurrency, metrics),
+        )  # fmt: skip
+        srv = GrpcServer(state, "127.0.0.1", 0)
+        srv.start()
+        channel = grpc.insecure_channel(f"127.0.0.1:{srv.port}")
+        made.append((srv, channel))
+        return srv, pb_grpc.GraspServiceStub(channel), channel
+
+    yield make
+    for srv, channel in made:
+        channel.close()
+        srv.drain(0).wait(5)
+
+
+@pytest.mark.parametrize("authorization", [None, "Bearer nope", "k-one", "Basic k-one"])
+def test_missing_or_wrong_keys_are_unauthenticated(bare, authorization):
+    _, stub, channel = bare(api_keys="k-one, k-two")
+    metadata = [("authorization", authorization)] if authorization else []
+    for call, message in ((stub.GenerateGrasps, pb.GraspRequest()),
+                          (stub.GetModel, pb.GetModelRequest())):  # fmt: skip
+        with pytest.raises(grpc.RpcError) as info:
+            call(message, timeout=5, metadata=metadata)
+        assert info.value.code() == grpc.StatusCode.UNAUTHENTICATED
+        assert "k-one" not in info.value.details()
+    assert _health(channel, "") == NOT_SERVING  # health needs no key
+
+
+def test_the_right_key_passes_to_not_ready(bare):
+    _, stub, _ = bare(api_keys="k-one, k-two")
+    with pytest.raises(grpc.RpcError) as info:
+        stub.GetModel(pb.GetModelRequest(), timeout=5, metadata=[("authorization", "Bearer k-two")])
+    assert info.value.code() == grpc.StatusCode.UNAVAILABLE  # the model is not loaded
+    assert dict(info.value.trailing_metadata())["retry-after-ms"] == "1000"
+
+
+def test_messages_over_the_body_limit_are_refused(bare):
+    _, stub, _ = bare(max_body_bytes=4096)
+    with pytest.raises(grpc.RpcError) as info:
+        stub.GenerateGrasps(pb.GraspRequest(points_f32=b"\0" * 12_000), timeout=5)
+    assert info.value.code() == grpc.StatusCode.RESOURCE_EXHAUSTED
+
+
+def test_a_drain_turns_health_not_serving(bare):
+    srv, _, channel = bare()
+    srv.set_serving()
+    assert _health(channel) == SERVING
+    stopped = srv.drain(grace=2)
+    # new RPCs are refused at once (UNAVAILABLE: None here), never SERVING again
+    assert _health(channel) in (NOT_SERVING, None)
+    srv.set_serving()
+    assert _health(channel) in (NOT_SERVING, None)
+    assert stopped.wait(5)
+
+
+def test_drains_begin_on_sigterm_before_uvicorns_handler():
+    import signal
+
+    calls = []
+    previous = signal.signal(signal.SIGTERM, lambda *_: calls.append("uvicorn"))
+    try:
+        fake = SimpleNamespace(drain=lambda: calls.append("drain"))
+        GrpcServer.drain_on_signals(fake)
+        signal.raise_signal(signal.SIGTERM)
+        time.sleep(0.2)
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+    assert sorted(calls) == ["drain", "uvicorn"]
+    assert threading.current_thread() is threading.main_thread()

@@ -1,0 +1,26 @@
+"""The committed gRPC code is what grpc_tools.protoc makes of grasp_service.proto now (as
+openapi.yaml is the app's schema): regenerate with `gdn proto`."""
+
+from __future__ import annotations
+
+from gdn_service.proto import GENERATED, PROTO_FILE, generate
+
+
+def test_generated_code_matches_the_proto(tmp_path):
+    for fresh in generate(tmp_path):
+        committed = PROTO_FILE.parent / fresh.name
+        assert committed.read_text() == fresh.read_text(), f"{fresh.name} drifted: run gdn proto"
+    assert {p.name for p in PROTO_FILE.parent.glob("*_pb2*.py")} == set(GENERATED)
+
+
+def test_the_proto_has_every_field_of_the_rest_request():
+    from gdn_service.proto.gdn.v1 import grasp_service_pb2 as pb
+    from gdn_service.schemas import GraspRequest, TableOptions
+
+    def names(message) -> set[str]:
+        return {f.name for f in message.DESCRIPTOR.fields}
+
+    rest = set(GraspRequest.model_fields) - {"points_b64"} | {"points_f32"}
+    assert names(pb.GraspRequest) == rest
+    table = set(TableOptions.model_fields) - {"points_b64"} | {"points_f32"}
+    assert names(pb.TableOptions) == table

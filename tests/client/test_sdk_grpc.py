@@ -1,0 +1,83 @@
+"""The SDK over gRPC (`GraspClient("grpc://…")`) against a real server: the same results as over
+REST, the same exception with REST's status, model(), ready(), the async twin, and retries of
+RESOURCE_EXHAUSTED honouring retry-after-ms."""
+
+from __future__ import annotations
+
+import asyncio
+
+import numpy as np
+import pytest
+
+from gdn_client import AsyncGraspClient, GraspClient, GraspServiceError, RetryPolicy
+from gdn_service.local import LocalServer
+
+
+@pytest.fixture(scope="module")
+def server(shipped_model):
+    with LocalServer(shipped_model, grpc=True, capture=True) as srv:
+        srv.wait_listening()
+        srv.wait_ready()
+        yield srv
+
+
+def test_grpc_and_rest_clients_return_the_same(server, mug_view):
+    points, T = mug_view
+    with GraspClient(server.url) as rest, GraspClient(server.grpc_url, timeout=30) as grpc_:
+        assert grpc_.protocol == "grpc" and grpc_.ready()
+        a = rest.grasps(points, T, num_grasps=20, top_k=5, seed=4)
+        b = grpc_.grasps(points, T, num_grasps=20, top_k=5, seed=4)
+        assert grpc_.model() == rest.model()
+    assert np.array_equal(a.poses, b.poses) and np.array_equal(a.scores, b.scores)
+    assert a.response.counts == b.response.counts
+
+
+def test_errors_are_the_same_exception(server, mug_view):
+    with GraspClient(server.grpc_url) as client, pytest.raises(GraspServiceError) as info:
+        client.grasps(mug_view[0], np.diag([1.0, 2.0, 1.0, 1.0]), seed=0)
+    assert info.value.status == 422 and info.value.grpc_code == "INVALID_ARGUMENT"
+    assert info.value.error.details[0].field == "camera_pose"
+    assert "orthonormal" in str(info.value)
+
+
+def test_async_grpc_client_matches_the_sync_one(server, mug_view):
+    points, T = mug_view
+    with GraspClient(server.grpc_url) as client:
+        sync = client.grasps(points, T, num_grasps=20, seed=9)
+
+    async def go():
+        async with AsyncGraspClient(server.grpc_url) as client:
+            assert await client.ready()
+            return await client.grasps(points, T, num_grasps=20, seed=9)
+
+    assert np.array_equal(sync.poses, asyncio.run(go()).poses)
+
+
+def test_large_clouds_travel_packed(server, mug_view):
+    rng = np.random.default_rng(0)
+    points = np.repeat(mug_view[0], 6, axis=0) + rng.normal(0, 1e-4, (6 * len(mug_view[0]), 3))
+    with GraspClient(server.grpc_url) as client:
+        assert len(client.grasps(points, mug_view[1], num_grasps=10, seed=0).poses) <= 10
+
+
+def test_unreachable_is_unavailable_after_retries():
+    retry = RetryPolicy(attempts=2, base_delay_s=0.01)
+    with GraspClient("grpc://127.0.0.1:1", timeout=2, retry=retry) as client:
+        assert not client.ready()
+        with pytest.raises(GraspServiceError) as info:
+            client.model()
+    assert info.value.status == 503 and info.value.grpc_code == "UNAVAILABLE"
+
+
+def test_busy_is_retried_after_retry_after_ms_and_size_errors_are_not():
+    policy = RetryPolicy(attempts=3)
+    assert policy.next_grpc_delay(0, "RESOURCE_EXHAUSTED", "250") == 0.25
+    assert policy.next_grpc_delay(0, "RESOURCE_EXHAUSTED", None) is None  # over the size limit
+    assert policy.next_grpc_delay(0, "UNAVAILABLE", None) is not None
+    assert policy.next_grpc_delay(2, "UNAVAILABLE", None) is None  # the last attempt
+    assert policy.next_grpc_delay(0, "INVALID_ARGUMENT", None) is None
+
+
+def test_unknown_schemes_are_refused():
+    with pytest.raises(ValueError, match="scheme"):
+        GraspClient("ftp://127.0.0.1:1")

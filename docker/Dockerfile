@@ -34,13 +34,15 @@ ENV PATH=/opt/venv/bin:$PATH \
     GDN_MODEL_DIR=/srv/models/gdn-default \
     GDN_HOST=0.0.0.0 \
     GDN_PORT=8000 \
+    GDN_GRPC_PORT=50051 \
     GDN_WORKERS=1 \
     GDN_THREADS=1 \
     OMP_NUM_THREADS=1 \
     OPENBLAS_NUM_THREADS=1
 USER gdn
 WORKDIR /srv
-EXPOSE 8000
+# REST (8000) and gRPC (50051; grpc.health.v1 for probes, server reflection for grpcurl)
+EXPOSE 8000 50051
 HEALTHCHECK --interval=10s --timeout=3s --start-period=20s --retries=3 \
     CMD ["python3", "-c", "import os, urllib.request; urllib.request.urlopen(f'http://127.0.0.1:{os.environ.get(\"GDN_PORT\", \"8000\")}/healthz', timeout=2)"]
 # exec form: the server is PID 1 and gets SIGTERM; host, port, workers, threads from GDN_*

@@ -10,13 +10,18 @@ services:
       GDN_WORKERS: "1"
       GDN_THREADS: "1"
       GDN_MAX_CONCURRENCY: "2"
+      GDN_GRPC_PORT: "50051"
+    # gRPC is not proxied by nginx (HTTP/1 round robin): each replica's 50051 on the compose
+    # network, e.g. grpc://gdn:50051 from another service (DNS round robin over the replicas)
+    expose: ["8000", "50051"]
     deploy:
       replicas: 3
       resources:
         limits: {cpus: "1.0", memory: 512M}
     stop_grace_period: 40s
     healthcheck:
-      test: ["CMD", "python3", "-c", "import urllib.request; urllib.request.urlopen('http://127.0.0.1:8000/readyz', timeout=2)"]
+      # ready over both protocols: REST's /readyz and gRPC's health (grpc.health.v1)
+      test: ["CMD", "python3", "-c", "import urllib.request, grpc; from grpc_health.v1 import health_pb2 as h, health_pb2_grpc as g; urllib.request.urlopen('http://127.0.0.1:8000/readyz', timeout=2); assert g.HealthStub(grpc.insecure_channel('127.0.0.1:50051')).Check(h.HealthCheckRequest(), timeout=2).status == h.HealthCheckResponse.SERVING"]
       interval: 10s
       timeout: 3s
       retries: 3

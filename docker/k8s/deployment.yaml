@@ -23,15 +23,19 @@ spec:
           imagePullPolicy: IfNotPresent
           ports:
             - {name: http, containerPort: 8000}
+            - {name: grpc, containerPort: 50051}
           env:
             - {name: GDN_WORKERS, value: "1"}
             - {name: GDN_THREADS, value: "1"}
             - {name: GDN_MAX_CONCURRENCY, value: "2"}
+            - {name: GDN_GRPC_PORT, value: "50051"}
             - {name: OMP_NUM_THREADS, value: "1"}
           resources:
             # GDN_WORKERS × GDN_THREADS = 1 core busy per pod
             requests: {cpu: "1", memory: 384Mi}
             limits: {cpu: "1", memory: 512Mi}
+          # ready: REST's /readyz; the gRPC server's own health (NOT_SERVING until the model is
+          # loaded and once draining) is the startup probe, so both protocols gate the pod
           readinessProbe:
             httpGet: {path: /readyz, port: http}
             periodSeconds: 5
@@ -42,7 +46,7 @@ spec:
             periodSeconds: 10
             failureThreshold: 3
           startupProbe:
-            httpGet: {path: /readyz, port: http}
+            grpc: {port: 50051, service: gdn.v1.GraspService}
             periodSeconds: 2
             failureThreshold: 30
           lifecycle:

@@ -40,6 +40,10 @@ def test_the_deployment_matches_the_service():
     env = {e["name"]: e["value"] for e in c["env"]}
     assert c["readinessProbe"]["httpGet"]["path"] == "/readyz"
     assert c["livenessProbe"]["httpGet"]["path"] == "/healthz"
+    # gRPC's health of the service (grpc.health.v1) on the port GDN_GRPC_PORT serves
+    assert c["startupProbe"]["grpc"] == {"port": int(env["GDN_GRPC_PORT"]),
+                                         "service": "gdn.v1.GraspService"}  # fmt: skip
+    assert {"name": "grpc", "containerPort": int(env["GDN_GRPC_PORT"])} in c["ports"]
     cores = int(env["GDN_WORKERS"]) * int(env["GDN_THREADS"])
     resources = c["resources"]
     assert float(resources["limits"]["cpu"]) == cores == float(resources["requests"]["cpu"])

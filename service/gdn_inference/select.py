@@ -10,6 +10,7 @@ hand-tuned score (`gdn_inference.ranking`); a request may ask for either.
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -102,10 +103,13 @@ def select_grasps(
     remove_outliers: bool = True,
     ranking_by: str | None = None,
     min_score: float = 0.0,
+    between_stages: Callable[[str], None] | None = None,
 ) -> Selection:
     """Sample, filter and rank grasps for one camera-frame cloud (P, 3) seen from T_base_camera
     (4, 4); table None: no table filter. ranking_by: "evaluator" | "heuristic" | None (the
-    evaluator when the model has one); grasps scoring below min_score are dropped."""
+    evaluator when the model has one); grasps scoring below min_score are dropped.
+    `between_stages(name)` is called after the stages "preprocess" and "sample": it may raise to
+    stop the work (a deadline that has passed)."""
     if ranking_by is None:
         ranking_by = "evaluator" if model.evaluator is not None else "heuristic"
     if ranking_by not in RANKINGS:
@@ -129,6 +133,8 @@ def select_grasps(
             points_base = frames.transform_points(T_base_camera, points_camera)
             plane = TablePlane.horizontal(filters.estimate_table_height(points_base))
     t_pre = time.perf_counter()
+    if between_stages is not None:
+        between_stages("preprocess")
     # 3.–5. encode, denoise, guide (off the table too), in the model frame
     seconds: dict[str, float] = {}
     plane_model = plane.expressed_in(T_base_model) if plane is not None else None
@@ -147,6 +153,8 @@ def select_grasps(
     )
     seconds["encode"] = encode_s
     t_sampled = time.perf_counter()
+    if between_stages is not None:
+        between_stages("sample")
     # 6. table filter, in the base frame
     T_base_hand = T_base_model @ T_model_hand
     keep = np.ones(len(T_base_hand), dtype=bool)

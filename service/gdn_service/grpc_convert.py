@@ -105,7 +105,10 @@ def request_message(request: GraspRequest) -> pb.GraspRequest:
         message.points_f32 = base64.b64decode(request.points_b64)
     if request.camera_pose is not None:
         message.camera_pose.extend(_flat(request.camera_pose))
-    _set(message, {k: getattr(request, k) for k in ("num_grasps", "top_k", "seed")})
+    scalars = ("num_grasps", "top_k", "seed", "ranking")
+    _set(message, {k: getattr(request, k) for k in scalars})
+    if "min_score" in request.model_fields_set:
+        message.min_score = request.min_score
     for name in ("sampler", "guidance"):
         sub = getattr(request, name)
         if sub.model_fields_set:  # left at its defaults: unset, as in REST's body
@@ -142,6 +145,7 @@ def response_message(response: GraspResponse) -> pb.GraspResponse:
         sampler=_set(pb.SamplerUsed(), response.sampler.model_dump()),
         model=pb.ModelInfo(**response.model.model_dump()),
         timings_ms=pb.Timings(**response.timings_ms.model_dump()),
+        ranking=response.ranking,
     )
 
 
@@ -173,6 +177,7 @@ def response_model(message: pb.GraspResponse) -> GraspResponse:
         },
         model=_fields(message.model),
         timings_ms=_fields(message.timings_ms),
+        ranking=message.ranking,
     )
 
 

@@ -144,7 +144,7 @@ class GraspServicer(pb_grpc.GraspServiceServicer):
         pipeline = self._pipeline(context)
         limits = self.state.settings.model_dump(mode="json", exclude={"api_keys"})
         return grpc_convert.model_message(
-            pipeline.model_info.model_dump(), pipeline.model.metadata, limits
+            pipeline.model_info.model_dump(), pipeline.served_metadata(), limits
         )
 
 

@@ -82,6 +82,13 @@ class GraspPipeline:
             sha256=_model_sha256(self.model),
         )
 
+    def served_metadata(self) -> dict:
+        """The model's metadata as GET /v1/model and GetModel answer it: the generator's, and
+        under "evaluator" the learned evaluator's record (design, calibration, held-out
+        figures) or None."""
+        evaluator = self.model.evaluator
+        return {**self.model.metadata, "evaluator": None if evaluator is None else evaluator.record}
+
     @property
     def num_diffusion_steps(self) -> int | None:
         return None if self.model.schedule is None else self.model.schedule.num_steps

@@ -106,11 +106,7 @@ async def get_model(request: Request, pipeline: Pipeline) -> dict[str, Any]:
     limits = request.app.state.settings.model_dump(mode="json", exclude={"api_keys"})
     return {
         "model": pipeline.model_info.model_dump(),
-        "metadata": {
-            **pipeline.model.metadata,
-            # the learned evaluator's record (design, calibration, held-out figures), or null
-            "evaluator": None if (e := pipeline.model.evaluator) is None else e.record,
-        },
+        "metadata": pipeline.served_metadata(),
         "limits": limits,
     }
 

@@ -15,7 +15,7 @@ import numpy as np
 from gdn_core import frames
 from gdn_core.gripper import GRASP_CENTRE_Z
 
-CROP_POINTS = 64
+CROP_POINTS = 32
 # The box around the open fingers (±0.04 m apart, 2 cm wide pads, 5 cm long) with 1–2 cm around:
 # the palm's front below, the fingertips' reach above, the outer faces of the fingers beside.
 CROP_BOX_MIN = (-0.03, -0.07, 0.04)

@@ -129,8 +129,11 @@ PRESETS: dict[str, DatasetConfig] = {
         per_category=12,
         n_random=0,
         test_fraction=0.34,
-        candidates=CandidateParams(num_candidates=300),
-        table=TableSceneParams(),
+        # fewer candidates than the table preset's 300 + 100: the set measures rankings of the
+        # generator's own grasps (labelled afresh by `gdn data evaluator`), and its objects'
+        # many convex pieces make each physics test slower
+        candidates=CandidateParams(num_candidates=120),
+        table=TableSceneParams(near_table_candidates=60),
         categories=objects.NOVEL_CATEGORIES,
     ),
     # CI's novel table scenes: two objects per family (one train, one test), as table-small.

@@ -134,15 +134,8 @@ class GraspEvaluatorNet(nn.Module):
             self.latent = nn.Linear(point_dim, hidden)
         if design in ("crop", "both"):
             # per point [x, y, z, filled]; ReLU features ≥ 0, so an empty slot's 0 never wins
-            self.points = nn.Sequential(
-                nn.Linear(4, 64),
-                nn.ReLU(),
-                nn.Linear(64, 128),
-                nn.ReLU(),
-                nn.Linear(128, 128),
-                nn.ReLU(),
-            )
-            self.pooled = nn.Linear(128 + 1, hidden)
+            self.points = nn.Sequential(nn.Linear(4, 64), nn.ReLU(), nn.Linear(64, 64), nn.ReLU())
+            self.pooled = nn.Linear(64 + 1, hidden)
         self.head = nn.Sequential(
             nn.ReLU(), nn.Linear(hidden, hidden), nn.ReLU(), nn.Linear(hidden, 1)
         )

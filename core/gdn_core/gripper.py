@@ -232,6 +232,11 @@ def control_points_symmetric(
     return control_points(T_frame_hand, width)[..., _CP_SWAP, :]
 
 
+def closing_region_bounds() -> tuple[tuple[float, float], tuple[float, float]]:
+    """((x_min, x_max), (z_min, z_max)) of the closing region in panda_hand (m); |y| ≤ width / 2."""
+    return _CLOSING_X, _CLOSING_Z
+
+
 def closing_region_contains(
     points_hand: np.ndarray, width: float | np.ndarray = OPEN_WIDTH
 ) -> np.ndarray:

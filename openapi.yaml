@@ -127,6 +127,28 @@ paths:
                 type: string
 components:
   schemas:
+    ApproachConstraint:
+      properties:
+        direction:
+          items:
+            type: number
+          type: array
+          title: Direction
+          description: '[x, y, z] in the base frame (normalised by the service): the
+            approach (hand +z) the grasps should have, e.g. [0, 0, -1] for top-down
+            grasps.'
+        max_angle_deg:
+          type: number
+          maximum: 180.0
+          exclusiveMinimum: 0.0
+          title: Max Angle Deg
+          description: Largest angle between a grasp's approach and direction.
+      additionalProperties: false
+      type: object
+      required:
+      - direction
+      - max_angle_deg
+      title: ApproachConstraint
     Counts:
       properties:
         sampled:
@@ -142,6 +164,20 @@ components:
           type: integer
           title: Rejected Score
           description: Ranked grasps below min_score.
+        rejected_approach:
+          type: integer
+          title: Rejected Approach
+          description: Grasps past the table, collision and score filters outside
+            the approach_constraint.
+        rejected_workspace:
+          type: integer
+          title: Rejected Workspace
+          description: Grasps past those filters and the approach constraint whose
+            grasp centre is outside the workspace.
+        rounds:
+          type: integer
+          title: Rounds
+          description: Sampling rounds run (more than 1 with min_grasps).
         returned:
           type: integer
           title: Returned
@@ -151,8 +187,102 @@ components:
       - rejected_table
       - rejected_collision
       - rejected_score
+      - rejected_approach
+      - rejected_workspace
+      - rounds
       - returned
       title: Counts
+    DepthInput:
+      properties:
+        image:
+          type: string
+          title: Image
+          description: 'base64 of the image: with encoding png16_mm a 16-bit grayscale
+            PNG of depth in millimetres; with f32_m raw little-endian float32 metres,
+            height × width row-major. 0 (and NaN) is no return.'
+        encoding:
+          type: string
+          enum:
+          - png16_mm
+          - f32_m
+          title: Encoding
+          description: How `image` holds the depth.
+        intrinsics:
+          $ref: '#/components/schemas/DepthIntrinsics'
+        mask:
+          anyOf:
+          - type: string
+          - $ref: '#/components/schemas/RunLengthMask'
+          - type: 'null'
+          title: Mask
+          description: 'The target object''s pixels: base64 of a single-channel PNG
+            of the image''s size (nonzero = object), or run lengths; null: every valid
+            pixel.'
+        max_depth:
+          anyOf:
+          - type: number
+            exclusiveMinimum: 0.0
+          - type: 'null'
+          title: Max Depth
+          description: 'Drop pixels farther than this (m): the background behind the
+            object, far flying pixels. null: no limit.'
+      additionalProperties: false
+      type: object
+      required:
+      - image
+      - encoding
+      - intrinsics
+      title: DepthInput
+      description: 'A depth image to back-project (instead of points): the camera-frame
+        cloud of its valid
+
+        pixels (depth > 0 and finite, at most max_depth; inside the mask when one
+        is given).'
+    DepthIntrinsics:
+      properties:
+        fx:
+          type: number
+          exclusiveMinimum: 0.0
+          title: Fx
+          description: Focal length along u (pixels).
+        fy:
+          type: number
+          exclusiveMinimum: 0.0
+          title: Fy
+          description: Focal length along v (pixels).
+        cx:
+          type: number
+          title: Cx
+          description: Principal point u (pixels).
+        cy:
+          type: number
+          title: Cy
+          description: Principal point v (pixels).
+        width:
+          type: integer
+          minimum: 1.0
+          title: Width
+          description: Image columns.
+        height:
+          type: integer
+          minimum: 1.0
+          title: Height
+          description: Image rows.
+      additionalProperties: false
+      type: object
+      required:
+      - fx
+      - fy
+      - cx
+      - cy
+      - width
+      - height
+      title: DepthIntrinsics
+      description: 'Pinhole intrinsics of the depth image (pixels; `gdn_core.camera`:
+        pixel (u, v) is column
+
+        u, row v, its centre at (u, v); OpenCV''s optical frame, x right, y down,
+        z forward).'
     ErrorDetail:
       properties:
         field:
@@ -211,7 +341,34 @@ components:
         width:
           type: number
           title: Width
-          description: Opening to approach with (m).
+          description: 'Opening to approach with (m): twice the largest |y| (hand
+            frame) of the observed points between the open fingers plus 1 cm of clearance,
+            within [0, 0.08]; 0.08 (open) when none lies between them.'
+        approach:
+          items:
+            type: number
+          type: array
+          title: Approach
+          description: Unit approach vector (hand +z), base frame.
+        grasp_centre:
+          items:
+            type: number
+          type: array
+          title: Grasp Centre
+          description: '[x, y, z] of the point between the finger tips (hand origin
+            + 0.105 m along the approach), base frame.'
+        contact_points:
+          anyOf:
+          - items:
+              items:
+                type: number
+              type: array
+            type: array
+          - type: 'null'
+          title: Contact Points
+          description: '[[x, y, z] left finger, [x, y, z] right finger], base frame:
+            the observed points the closing fingers meet first; null when none lies
+            between them.'
         score:
           type: number
           maximum: 1.0
@@ -231,6 +388,9 @@ components:
       - position
       - quaternion
       - width
+      - approach
+      - grasp_centre
+      - contact_points
       - score
       - rank
       title: Grasp
@@ -247,7 +407,8 @@ components:
             type: array
           - type: 'null'
           title: Points
-          description: Camera-frame points [[x, y, z], …] in metres (64 to 200 000).
+          description: Camera-frame points [[x, y, z], …] in metres (64 to 200 000);
+            exactly one of points, points_b64 and depth.
         points_b64:
           anyOf:
           - type: string
@@ -255,6 +416,13 @@ components:
           title: Points B64
           description: 'Instead of points: base64 of little-endian float32, n × 3
             row-major.'
+        depth:
+          anyOf:
+          - $ref: '#/components/schemas/DepthInput'
+          - type: 'null'
+          description: 'Instead of points: a depth image, its intrinsics and the object''s
+            mask; the service back-projects it (as many valid pixels as points may
+            be sent).'
         camera_pose:
           anyOf:
           - items:
@@ -319,6 +487,24 @@ components:
           - type: 'null'
           title: Seed
           description: Same request + seed + model ⇒ the same grasps.
+        approach_constraint:
+          anyOf:
+          - $ref: '#/components/schemas/ApproachConstraint'
+          - type: 'null'
+          description: Reject grasps whose approach is farther than max_angle_deg
+            from direction (counts.rejected_approach).
+        workspace:
+          anyOf:
+          - $ref: '#/components/schemas/Workspace'
+          - type: 'null'
+          description: Reject grasps whose grasp centre lies outside this box (counts.rejected_workspace).
+        min_grasps:
+          type: integer
+          minimum: 0.0
+          title: Min Grasps
+          description: 'When fewer grasps survive, sample num_grasps more (up to the
+            service''s max_sample_rounds rounds in all); 0: one round. At most top_k.'
+          default: 0
       additionalProperties: false
       type: object
       title: GraspRequest
@@ -344,6 +530,13 @@ components:
           $ref: '#/components/schemas/ModelInfo'
         timings_ms:
           $ref: '#/components/schemas/Timings'
+        reason:
+          anyOf:
+          - type: string
+          - type: 'null'
+          title: Reason
+          description: Why no grasp, or fewer than min_grasps, is returned (the filters
+            that rejected them); null otherwise.
       type: object
       required:
       - grasps
@@ -416,6 +609,33 @@ components:
       - version
       - sha256
       title: ModelInfo
+    RunLengthMask:
+      properties:
+        counts:
+          items:
+            type: integer
+            minimum: 0.0
+          type: array
+          title: Counts
+          description: 'Run lengths: background, object, background, …'
+        order:
+          type: string
+          const: row-major
+          title: Order
+          description: Pixel order of the runs.
+          default: row-major
+      additionalProperties: false
+      type: object
+      required:
+      - counts
+      title: RunLengthMask
+      description: 'A mask as run lengths over the pixels in row-major order (row
+        0 left to right, then row
+
+        1, …), alternating background and object and starting with background (a first
+        count of 0
+
+        when pixel (0, 0) is the object''s); the counts sum to width × height.'
     SamplerOptions:
       properties:
         method:
@@ -602,3 +822,23 @@ components:
       - filter
       - total
       title: Timings
+    Workspace:
+      properties:
+        min:
+          items:
+            type: number
+          type: array
+          title: Min
+          description: '[x, y, z] lower corner of the box, base frame (m).'
+        max:
+          items:
+            type: number
+          type: array
+          title: Max
+          description: '[x, y, z] upper corner of the box, base frame (m).'
+      additionalProperties: false
+      type: object
+      required:
+      - min
+      - max
+      title: Workspace

@@ -71,6 +71,16 @@ def request_fields(message: pb.GraspRequest) -> dict[str, Any]:
     for name in ("sampler", "guidance"):
         if message.HasField(name):
             fields[name] = _scalars(getattr(message, name))
+    if message.HasField("depth"):
+        fields["depth"] = _depth_fields(message.depth)
+    if message.HasField("approach_constraint"):
+        a = message.approach_constraint
+        fields["approach_constraint"] = {"direction": list(a.direction), **_scalars(a)}
+    if message.HasField("workspace"):
+        fields["workspace"] = {
+            "min": list(message.workspace.min),
+            "max": list(message.workspace.max),
+        }
     if message.HasField("table"):
         table = message.table
         options = _scalars(table)
@@ -79,6 +89,32 @@ def request_fields(message: pb.GraspRequest) -> dict[str, Any]:
             options["plane"] = {"normal": list(table.plane.normal), **_scalars(table.plane)}
         fields["table"] = options
     return fields
+
+
+def _depth_fields(depth: pb.DepthInput) -> dict[str, Any]:
+    fields = {"image": base64.b64encode(depth.image).decode("ascii"), **_scalars(depth)}
+    if depth.HasField("intrinsics"):
+        fields["intrinsics"] = _scalars(depth.intrinsics)
+    form = depth.mask.WhichOneof("form") if depth.HasField("mask") else None
+    if form == "png":
+        fields["mask"] = base64.b64encode(depth.mask.png).decode("ascii")
+    elif form == "run_length":
+        runs = depth.mask.run_length
+        fields["mask"] = {"counts": list(runs.counts), **_scalars(runs)}
+    return fields
+
+
+def _depth_message(depth: Any, message: pb.DepthInput) -> None:
+    message.image = base64.b64decode(depth.image)
+    message.encoding = depth.encoding
+    _set(message.intrinsics, depth.intrinsics.model_dump())
+    if depth.max_depth is not None:
+        message.max_depth = depth.max_depth
+    if isinstance(depth.mask, str):
+        message.mask.png = base64.b64decode(depth.mask)
+    elif depth.mask is not None:
+        message.mask.run_length.counts.extend(depth.mask.counts)
+        message.mask.run_length.order = depth.mask.order
 
 
 def _flat(matrix: list[list[float]]) -> list[float]:
@@ -107,8 +143,17 @@ def request_message(request: GraspRequest) -> pb.GraspRequest:
         message.camera_pose.extend(_flat(request.camera_pose))
     scalars = ("num_grasps", "top_k", "seed", "ranking")
     _set(message, {k: getattr(request, k) for k in scalars})
-    if "min_score" in request.model_fields_set:
-        message.min_score = request.min_score
+    for name in ("min_score", "min_grasps"):
+        if name in request.model_fields_set:
+            setattr(message, name, getattr(request, name))
+    if request.depth is not None:
+        _depth_message(request.depth, message.depth)
+    if request.approach_constraint is not None:
+        message.approach_constraint.direction.extend(request.approach_constraint.direction)
+        message.approach_constraint.max_angle_deg = request.approach_constraint.max_angle_deg
+    if request.workspace is not None:
+        message.workspace.min.extend(request.workspace.min)
+        message.workspace.max.extend(request.workspace.max)
     for name in ("sampler", "guidance"):
         sub = getattr(request, name)
         if sub.model_fields_set:  # left at its defaults: unset, as in REST's body
@@ -138,6 +183,9 @@ def response_message(response: GraspResponse) -> pb.GraspResponse:
                 width=g.width,
                 score=g.score,
                 rank=g.rank,
+                approach=g.approach,
+                grasp_centre=g.grasp_centre,
+                contact_points=[] if g.contact_points is None else _flat(g.contact_points),
             )
             for g in response.grasps
         ],
@@ -146,6 +194,7 @@ def response_message(response: GraspResponse) -> pb.GraspResponse:
         model=pb.ModelInfo(**response.model.model_dump()),
         timings_ms=pb.Timings(**response.timings_ms.model_dump()),
         ranking=response.ranking,
+        reason=response.reason,
     )
 
 
@@ -165,6 +214,9 @@ def response_model(message: pb.GraspResponse) -> GraspResponse:
                 "width": g.width,
                 "score": g.score,
                 "rank": g.rank,
+                "approach": list(g.approach),
+                "grasp_centre": list(g.grasp_centre),
+                "contact_points": _chunks(g.contact_points, 3) if len(g.contact_points) else None,
             }
             for g in message.grasps
         ],
@@ -178,6 +230,7 @@ def response_model(message: pb.GraspResponse) -> GraspResponse:
         model=_fields(message.model),
         timings_ms=_fields(message.timings_ms),
         ranking=message.ranking,
+        reason=message.reason if message.HasField("reason") else None,
     )
 
 

@@ -14,6 +14,8 @@ from pathlib import Path
 import numpy as np
 
 from gdn_core import gripper
+from gdn_core.finger_contacts import FingerContacts, finger_contacts
+from gdn_core.frames import transform_points
 from gdn_core.so3 import rotmat_to_quat
 from gdn_inference.model import GraspModel
 from gdn_inference.sampling import (
@@ -33,7 +35,12 @@ from gdn_service.schemas import (
     Timings,
 )
 from gdn_service.settings import ServiceSettings
-from gdn_service.validate import CheckedRequest, check_request
+from gdn_service.validate import (
+    CheckedRequest,
+    check_approach,
+    check_request,
+    check_workspace,
+)
 
 
 def _model_sha256(model: GraspModel) -> str:
@@ -127,7 +134,9 @@ class GraspPipeline:
         t_checked = time.perf_counter()
         if between_stages is not None:
             between_stages("validate")
-        # 2.–8. frames, preprocess, encode, denoise, guide, filter, rank (gdn_inference.select)
+        # 2.–8. frames, preprocess, encode, denoise, guide, filter, rank (gdn_inference.select),
+        # then the request's approach and workspace constraints; again while fewer than
+        # min_grasps survive (at most settings.max_sample_rounds rounds)
         sampler = sampler_settings(request, self.model.kind)
         options = request.table
         table = (
@@ -135,35 +144,55 @@ class GraspPipeline:
             if options.filter
             else None
         )
-        found = select_grasps(
-            self.model,
-            checked.points_camera,
-            checked.T_base_camera,
-            request.num_grasps,
-            sampler,
-            np.random.default_rng(request.seed),
-            table,
-            remove_outliers=self.settings.remove_outliers,
-            ranking_by=request.ranking,
-            min_score=request.min_score,
-            between_stages=between_stages,
-        )
-        chosen = found.order[: request.top_k]
-        grasps = [
-            _grasp(found.T_base_hand[k], float(score), rank)
-            for rank, (k, score) in enumerate(zip(chosen, found.scores, strict=False), 1)
-        ]
-        ms, s = 1000.0, found.seconds
+        direction, box = check_approach(request), check_workspace(request)
+        rng = np.random.default_rng(request.seed)
+        rounds = self.settings.max_sample_rounds if request.min_grasps > 0 else 1
+        kept_poses, kept_scores = [], []
+        counts = dict.fromkeys(_REJECTIONS, 0)
+        seconds: dict[str, float] = {}
+        ranking, done = None, 0
+        while done < rounds:
+            done += 1
+            found = select_grasps(
+                self.model,
+                checked.points_camera,
+                checked.T_base_camera,
+                request.num_grasps,
+                sampler,
+                rng,
+                table,
+                remove_outliers=self.settings.remove_outliers,
+                ranking_by=request.ranking,
+                min_score=request.min_score,
+                between_stages=between_stages,
+            )
+            ranking = found.ranking
+            for name, value in found.seconds.items():
+                seconds[name] = seconds.get(name, 0.0) + value
+            T = found.T_base_hand[found.order]
+            ok_approach = _within_cone(T, direction, request)
+            ok_box = ok_approach & _inside_box(T, box)
+            counts["rejected_table"] += found.rejected_table
+            counts["rejected_collision"] += found.rejected_collision
+            counts["rejected_score"] += found.rejected_score
+            counts["rejected_approach"] += int((~ok_approach).sum())
+            counts["rejected_workspace"] += int((ok_approach & ~ok_box).sum())
+            kept_poses.append(T[ok_box])
+            kept_scores.append(found.scores[ok_box])
+            if sum(len(k) for k in kept_scores) >= request.min_grasps:
+                break
+        poses, scores = np.concatenate(kept_poses), np.concatenate(kept_scores)
+        best = np.argsort(-scores, kind="stable")[: request.top_k]  # one round: as ranked
+        poses, scores = poses[best], scores[best]
+        points_base = transform_points(checked.T_base_camera, checked.points_camera)
+        contacts = finger_contacts(poses, points_base)
+        grasps = [_grasp(poses[i], float(scores[i]), i + 1, contacts, i) for i in range(len(poses))]
+        sampled = request.num_grasps * done
+        ms, s = 1000.0, seconds
         return GraspResponse(
             grasps=grasps,
-            counts=Counts(
-                sampled=request.num_grasps,
-                rejected_table=found.rejected_table,
-                rejected_collision=found.rejected_collision,
-                rejected_score=found.rejected_score,
-                returned=len(grasps),
-            ),
-            ranking=found.ranking,
+            counts=Counts(sampled=sampled, **counts, rounds=done, returned=len(grasps)),
+            ranking=ranking,
             sampler=self._sampler_used(sampler),
             model=self.model_info,
             timings_ms=Timings(
@@ -175,15 +204,70 @@ class GraspPipeline:
                 filter=ms * s["filter"],
                 total=ms * (time.perf_counter() - t_start),
             ),
+            reason=_reason(len(grasps), request.min_grasps, sampled, done, counts),
         )
 
 
-def _grasp(T_base_hand: np.ndarray, score: float, rank: int) -> Grasp:
+_REJECTIONS = (
+    "rejected_table",
+    "rejected_collision",
+    "rejected_score",
+    "rejected_approach",
+    "rejected_workspace",
+)
+_WHY = {
+    "rejected_table": "reached the table",
+    "rejected_collision": "collided with the cloud",
+    "rejected_score": "scored below min_score",
+    "rejected_approach": "approached outside the approach_constraint",
+    "rejected_workspace": "had their grasp centre outside the workspace",
+}
+
+
+def _within_cone(T: np.ndarray, direction: np.ndarray | None, request: GraspRequest) -> np.ndarray:
+    """(n,) bool: the approach (hand +z) within max_angle_deg of direction (all True without)."""
+    if direction is None:
+        return np.ones(len(T), dtype=bool)
+    cos = T[:, :3, 2] @ direction
+    limit = math.cos(math.radians(request.approach_constraint.max_angle_deg))
+    return cos >= limit - 1e-12
+
+
+def _inside_box(T: np.ndarray, box: tuple[np.ndarray, np.ndarray] | None) -> np.ndarray:
+    """(n,) bool: the grasp centre inside the box (all True without one)."""
+    if box is None:
+        return np.ones(len(T), dtype=bool)
+    centres = T[:, :3, 3] + gripper.GRASP_CENTRE_Z * T[:, :3, 2]
+    return np.all((centres >= box[0]) & (centres <= box[1]), axis=1)
+
+
+def _reason(
+    returned: int, min_grasps: int, sampled: int, rounds: int, counts: dict[str, int]
+) -> str | None:
+    """Why no grasp, or fewer than min_grasps, is returned; None when enough are."""
+    if returned > 0 and returned >= min_grasps:
+        return None
+    head = "no grasp survived"
+    if returned:
+        head = f"only {returned} grasps survived, fewer than min_grasps ({min_grasps})"
+    why = [f"{counts[k]} {_WHY[k]}" for k in _REJECTIONS if counts[k]]
+    rounds_text = f"in {rounds} round{'s' if rounds > 1 else ''}"
+    return f"{head}: of {sampled} sampled {rounds_text}, " + (", ".join(why) or "none rejected")
+
+
+def _grasp(
+    T_base_hand: np.ndarray, score: float, rank: int, contacts: FingerContacts, i: int
+) -> Grasp:
+    approach = T_base_hand[:3, 2]
+    found = bool(contacts.found[i])
     return Grasp(
         pose=T_base_hand.tolist(),
         position=T_base_hand[:3, 3].tolist(),
         quaternion=rotmat_to_quat(T_base_hand[:3, :3]).tolist(),
-        width=gripper.OPEN_WIDTH,
+        width=float(contacts.width[i]),
+        approach=approach.tolist(),
+        grasp_centre=(T_base_hand[:3, 3] + gripper.GRASP_CENTRE_Z * approach).tolist(),
+        contact_points=[contacts.left[i].tolist(), contacts.right[i].tolist()] if found else None,
         score=score,
         rank=rank,
     )

@@ -148,13 +148,86 @@ class TableOptions(_Options):
     )
 
 
+class DepthIntrinsics(_Options):
+    """Pinhole intrinsics of the depth image (pixels; `gdn_core.camera`: pixel (u, v) is column
+    u, row v, its centre at (u, v); OpenCV's optical frame, x right, y down, z forward)."""
+
+    fx: float = Field(gt=0.0, description="Focal length along u (pixels).")
+    fy: float = Field(gt=0.0, description="Focal length along v (pixels).")
+    cx: float = Field(description="Principal point u (pixels).")
+    cy: float = Field(description="Principal point v (pixels).")
+    width: Annotated[int, Field(ge=1), BeforeValidator(_whole_number)] = Field(
+        description="Image columns."
+    )
+    height: Annotated[int, Field(ge=1), BeforeValidator(_whole_number)] = Field(
+        description="Image rows."
+    )
+
+
+class RunLengthMask(_Strict):
+    """A mask as run lengths over the pixels in row-major order (row 0 left to right, then row
+    1, …), alternating background and object and starting with background (a first count of 0
+    when pixel (0, 0) is the object's); the counts sum to width × height."""
+
+    counts: list[Annotated[int, Field(ge=0), BeforeValidator(_whole_number)]] = Field(
+        description="Run lengths: background, object, background, …"
+    )
+    order: Literal["row-major"] = Field("row-major", description="Pixel order of the runs.")
+
+
+class DepthInput(_Options):
+    """A depth image to back-project (instead of points): the camera-frame cloud of its valid
+    pixels (depth > 0 and finite, at most max_depth; inside the mask when one is given)."""
+
+    image: str = Field(
+        description="base64 of the image: with encoding png16_mm a 16-bit grayscale PNG of "
+        "depth in millimetres; with f32_m raw little-endian float32 metres, height × width "
+        "row-major. 0 (and NaN) is no return."
+    )
+    encoding: Literal["png16_mm", "f32_m"] = Field(description="How `image` holds the depth.")
+    intrinsics: DepthIntrinsics
+    mask: str | RunLengthMask | None = Field(
+        None,
+        description="The target object's pixels: base64 of a single-channel PNG of the image's "
+        "size (nonzero = object), or run lengths; null: every valid pixel.",
+    )
+    max_depth: float | None = Field(
+        None,
+        gt=0.0,
+        description="Drop pixels farther than this (m): the background behind the object, "
+        "far flying pixels. null: no limit.",
+    )
+
+
+class ApproachConstraint(_Options):
+    direction: list[float] = Field(
+        description="[x, y, z] in the base frame (normalised by the service): the approach "
+        "(hand +z) the grasps should have, e.g. [0, 0, -1] for top-down grasps."
+    )
+    max_angle_deg: float = Field(
+        gt=0.0, le=180.0, description="Largest angle between a grasp's approach and direction."
+    )
+
+
+class Workspace(_Options):
+    min: list[float] = Field(description="[x, y, z] lower corner of the box, base frame (m).")
+    max: list[float] = Field(description="[x, y, z] upper corner of the box, base frame (m).")
+
+
 class GraspRequest(_Strict):
     points: Points | None = Field(
-        None, description="Camera-frame points [[x, y, z], …] in metres (64 to 200 000)."
+        None,
+        description="Camera-frame points [[x, y, z], …] in metres (64 to 200 000); exactly one "
+        "of points, points_b64 and depth.",
     )
     points_b64: str | None = Field(
         None,
         description="Instead of points: base64 of little-endian float32, n × 3 row-major.",
+    )
+    depth: DepthInput | None = Field(
+        None,
+        description="Instead of points: a depth image, its intrinsics and the object's mask; "
+        "the service back-projects it (as many valid pixels as points may be sent).",
     )
     camera_pose: Matrix4 | None = Field(
         None,
@@ -185,13 +258,42 @@ class GraspRequest(_Strict):
     seed: Annotated[int, Field(ge=0, lt=2**63), BeforeValidator(_whole_number)] | None = Field(
         None, description="Same request + seed + model ⇒ the same grasps."
     )
+    approach_constraint: ApproachConstraint | None = Field(
+        None,
+        description="Reject grasps whose approach is farther than max_angle_deg from direction "
+        "(counts.rejected_approach).",
+    )
+    workspace: Workspace | None = Field(
+        None,
+        description="Reject grasps whose grasp centre lies outside this box "
+        "(counts.rejected_workspace).",
+    )
+    min_grasps: Int = Field(
+        0,
+        ge=0,
+        description="When fewer grasps survive, sample num_grasps more (up to the service's "
+        "max_sample_rounds rounds in all); 0: one round. At most top_k.",
+    )
 
 
 class Grasp(BaseModel):
     pose: Matrix4 = Field(description="T_base_hand, 4 × 4 row-major, panda_hand link frame.")
     position: list[float] = Field(description="[x, y, z] of the panda_hand origin, base frame.")
     quaternion: list[float] = Field(description="[x, y, z, w] orientation, base frame.")
-    width: float = Field(description="Opening to approach with (m).")
+    width: float = Field(
+        description="Opening to approach with (m): twice the largest |y| (hand frame) of the "
+        "observed points between the open fingers plus 1 cm of clearance, within [0, 0.08]; "
+        "0.08 (open) when none lies between them."
+    )
+    approach: list[float] = Field(description="Unit approach vector (hand +z), base frame.")
+    grasp_centre: list[float] = Field(
+        description="[x, y, z] of the point between the finger tips (hand origin + 0.105 m "
+        "along the approach), base frame."
+    )
+    contact_points: list[list[float]] | None = Field(
+        description="[[x, y, z] left finger, [x, y, z] right finger], base frame: the observed "
+        "points the closing fingers meet first; null when none lies between them."
+    )
     score: float = Field(
         ge=0.0,
         le=1.0,
@@ -207,6 +309,15 @@ class Counts(BaseModel):
     rejected_table: int
     rejected_collision: int
     rejected_score: int = Field(description="Ranked grasps below min_score.")
+    rejected_approach: int = Field(
+        description="Grasps past the table, collision and score filters outside the "
+        "approach_constraint."
+    )
+    rejected_workspace: int = Field(
+        description="Grasps past those filters and the approach constraint whose grasp centre "
+        "is outside the workspace."
+    )
+    rounds: int = Field(description="Sampling rounds run (more than 1 with min_grasps).")
     returned: int
 
 
@@ -241,6 +352,11 @@ class GraspResponse(BaseModel):
     sampler: SamplerUsed
     model: ModelInfo
     timings_ms: Timings
+    reason: str | None = Field(
+        None,
+        description="Why no grasp, or fewer than min_grasps, is returned (the filters that "
+        "rejected them); null otherwise.",
+    )
 
 
 class ErrorDetail(BaseModel):

@@ -33,6 +33,18 @@ class ServiceSettings(BaseSettings):
     min_points: int = Field(64, ge=16, description="Fewest points a request may send.")
     max_points: int = Field(200_000, ge=1024, description="Most points a request may send.")
     max_grasps: int = Field(1000, ge=1, description="Largest num_grasps a request may ask.")
+    max_depth_pixels: int = Field(
+        1920 * 1200,
+        ge=1,
+        description="Largest width × height of a request's depth image (and its mask); its "
+        "valid pixels count as points (min_points to max_points).",
+    )
+    max_sample_rounds: int = Field(
+        3,
+        ge=1,
+        le=10,
+        description="Sampling rounds of a request with min_grasps (num_grasps each) at most.",
+    )
     max_body_bytes: int = Field(32 * 1024 * 1024, ge=1024, description="Larger bodies get 413.")
     max_concurrency: int = Field(
         2,

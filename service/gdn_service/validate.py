@@ -7,8 +7,6 @@ limits that come from the settings. Nothing is silently repaired.
 
 from __future__ import annotations
 
-import binascii
-import re
 from dataclasses import dataclass
 
 import numpy as np
@@ -22,19 +20,10 @@ from gdn_core.table import (
     fit_table_plane,
 )
 from gdn_inference.sampling import sampler_mismatch
+from gdn_service.depth import depth_points
+from gdn_service.input_error import InputError, decode_base64
 from gdn_service.schemas import GraspRequest, TableOptions
 from gdn_service.settings import ServiceSettings
-
-_BASE64 = re.compile(r"[A-Za-z0-9+/]*={0,2}")
-
-
-class InputError(ValueError):
-    """A request field that cannot be served, with the reason (answered as 422)."""
-
-    def __init__(self, field: str, reason: str):
-        super().__init__(f"{field}: {reason}")
-        self.field = field
-        self.reason = reason
 
 
 @dataclass(frozen=True)
@@ -47,21 +36,7 @@ class CheckedRequest:
 
 
 def _decode_b64(text: str, field: str = "points_b64") -> np.ndarray:
-    # Only the canonical encoding (RFC 4648 §4, padded) is accepted: a decoder that skipped
-    # what it did not expect would serve a cloud cut short or shifted without saying so.
-    if not _BASE64.fullmatch(text):
-        raise InputError(
-            field,
-            "not valid base64: only A-Z a-z 0-9 + / and up to two '=' at the end (no "
-            "whitespace or line breaks, not the URL-safe alphabet)",
-        )
-    if len(text) % 4:
-        raise InputError(
-            field, f"{len(text)} characters, not a multiple of 4 (truncated or padded?)"
-        )
-    raw = binascii.a2b_base64(text, strict_mode=True)
-    if binascii.b2a_base64(raw, newline=False) != text.encode():
-        raise InputError(field, "not canonical base64: bits set past the last byte")
+    raw = decode_base64(text, field)
     if len(raw) % 12:
         raise InputError(
             field, f"{len(raw)} bytes is not a whole number of float32 xyz triples (12 B)"
@@ -153,8 +128,9 @@ def check_request(
     )
     if mismatch is not None:
         raise InputError(*mismatch)
-    if (request.points is None) == (request.points_b64 is None):
-        raise InputError("points", "send exactly one of points and points_b64")
+    clouds = [n for n in ("points", "points_b64", "depth") if getattr(request, n) is not None]
+    if len(clouds) != 1:
+        raise InputError("points", "send exactly one of points, points_b64 and depth")
     if request.top_k > request.num_grasps:
         raise InputError("top_k", f"{request.top_k} exceeds num_grasps ({request.num_grasps})")
     if request.num_grasps > settings.max_grasps:
@@ -174,9 +150,18 @@ def check_request(
         )
     if request.ranking == "evaluator" and not has_evaluator:
         raise InputError("ranking", "the served model has no learned evaluator: use 'heuristic'")
+    if request.min_grasps > request.top_k:
+        raise InputError(
+            "min_grasps", f"{request.min_grasps} exceeds top_k ({request.top_k}), the most returned"
+        )
+    check_approach(request)
+    check_workspace(request)
     if request.points is not None:
         points = _points_array(request.points, "points")
         field = "points"
+    elif request.depth is not None:
+        # back-projected here: from now on, one code path with sent points
+        points, field = depth_points(request.depth, settings), "depth.image"
     else:
         points = _decode_b64(request.points_b64 or "")
         field = "points_b64"
@@ -188,6 +173,38 @@ def check_request(
         request=request,
         table_plane=check_table(request.table, settings, T_base_camera, request.seed),
     )
+
+
+def check_approach(request: GraspRequest) -> np.ndarray | None:
+    """The approach constraint's unit direction (base frame), None without one."""
+    constraint = request.approach_constraint
+    if constraint is None:
+        return None
+    d = np.asarray(constraint.direction, dtype=np.float64)
+    if d.shape != (3,):
+        raise InputError(
+            "approach_constraint.direction", f"must be [x, y, z], got {len(d)} numbers"
+        )
+    norm = float(np.linalg.norm(d))
+    if not norm > 1e-9:
+        raise InputError("approach_constraint.direction", "must not be the zero vector")
+    return d / norm
+
+
+def check_workspace(request: GraspRequest) -> tuple[np.ndarray, np.ndarray] | None:
+    """(min, max) corners of the workspace box (base frame), None without one."""
+    box = request.workspace
+    if box is None:
+        return None
+    for name in ("min", "max"):
+        if len(getattr(box, name)) != 3:
+            raise InputError(
+                f"workspace.{name}", f"must be [x, y, z], got {len(getattr(box, name))} numbers"
+            )
+    low, high = np.asarray(box.min, dtype=np.float64), np.asarray(box.max, dtype=np.float64)
+    if (low > high).any():
+        raise InputError("workspace.max", f"below workspace.min on an axis: {box.max} < {box.min}")
+    return low, high
 
 
 def _points_array(points: list[list[float]], field: str) -> np.ndarray:

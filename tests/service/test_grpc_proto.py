@@ -24,3 +24,30 @@ def test_the_proto_has_every_field_of_the_rest_request():
     assert names(pb.GraspRequest) == rest
     table = set(TableOptions.model_fields) - {"points_b64"} | {"points_f32"}
     assert names(pb.TableOptions) == table
+
+
+def test_the_proto_has_every_field_of_the_depth_and_constraint_options():
+    from gdn_service.proto.gdn.v1 import grasp_service_pb2 as pb
+    from gdn_service.schemas import (
+        ApproachConstraint,
+        Counts,
+        DepthInput,
+        DepthIntrinsics,
+        Grasp,
+        GraspResponse,
+        RunLengthMask,
+        Workspace,
+    )
+
+    def names(message) -> set[str]:
+        return {f.name for f in message.DESCRIPTOR.fields}
+
+    for rest, grpc in [
+        (DepthInput, pb.DepthInput), (DepthIntrinsics, pb.DepthIntrinsics),
+        (RunLengthMask, pb.RunLengthMask), (ApproachConstraint, pb.ApproachConstraint),
+        (Workspace, pb.Workspace), (Grasp, pb.Grasp), (Counts, pb.Counts),
+        (GraspResponse, pb.GraspResponse),
+    ]:  # fmt: skip
+        assert names(grpc) == set(rest.model_fields), rest.__name__
+    # the mask is REST's string (a PNG) or run lengths: the proto's oneof of the two
+    assert names(pb.DepthMask) == {"png", "run_length"}

@@ -91,8 +91,11 @@ def test_points_b64_decodes_to_the_same_cloud_as_points():
 @pytest.mark.parametrize("fields", [{"points_b64": B64}, {"points": None}], ids=["both", "neither"])
 def test_exactly_one_of_points_and_points_b64(fields):
     error = _refused(_request(**fields))
-    assert (error.field, error.reason) == ("points", "send exactly one of points and points_b64")
-    assert str(error) == "points: send exactly one of points and points_b64"
+    assert (error.field, error.reason) == (
+        "points",
+        "send exactly one of points, points_b64 and depth",
+    )
+    assert str(error) == "points: send exactly one of points, points_b64 and depth"
 
 
 # ---------------------------------------------------------------- counts

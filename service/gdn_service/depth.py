@@ -1,0 +1,177 @@
+"""Depth-image input: a request's `depth` (image, intrinsics, optional mask) → the camera-frame
+cloud of its valid pixels, which the pipeline then serves exactly as sent points
+(`gdn_core.camera.depth_to_points`, row-major pixel order). InputError names the field.
+
+Encodings: `png16_mm`, a 16-bit grayscale PNG of millimetres (0: no return); `f32_m`, raw
+little-endian float32 metres, height × width row-major (0 or NaN: no return). Masks: a
+single-channel PNG of the image's size (nonzero = the object) or run lengths over the row-major
+pixels, background first (`schemas.RunLengthMask`). The encoders below are the client's side.
+"""
+
+from __future__ import annotations
+
+import base64
+import io
+import warnings
+
+import numpy as np
+
+from gdn_core.camera import Intrinsics, depth_to_points
+from gdn_service.input_error import InputError, decode_base64
+from gdn_service.schemas import DepthInput, RunLengthMask
+from gdn_service.settings import ServiceSettings
+
+PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+_DEPTH_MODES = ("I;16", "I;16L", "I;16B", "I")  # Pillow's modes of a 16-bit grayscale PNG
+
+
+def depth_points(depth: DepthInput, settings: ServiceSettings) -> np.ndarray:
+    """(n, 3) float64 camera-frame points of the valid pixels (inside the mask)."""
+    k = depth.intrinsics
+    pixels = k.width * k.height
+    if pixels > settings.max_depth_pixels:
+        raise InputError(
+            "depth.intrinsics",
+            f"{k.width} × {k.height} = {pixels} pixels, more than the maximum "
+            f"{settings.max_depth_pixels}",
+        )
+    intrinsics = Intrinsics(k.fx, k.fy, k.cx, k.cy, k.width, k.height)
+    image = _depth_image(depth, intrinsics)
+    valid = np.isfinite(image) & (image > 0.0)
+    if depth.max_depth is not None:
+        valid &= image <= depth.max_depth
+    if not valid.any():
+        raise InputError("depth.image", "all pixels are zero or invalid: no depth to use")
+    if depth.mask is not None:
+        mask = _mask(depth.mask, intrinsics)
+        if not mask.any():
+            raise InputError("depth.mask", "no pixel of the object (the mask is all zero)")
+        valid &= mask
+        if not valid.any():
+            raise InputError("depth.image", "no valid pixel in the mask (all zero or invalid)")
+    n = int(valid.sum())
+    where = " in the mask" if depth.mask is not None else ""
+    if n < settings.min_points:
+        raise InputError(
+            "depth.image", f"{n} valid pixels{where}, fewer than the minimum {settings.min_points}"
+        )
+    if n > settings.max_points:
+        raise InputError(
+            "depth.image",
+            f"{n} valid pixels{where}, more than the maximum {settings.max_points} points: send "
+            "the object's mask or a max_depth",
+        )
+    return depth_to_points(np.where(valid, image, 0.0), intrinsics).astype(np.float64)
+
+
+def _depth_image(depth: DepthInput, intrinsics: Intrinsics) -> np.ndarray:
+    """(H, W) float64 metres."""
+    raw = decode_base64(depth.image, "depth.image")
+    w, h = intrinsics.width, intrinsics.height
+    if depth.encoding == "f32_m":
+        if len(raw) != 4 * w * h:
+            raise InputError(
+                "depth.image",
+                f"{len(raw)} bytes, but a {w} × {h} float32 image (the intrinsics' size) is "
+                f"{4 * w * h} bytes",
+            )
+        return np.frombuffer(raw, dtype="<f4").reshape(h, w).astype(np.float64)
+    array = _png(raw, "depth.image", (w, h), "the intrinsics'")
+    if array.dtype == np.uint8 or array.ndim != 2:
+        raise InputError(
+            "depth.image", "cannot decode: png16_mm needs a 16-bit grayscale PNG (millimetres)"
+        )
+    return array.astype(np.float64) / 1000.0
+
+
+def _png(raw: bytes, field: str, size: tuple[int, int], whose: str) -> np.ndarray:
+    """A PNG's pixels; its size (width, height) is checked from the header before decoding."""
+    from PIL import Image
+
+    if not raw.startswith(PNG_SIGNATURE):
+        raise InputError(field, "cannot decode: not a PNG (no PNG signature)")
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", Image.DecompressionBombWarning)
+            image = Image.open(io.BytesIO(raw), formats=["PNG"])
+            if image.size != size:
+                raise InputError(
+                    field,
+                    f"{image.size[0]} × {image.size[1]} pixels, but {whose} size is "
+                    f"{size[0]} × {size[1]}",
+                )
+            mode = image.mode
+            image.load()
+    except InputError:
+        raise
+    except Exception as exc:  # Pillow's many decoding errors (truncated, bad CRC, bomb, …)
+        raise InputError(field, f"cannot decode the PNG: {exc}") from None
+    if field == "depth.image" and mode not in _DEPTH_MODES:
+        raise InputError(
+            field,
+            f"cannot decode: png16_mm needs a 16-bit grayscale PNG (millimetres), got mode {mode}",
+        )
+    return np.asarray(image)
+
+
+def _mask(mask: str | RunLengthMask, intrinsics: Intrinsics) -> np.ndarray:
+    """(H, W) bool."""
+    w, h = intrinsics.width, intrinsics.height
+    if isinstance(mask, RunLengthMask):
+        counts = np.asarray(mask.counts, dtype=np.int64)
+        total = int(counts.sum())
+        if total != w * h:
+            raise InputError(
+                "depth.mask.counts",
+                f"the runs cover {total} pixels, the image has {w} × {h} = {w * h}",
+            )
+        values = np.arange(len(counts)) % 2 == 1  # background, object, background, …
+        return np.repeat(values, counts).reshape(h, w)
+    array = _png(decode_base64(mask, "depth.mask"), "depth.mask", (w, h), "the image's")
+    if array.ndim != 2:
+        raise InputError("depth.mask", f"must be a single-channel PNG, got shape {array.shape}")
+    return array != 0
+
+
+# The client's side: what a robot sends.
+
+
+def encode_png16_mm(depth_m: np.ndarray) -> str:
+    """(H, W) metres (0 or NaN: no return) → base64 of a 16-bit PNG of millimetres (rounded)."""
+    from PIL import Image
+
+    d = np.nan_to_num(np.asarray(depth_m, dtype=np.float64), nan=0.0)
+    if d.min() < 0 or d.max() * 1000.0 > 65535:
+        raise ValueError("png16_mm holds depths in [0, 65.535] m")
+    mm = np.round(d * 1000.0).astype(np.uint16)
+    buffer = io.BytesIO()
+    Image.fromarray(mm).save(buffer, format="PNG")
+    return base64.b64encode(buffer.getvalue()).decode("ascii")
+
+
+def encode_f32_m(depth_m: np.ndarray) -> str:
+    """(H, W) metres → base64 of little-endian float32, row-major."""
+    raw = np.ascontiguousarray(depth_m, dtype="<f4").tobytes()
+    return base64.b64encode(raw).decode("ascii")
+
+
+def encode_mask_png(mask: np.ndarray) -> str:
+    """(H, W) bool → base64 of an 8-bit PNG (255 = object)."""
+    from PIL import Image
+
+    buffer = io.BytesIO()
+    Image.fromarray(np.where(np.asarray(mask, dtype=bool), 255, 0).astype(np.uint8)).save(
+        buffer, format="PNG"
+    )
+    return base64.b64encode(buffer.getvalue()).decode("ascii")
+
+
+def mask_run_lengths(mask: np.ndarray) -> dict:
+    """(H, W) bool → `{"counts": [...], "order": "row-major"}`, background first."""
+    flat = np.asarray(mask, dtype=bool).ravel()
+    edges = np.flatnonzero(np.diff(flat.astype(np.int8))) + 1
+    bounds = np.concatenate([[0], edges, [flat.size]])
+    counts = np.diff(bounds).tolist()
+    if flat.size and flat[0]:
+        counts = [0, *counts]
+    return {"counts": counts, "order": "row-major"}

@@ -1,0 +1,161 @@
+"""Depth-image input: a depth image rendered from the committed mug view, with its mask, gives
+the grasps of its back-projected points (same seed), in both encodings and both mask forms; a
+depth image the service cannot use is refused naming the field. The shipped model, in process."""
+
+from __future__ import annotations
+
+import base64
+import io
+
+import numpy as np
+import pytest
+from PIL import Image
+
+from gdn_core.camera import Intrinsics, depth_to_points, points_to_pixels
+from gdn_service.depth import encode_f32_m, encode_mask_png, encode_png16_mm, mask_run_lengths
+from gdn_service.pipeline import GraspPipeline
+from gdn_service.schemas import GraspRequest
+from gdn_service.settings import ServiceSettings
+from gdn_service.validate import InputError
+
+K = Intrinsics.from_fov(40.0, 640, 480)
+BACKGROUND = 1.5  # m: a wall behind the mug, outside its mask
+
+
+@pytest.fixture(scope="module")
+def pipeline():
+    return GraspPipeline(ServiceSettings())
+
+
+@pytest.fixture(scope="module")
+def rendered(mug_view):
+    """(depth (H, W) metres, mask (H, W) bool, T_base_camera): the mug's points z-buffered
+    into the pixels they project to, a wall at BACKGROUND elsewhere."""
+    points, T = mug_view
+    uv = np.rint(points_to_pixels(points, K)).astype(int)
+    depth = np.full((K.height, K.width), np.inf)
+    np.minimum.at(depth, (uv[:, 1], uv[:, 0]), points[:, 2])
+    mask = np.isfinite(depth)
+    depth[~mask] = BACKGROUND
+    return depth, mask, T
+
+
+def _depth(image: str, encoding: str, mask=None, **k) -> dict:
+    intrinsics = {"fx": K.fx, "fy": K.fy, "cx": K.cx, "cy": K.cy, "width": 640, "height": 480}
+    return {"image": image, "encoding": encoding, "intrinsics": {**intrinsics, **k},
+            "mask": mask}  # fmt: skip
+
+
+def _served(pipeline, T, **cloud):
+    request = GraspRequest(camera_pose=T.tolist(), num_grasps=30, top_k=8, seed=4, **cloud)
+    return pipeline.run(request).model_dump(exclude={"timings_ms"})
+
+
+@pytest.mark.parametrize(("encoding", "mask_form"), [("f32_m", "png"), ("png16_mm", "runs")])
+def test_a_depth_image_gives_the_grasps_of_its_points(pipeline, rendered, encoding, mask_form):
+    depth, mask, T = rendered
+    if encoding == "f32_m":
+        image, sent = encode_f32_m(depth), depth.astype(np.float32).astype(np.float64)
+    else:
+        image, sent = encode_png16_mm(depth), np.rint(depth * 1000.0) / 1000.0
+    mask_field = encode_mask_png(mask) if mask_form == "png" else mask_run_lengths(mask)
+    by_depth = _served(pipeline, T, depth=_depth(image, encoding, mask_field))
+    points = depth_to_points(np.where(mask, sent, 0.0), K).astype(np.float64)
+    by_points = _served(pipeline, T, points=points.tolist())
+    assert by_depth == by_points
+    assert by_depth["counts"]["returned"] > 0
+
+
+def test_max_depth_drops_the_background_like_a_mask(pipeline, rendered):
+    depth, mask, T = rendered
+    by_mask = _served(
+        pipeline, T, depth=_depth(encode_f32_m(depth), "f32_m", mask_run_lengths(mask))
+    )
+    far = {**_depth(encode_f32_m(depth), "f32_m"), "max_depth": 1.0}
+    assert _served(pipeline, T, depth=far) == by_mask
+
+
+def _png(array: np.ndarray) -> str:
+    buffer = io.BytesIO()
+    Image.fromarray(array).save(buffer, format="PNG")
+    return base64.b64encode(buffer.getvalue()).decode("ascii")
+
+
+def _cases(rendered):
+    depth, mask, _ = rendered
+    f32 = encode_f32_m(depth)
+    runs = mask_run_lengths(mask)
+    small = encode_f32_m(depth[:240, :320])
+    speck = mask_run_lengths(np.pad(np.ones((3, 3), bool), [(0, 477), (0, 637)]))
+    return [
+        (_depth("bm90IGEgcG5n", "png16_mm"), "depth.image", "cannot decode: not a PNG"),
+        (_depth(base64.b64encode(b"\x89PNG\r\n\x1a\n garbage").decode(), "png16_mm"),
+         "depth.image", "cannot decode the PNG"),
+        (_depth(_png(np.zeros((480, 640), np.uint8)), "png16_mm"), "depth.image", "16-bit"),
+        (_depth(encode_png16_mm(depth[:240, :320]), "png16_mm"), "depth.image",
+         "320 × 240 pixels, but the intrinsics' size is 640 × 480"),
+        (_depth(small, "f32_m"), "depth.image", "bytes, but a 640 × 480 float32 image"),
+        (_depth("abc", "f32_m"), "depth.image", "not a multiple of 4"),
+        (_depth(encode_f32_m(np.zeros((480, 640))), "f32_m"), "depth.image", "all pixels are zero"),
+        (_depth(encode_f32_m(np.full((480, 640), np.nan)), "f32_m"), "depth.image",
+         "all pixels are zero"),
+        (_depth(encode_f32_m(np.where(mask, 0.0, depth)), "f32_m", runs), "depth.image",
+         "no valid pixel in the mask"),
+        (_depth(f32, "f32_m", encode_mask_png(mask[:240, :320])), "depth.mask",
+         "320 × 240 pixels, but the image's size is 640 × 480"),
+        (_depth(f32, "f32_m", encode_mask_png(np.zeros_like(mask))), "depth.mask", "all zero"),
+        (_depth(f32, "f32_m", {"counts": [5, 5]}), "depth.mask.counts", "cover 10 pixels"),
+        (_depth(f32, "f32_m", _png(np.zeros((480, 640, 3), np.uint8))), "depth.mask",
+         "single-channel"),
+        (_depth(f32, "f32_m", speck), "depth.image",
+         "9 valid pixels in the mask, fewer than the minimum 64"),
+        (_depth(f32, "f32_m"), "depth.image", "more than the maximum 200000 points"),
+        (_depth(f32, "f32_m", width=4000, height=4000), "depth.intrinsics",
+         "more than the maximum"),
+    ]  # fmt: skip
+
+
+def test_bad_depth_images_are_refused_naming_the_field(pipeline, rendered):
+    _, _, T = rendered
+    for depth, field, reason in _cases(rendered):
+        with pytest.raises(InputError) as refused:
+            pipeline.check(GraspRequest(depth=depth, camera_pose=T.tolist()))
+        got = refused.value
+        assert got.field == field and reason in got.reason, (field, reason, str(got))
+
+
+@pytest.mark.parametrize(
+    ("intrinsics", "field"),
+    [({"fx": 0.0}, "depth.intrinsics.fx"), ({"fy": -1.0}, "depth.intrinsics.fy"),
+     ({"width": 0}, "depth.intrinsics.width"), ({"cx": float("nan")}, "depth.intrinsics.cx")],
+)  # fmt: skip
+def test_bad_intrinsics_are_schema_errors_naming_the_field(intrinsics, field):
+    from pydantic import ValidationError
+
+    with pytest.raises(ValidationError) as refused:
+        GraspRequest(depth=_depth("", "f32_m", **intrinsics))
+    locs = {".".join(str(p) for p in e["loc"]) for e in refused.value.errors()}
+    assert field in locs
+
+
+def test_depth_and_points_together_are_refused(pipeline, rendered):
+    depth, mask, _ = rendered
+    request = GraspRequest(
+        depth=_depth(encode_f32_m(depth), "f32_m", mask_run_lengths(mask)),
+        points=[[0.0, 0.0, 1.0]] * 64,
+    )
+    with pytest.raises(InputError) as refused:
+        pipeline.check(request)
+    assert refused.value.field == "points" and "exactly one of" in refused.value.reason
+
+
+def test_run_lengths_round_trip():
+    from gdn_service.depth import _mask
+    from gdn_service.schemas import RunLengthMask
+
+    rng = np.random.default_rng(0)
+    for first in (False, True):
+        mask = rng.random((7, 9)) < 0.4
+        mask[0, 0] = first
+        runs = RunLengthMask(**mask_run_lengths(mask))
+        np.testing.assert_array_equal(_mask(runs, Intrinsics(1.0, 1.0, 4.0, 3.0, 9, 7)), mask)

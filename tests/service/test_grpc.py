@@ -270,3 +270,50 @@ def test_drains_begin_on_sigterm_before_uvicorns_handler():
         signal.signal(signal.SIGTERM, previous)
     assert sorted(calls) == ["drain", "uvicorn"]
     assert threading.current_thread() is threading.main_thread()
+
+
+def test_a_depth_request_with_constraints_gives_rests_grasps(server, mug_view):
+    from gdn_core.camera import Intrinsics, points_to_pixels
+    from gdn_service.depth import encode_mask_png, encode_png16_mm, mask_run_lengths
+
+    points, T = mug_view
+    K = Intrinsics.from_fov(40.0, 320, 240)
+    uv = np.rint(points_to_pixels(points, K)).astype(int)
+    depth = np.full((K.height, K.width), np.inf)
+    np.minimum.at(depth, (uv[:, 1], uv[:, 0]), points[:, 2])
+    mask = np.isfinite(depth)
+    depth[~mask] = 1.5
+    intrinsics = {"fx": K.fx, "fy": K.fy, "cx": K.cx, "cy": K.cy, "width": 320, "height": 240}
+    for mask_field in (encode_mask_png(mask), mask_run_lengths(mask)):
+        d = {"image": encode_png16_mm(depth), "encoding": "png16_mm", "intrinsics": intrinsics,
+             "mask": mask_field}  # fmt: skip
+        request = GraspRequest(
+            depth=d, camera_pose=T.tolist(), num_grasps=20, top_k=8, seed=5, min_grasps=2,
+            approach_constraint={"direction": [0.0, 0.0, -1.0], "max_angle_deg": 80.0},
+            workspace={"min": [-5.0, -5.0, -5.0], "max": [5.0, 5.0, 5.0]},
+        )  # fmt: skip
+        body = request.model_dump(mode="json", exclude_none=True)
+        rest = httpx.post(server.url + "/v1/grasps", json=body, timeout=60)
+        assert rest.status_code == 200, rest.text
+        answer = server.stub.GenerateGrasps(grpc_convert.request_message(request), timeout=60)
+        over_grpc = grpc_convert.response_model(answer).model_dump(exclude={"timings_ms"})
+        over_rest = rest.json()
+        del over_rest["timings_ms"]
+        assert over_grpc == over_rest
+        assert over_grpc["grasps"] and over_grpc["grasps"][0]["contact_points"] is not None
+
+
+def test_a_bad_depth_image_has_rests_422_text(server, mug_view):
+    _, T = mug_view
+    intrinsics = {"fx": 500.0, "fy": 500.0, "cx": 159.5, "cy": 119.5, "width": 320, "height": 240}
+    body = {"depth": {"image": "AAAA", "encoding": "f32_m", "intrinsics": intrinsics},
+            "camera_pose": T.tolist()}  # fmt: skip
+    rest = httpx.post(server.url + "/v1/grasps", json=body, timeout=60)
+    assert rest.status_code == 422
+    assert rest.json()["details"][0]["field"] == "depth.image"
+    with pytest.raises(grpc.RpcError) as info:
+        message = grpc_convert.request_message(GraspRequest(**body))
+        server.stub.GenerateGrasps(message, timeout=60)
+    assert info.value.code() == grpc.StatusCode.INVALID_ARGUMENT
+    d = rest.json()["details"][0]
+    assert info.value.details() == f"{d['field']}: {d['reason']}"

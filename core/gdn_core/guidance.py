@@ -90,11 +90,15 @@ class PreparedCloud:
     from the origin), |c|², the float32 factor of the pair preselection, and the occupancy grids
     that skip spheres far from the cloud (one per largest reach, built on first use).
 
-    Every function here taking `cloud_frame` accepts one in its place.
+    Every function here taking `cloud_frame` accepts one in its place, and so do the service's
+    collision filter and ranking (`gdn_inference.filters`, `gdn_inference.ranking`): one request
+    builds it once and shares it between guidance, filter and ranking. `cloud` is the (N, 3)
+    float64 cloud it was built from, unchanged.
     """
 
     def __init__(self, cloud_frame: np.ndarray):
         cloud = _check_cloud(cloud_frame)
+        self.cloud = cloud
         self.centre = cloud.mean(axis=0)
         self.points = cloud - self.centre  # (N, 3)
         self.c2 = np.einsum("ij,ij->i", self.points, self.points)  # (N,)
@@ -158,8 +162,17 @@ class PreparedCloud:
         return lo, cell, level
 
 
-def _prepared(cloud_frame: np.ndarray | PreparedCloud) -> PreparedCloud:
+def prepare_cloud(cloud_frame: np.ndarray | PreparedCloud) -> PreparedCloud:
+    """A `PreparedCloud` as is, or one built from an (N, 3) cloud."""
     return cloud_frame if isinstance(cloud_frame, PreparedCloud) else PreparedCloud(cloud_frame)
+
+
+_prepared = prepare_cloud
+
+
+def cloud_points(cloud_frame: np.ndarray | PreparedCloud) -> np.ndarray:
+    """The (N, 3) cloud of an array or of a `PreparedCloud` (the array it was built from)."""
+    return cloud_frame.cloud if isinstance(cloud_frame, PreparedCloud) else cloud_frame
 
 
 def _check_scalar(value: float, name: str, positive: bool = False) -> float:

@@ -36,6 +36,9 @@ def above_table(T_frame_hand: np.ndarray, plane: TablePlane, margin: float) -> n
     return table.clears_plane(T_frame_hand, plane, margin, gripper.OPEN_WIDTH)
 
 
-def clear_of_cloud(T_model_hand: np.ndarray, points_model: np.ndarray) -> np.ndarray:
-    """(n,) True where no observed point lies inside a gripper sphere."""
+def clear_of_cloud(
+    T_model_hand: np.ndarray, points_model: np.ndarray | guidance.PreparedCloud
+) -> np.ndarray:
+    """(n,) True where no observed point lies inside a gripper sphere; the cloud (P, 3) or the
+    request's `guidance.PreparedCloud` of it."""
     return ~guidance.in_collision(T_model_hand, points_model, cloud_radius=0.0, margin=0.0)

@@ -32,9 +32,13 @@ ANTIPODAL_POWER = 2.0
 TERMS = ("support", "antipodal", "clearance")
 
 
-def score_terms(T_model_hand: np.ndarray, points_model: np.ndarray) -> dict[str, np.ndarray]:
+def score_terms(
+    T_model_hand: np.ndarray, points_model: np.ndarray | guidance.PreparedCloud
+) -> dict[str, np.ndarray]:
     """The score's factors, each (n,) in [0, 1]: "support", "antipodal" (already squared),
-    "clearance". (n, 4, 4) grasps and the (P, 3) cloud, both in the model frame."""
+    "clearance". (n, 4, 4) grasps and the (P, 3) cloud (or the request's `PreparedCloud` of
+    it), both in the model frame."""
+    prepared, points_model = points_model, guidance.cloud_points(points_model)
     n = len(T_model_hand)
     if n == 0:
         return {name: np.zeros(0) for name in TERMS}
@@ -49,7 +53,7 @@ def score_terms(T_model_hand: np.ndarray, points_model: np.ndarray) -> dict[str,
     normals = estimate_normals(points_model, NORMAL_CELL)
     along_closing = np.abs(T_model_hand[:, :3, 1] @ normals.T)
     antipodal = (along_closing * inside).sum(axis=1) / np.maximum(count, 1)
-    gap = guidance.sphere_clearance(T_model_hand, points_model, CLEARANCE_SCALE)
+    gap = guidance.sphere_clearance(T_model_hand, prepared, CLEARANCE_SCALE)
     return {
         "support": 1.0 - np.exp(-count / SUPPORT_POINTS),
         "antipodal": antipodal**ANTIPODAL_POWER,
@@ -57,6 +61,8 @@ def score_terms(T_model_hand: np.ndarray, points_model: np.ndarray) -> dict[str,
     }
 
 
-def score_grasps(T_model_hand: np.ndarray, points_model: np.ndarray) -> np.ndarray:
-    """(n, 4, 4) grasps and the (P, 3) cloud, both in the model frame → (n,) scores."""
+def score_grasps(
+    T_model_hand: np.ndarray, points_model: np.ndarray | guidance.PreparedCloud
+) -> np.ndarray:
+    """(n, 4, 4) grasps and the (P, 3) cloud (or its `PreparedCloud`), model frame → (n,) scores."""
     return np.prod(list(score_terms(T_model_hand, points_model).values()), axis=0)

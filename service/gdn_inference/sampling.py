@@ -118,10 +118,14 @@ def sampler_mismatch(
 
 
 def _guide(
-    cloud_model: np.ndarray, scale: float, g: GuidanceSettings, table: TablePlane | None
+    cloud_model: np.ndarray | guidance.PreparedCloud,
+    scale: float,
+    g: GuidanceSettings,
+    table: TablePlane | None,
 ) -> diffusion.Guide:
     """The diffusion loop's guide hook: M clipped steps on the metric pose, back to normalised."""
-    cloud = guidance.PreparedCloud(cloud_model)  # once for the request's 2·(steps + K) passes
+    # once for the request's 2·(steps + K) passes (or the request's own, shared with the filter)
+    cloud = guidance.prepare_cloud(cloud_model)
 
     def guide(t_mean: np.ndarray, R_mean: np.ndarray, i: int, variance: float):
         # The paper scales λ by 1/Σ_i and the shift by Σ_i: they cancel (gdn_core.guidance).
@@ -151,6 +155,7 @@ def sample_grasps(
     timings: dict[str, float] | None = None,
     table: TablePlane | None = None,
     guide_table: bool = True,
+    prepared: guidance.PreparedCloud | None = None,
 ) -> np.ndarray:
     """Sample grasps for one cloud.
 
@@ -164,6 +169,8 @@ def sample_grasps(
         table: the table plane in the model frame: a model that sees the table as points gets
             them (`gdn_core.table.cloud_with_table`), and with guide_table guidance pushes
             grasps off it too.
+        prepared: `guidance.PreparedCloud(points_model)` when the caller shares one with its
+            filter and ranking (else guidance builds its own).
     Returns:
         (n, 4, 4) T_model_hand.
     """
@@ -187,7 +194,8 @@ def sample_grasps(
         t, R = _sample_euclidean(model, z_p, num_grasps, settings, rng)
     else:
         guided_table = table if guide_table else None
-        t, R = _sample_gdn(model, z_p, points_model, num_grasps, settings, rng, spent, guided_table)
+        cloud = points_model if prepared is None else prepared
+        t, R = _sample_gdn(model, z_p, cloud, num_grasps, settings, rng, spent, guided_table)
     if timings is not None:
         spent["denoise"] = time.perf_counter() - start - spent["encode"] - spent["guidance"]
         timings.update(spent)
@@ -198,7 +206,7 @@ def sample_grasps(
 def _sample_gdn(
     model: GraspModel,
     z_p: np.ndarray,
-    points_model: np.ndarray,
+    points_model: np.ndarray | guidance.PreparedCloud,
     num_grasps: int,
     settings: SamplerSettings,
     rng: np.random.Generator,

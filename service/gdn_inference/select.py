@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from gdn_core import frames
+from gdn_core import frames, guidance
 from gdn_core.pointcloud import remove_statistical_outliers
 from gdn_core.table import TABLE_MARGIN, TablePlane
 from gdn_inference import filters, ranking
@@ -52,13 +52,15 @@ class Selection:
 
 
 def filter_and_rank(
-    T_model_hand: np.ndarray, points_model: np.ndarray, keep: np.ndarray | None = None
+    T_model_hand: np.ndarray,
+    points_model: np.ndarray | guidance.PreparedCloud,
+    keep: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray, int]:
     """The collision filter against the observed cloud, then the ranking of the survivors.
 
     Args:
         T_model_hand: (n, 4, 4) grasps in the model frame.
-        points_model: (P, 3) the observed cloud in the model frame.
+        points_model: (P, 3) the observed cloud in the model frame, or its PreparedCloud.
         keep: (n,) bool, grasps still in the running (default all): the table filter's verdict.
     Returns:
         (order (k,) indices of the survivors best first (ties keep sampling order),
@@ -102,6 +104,8 @@ def select_grasps(
     t_pre = time.perf_counter()
     # 3.–5. encode, denoise, guide (off the table too), in the model frame
     seconds: dict[str, float] = {}
+    # one prepared cloud for guidance, the collision filter and the ranking's clearance
+    prepared = guidance.PreparedCloud(points_model)
     plane_model = plane.expressed_in(T_base_model) if plane is not None else None
     T_model_hand = sample_grasps(
         model,
@@ -112,6 +116,7 @@ def select_grasps(
         seconds,
         table=plane_model,
         guide_table=table is not None and table.guide,
+        prepared=prepared,
     )
     t_sampled = time.perf_counter()
     # 6. table filter, in the base frame
@@ -120,7 +125,7 @@ def select_grasps(
     if plane is not None:
         keep = filters.above_table(T_base_hand, plane, table.margin)
     # 7.–8. collision filter against the observed points, rank
-    order, scores, rejected_collision = filter_and_rank(T_model_hand, points_model, keep)
+    order, scores, rejected_collision = filter_and_rank(T_model_hand, prepared, keep)
     t_end = time.perf_counter()
     seconds.update(preprocess=t_pre - t_start, filter=t_end - t_sampled, total=t_end - t_start)
     return Selection(

@@ -15,11 +15,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from gdn_core import frames, gripper
+from gdn_core import frames, gripper, guidance
 from gdn_core.table import TablePlane
 from gdn_inference import filters, ranking
 from gdn_inference.model import GraspModel
-from gdn_inference.sampling import SamplerSettings, sample_grasps
+from gdn_inference.sampling import GuidanceSettings, SamplerSettings, sample_grasps
 from gdn_inference.select import Selection, TableFilter, filter_and_rank, select_grasps
 from gdn_service.settings import DEFAULT_MODEL_DIR
 
@@ -203,3 +203,27 @@ def test_the_default_table_is_under_the_lowest_point_of_the_cloud(model, stages)
     clear = filters.clear_of_cloud(T_model_hand, stages.points_model)
     assert selection.rejected_table == int((~above).sum()) > 0
     assert sorted(selection.order.tolist()) == np.flatnonzero(above & clear).tolist()
+
+
+def test_a_shared_prepared_cloud_changes_nothing(stages):
+    """`select_grasps` builds one `PreparedCloud` for guidance, filter and ranking: the filter,
+    the score and `filter_and_rank` give the same bits with it as with the bare cloud."""
+    T, cloud = stages.T_model_hand, stages.points_model
+    prepared = guidance.PreparedCloud(cloud)
+    np.testing.assert_array_equal(
+        filters.clear_of_cloud(T, prepared), filters.clear_of_cloud(T, cloud)
+    )
+    shared, alone = ranking.score_terms(T, prepared), ranking.score_terms(T, cloud)
+    for name in ranking.TERMS:
+        np.testing.assert_array_equal(shared[name], alone[name])
+    for a, b in zip(filter_and_rank(T, prepared), filter_and_rank(T, cloud), strict=True):
+        np.testing.assert_array_equal(a, b)
+
+
+def test_guided_sampling_with_a_prepared_cloud_is_bit_identical(model, stages):
+    settings = SamplerSettings(guidance=GuidanceSettings(inner_steps=2, extra_steps=1))
+    args = (model, stages.points_model, 16, settings)
+    plain = sample_grasps(*args, np.random.default_rng(SEED))
+    prepared = guidance.PreparedCloud(stages.points_model)
+    shared = sample_grasps(*args, np.random.default_rng(SEED), prepared=prepared)
+    np.testing.assert_array_equal(shared, plain)

@@ -240,14 +240,16 @@ components:
             type: array
           - type: 'null'
           title: Points
-          description: Camera-frame points [[x, y, z], …] in metres (64 to 200 000).
+          description: Camera-frame points [[x, y, z], …] in metres (64 to 200 000);
+            `points_b64` is the fast path.
         points_b64:
           anyOf:
           - type: string
           - type: 'null'
           title: Points B64
-          description: 'Instead of points: base64 of little-endian float32, n × 3
-            row-major.'
+          description: 'Instead of points, and the fast path: base64 of little-endian
+            float32, n × 3 row-major (a quarter of the bytes of `points`, no per-number
+            JSON parse).'
         camera_pose:
           anyOf:
           - items:

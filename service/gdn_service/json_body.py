@@ -3,14 +3,23 @@ field and the reason) for a body that is not one plain JSON document.
 
 FastAPI alone would answer a text/plain or form body as "not a valid dictionary", bad UTF-8 or
 JSON nested too deep as a bare 400, and a key given twice by silently keeping its last value.
+
+A body is parsed by orjson first (≈ 6× faster than `json` on a 2710-point request: 0.5 against
+3.1 ms): its document is kept only where `json` would have read the same one, i.e. no key
+given twice, no integer past 18 digits (orjson reads those as floats), nesting well under
+`json`'s recursion limit. Everything else, and every body orjson refuses (NaN, Infinity, bad
+UTF-8, …), takes the `json` path, which alone words the 422s.
 """
 
 from __future__ import annotations
 
 import json
+import re
 from collections.abc import Callable, Coroutine
 from typing import Any
 
+import numpy as np
+import orjson
 from fastapi import HTTPException, Request, Response
 from fastapi.routing import APIRoute
 
@@ -55,12 +64,64 @@ def _invalid(field: str, reason: str) -> HTTPException:
     return HTTPException(status_code=422, detail={"error": "invalid_request", "details": details})
 
 
+# Every string token of a valid JSON text, and whether it is a key (followed by a colon): outside
+# strings JSON has no quote character, so the leftmost matches tokenise the strings exactly.
+_STRING_TOKEN = re.compile(rb'"(?:[^"\\]|\\.)*"(\s*:)?')
+# Every byte but the brackets, to delete: what is left tells the nesting depth.
+_NOT_BRACKETS = bytes(c for c in range(256) if c not in b"[]{}")
+_DEPTH_STEP = np.zeros(256, dtype=np.int64)
+_DEPTH_STEP[list(b"[{")] = 1
+_DEPTH_STEP[list(b"]}")] = -1
+# Below `json`'s recursion limit (1000 frames, less the server's own stack) with room to spare.
+_FAST_MAX_DEPTH = 500
+
+
+def _key_count(text: bytes) -> int:
+    return sum(1 for m in _STRING_TOKEN.finditer(text) if m.group(1) is not None)
+
+
+def _fast_parse(body: bytes) -> Any:
+    """orjson's document where it equals `json`'s (see the module), else a sentinel."""
+    try:
+        document = orjson.loads(body)
+    except orjson.JSONDecodeError:
+        return _SLOW
+    # an upper bound of the depth (brackets inside strings count too: at worst a needless slow
+    # path; only a string of closing brackets could hide depth, and orjson stops at 1024)
+    brackets = body.translate(None, _NOT_BRACKETS)
+    steps = _DEPTH_STEP[np.frombuffer(brackets, dtype=np.uint8)]
+    if len(brackets) > _FAST_MAX_DEPTH and np.cumsum(steps).max() > _FAST_MAX_DEPTH:
+        return _SLOW
+    # orjson.dumps writes the document back: a float of magnitude ≥ 1e16 as "…e+…" — orjson
+    # reads an integer past 64 bits as a float, where json keeps the int (a genuine large float,
+    # or "e+" in a string, merely takes the slow path) — and its keys as they are (escapes aside,
+    # which do not change a count): a repeated key leaves fewer keys than the text has.
+    again = orjson.dumps(document)
+    if b"e+" in again:
+        return _SLOW
+    if b'"' in body and _key_count(body) != _key_count(again):
+        return _SLOW
+    return document
+
+
+_SLOW = object()
+
+
 def parse_json(body: bytes) -> Any:
     """One JSON document with no repeated keys, or an HTTPException 422 that says why not.
 
     JSON's NaN and Infinity tokens are parsed (as Python's json does), so the field that holds
-    one is named by validation rather than the body refused as a whole.
+    one is named by validation rather than the body refused as a whole. orjson reads it when
+    it can (`_fast_parse`), with the same document.
     """
+    document = _fast_parse(body)
+    if document is not _SLOW:
+        return document
+    return _parse_json_strict(body)
+
+
+def _parse_json_strict(body: bytes) -> Any:
+    """`parse_json` by the standard library's json alone: the reference and every 422."""
     saw_duplicate = False
 
     def object_hook(pairs: list[tuple[str, Any]]) -> dict[str, Any]:

@@ -150,11 +150,14 @@ class TableOptions(_Options):
 
 class GraspRequest(_Strict):
     points: Points | None = Field(
-        None, description="Camera-frame points [[x, y, z], …] in metres (64 to 200 000)."
+        None,
+        description="Camera-frame points [[x, y, z], …] in metres (64 to 200 000); "
+        "`points_b64` is the fast path.",
     )
     points_b64: str | None = Field(
         None,
-        description="Instead of points: base64 of little-endian float32, n × 3 row-major.",
+        description="Instead of points, and the fast path: base64 of little-endian float32, "
+        "n × 3 row-major (a quarter of the bytes of `points`, no per-number JSON parse).",
     )
     camera_pose: Matrix4 | None = Field(
         None,

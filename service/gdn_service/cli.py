@@ -14,6 +14,25 @@ if TYPE_CHECKING:
 
 OPENAPI_PATH = Path(__file__).resolve().parents[2] / "openapi.yaml"
 
+# The numeric libraries' thread pools, one thread each per worker: a worker computes one request
+# at a time on one core (onnxruntime's own threads are GDN_THREADS), and pools sized to the host
+# oversubscribe the cores the workers share (2 workers on 2 cores: 6.4 req/s without these, 9.9
+# with them, issue 22). Set before any worker imports numpy or onnxruntime; a value already in
+# the environment is kept.
+NUMERIC_THREAD_VARIABLES = (
+    "OMP_NUM_THREADS",
+    "OPENBLAS_NUM_THREADS",
+    "MKL_NUM_THREADS",
+    "VECLIB_MAXIMUM_THREADS",
+    "NUMEXPR_NUM_THREADS",
+)
+
+
+def pin_numeric_threads() -> None:
+    """One thread per numeric library in this process and the workers it starts (see above)."""
+    for name in NUMERIC_THREAD_VARIABLES:
+        os.environ.setdefault(name, "1")
+
 
 def serve(
     host: str = typer.Option(
@@ -25,7 +44,9 @@ def serve(
     ),
     model: Path | None = typer.Option(None, help="Model folder (default: GDN_MODEL_DIR)."),
 ) -> None:
-    """Serve API v1 with uvicorn. Limits and threads come from GDN_* environment variables."""
+    """Serve API v1 with uvicorn. Limits and threads come from GDN_* environment variables;
+    the numeric libraries get one thread per worker (unless OMP_NUM_THREADS etc. say otherwise)."""
+    pin_numeric_threads()  # before uvicorn starts a worker or imports the app (numpy)
     import uvicorn
 
     if model is not None:

@@ -83,6 +83,7 @@ def create_app(settings: ServiceSettings | None = None) -> FastAPI:
         route=next(r for r in v1.routes if getattr(r, "endpoint", None) is post_grasps),
         limit=settings.max_concurrency,
         retry_after_s=settings.retry_after_s,
+        wait_s=settings.admission_wait_ms / 1000.0,
         metrics=app.state.metrics,
         api_keys=app.state.api_keys,
     )

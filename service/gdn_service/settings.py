@@ -32,6 +32,13 @@ class ServiceSettings(BaseSettings):
         description="Grasp requests admitted at once per worker (from their headers to their "
         "response); more get 503 + Retry-After before their body is read.",
     )
+    admission_wait_ms: int = Field(
+        200,
+        ge=0,
+        le=60_000,
+        description="How long a grasp request arriving at the limit waits for a slot before "
+        "its 503 (0: shed at once). Bridges a worker that is full for a moment.",
+    )
     retry_after_s: int = Field(1, ge=1, description="Retry-After of a 503 when saturated.")
     max_coordinate: float = Field(
         100.0,

@@ -130,8 +130,8 @@ async def _inner(scope, receive, send):
     await scope["behaviour"](scope, receive, send)
 
 
-def _admission(limit: int = 1, api_keys: list[str] | None = None) -> Admission:
-    return Admission(_inner, GRASPS, limit, 1, ServiceMetrics(), api_keys or [])
+def _admission(limit: int = 1, api_keys: list[str] | None = None, wait_s: float = 0.0) -> Admission:
+    return Admission(_inner, GRASPS, limit, 1, ServiceMetrics(), api_keys or [], wait_s)
 
 
 def _gauge(admission: Admission) -> float:
@@ -252,6 +252,57 @@ def test_other_routes_and_requests_without_a_valid_key_are_never_shed():
         assert shed.status == 503 and shed.receives == 0
         go.set()
         assert (await holder).status == 200
+
+    asyncio.run(scenario())
+
+
+def test_at_the_limit_a_request_waits_a_moment_for_a_slot_first_come_first_served():
+    async def scenario():
+        adm = _admission(limit=1, wait_s=5.0)
+        go = asyncio.Event()
+        holder = await _started(adm, hold(go), 1)
+        order: list[str] = []
+
+        async def waiting(name: str) -> Call:
+            call = await Call(adm, answer(200)).run()
+            order.append(name)
+            return call
+
+        first = asyncio.create_task(waiting("first"))
+        await _until(lambda: len(adm._waiters) == 1)
+        second = asyncio.create_task(waiting("second"))
+        await _until(lambda: len(adm._waiters) == 2)
+        assert not first.done() and adm.in_flight == 1  # waiters hold no slot
+        go.set()  # the slot passes from the holder to the first waiter, then to the second
+        assert (await holder).status == 200
+        assert (await first).status == 200 and (await second).status == 200
+        assert order == ["first", "second"]
+        assert adm.in_flight == 0 and _gauge(adm) == 0 and not adm._waiters
+
+    asyncio.run(scenario())
+
+
+def test_a_request_that_waits_in_vain_is_shed_and_holds_nothing():
+    async def scenario():
+        adm = _admission(limit=1, wait_s=0.05)
+        go = asyncio.Event()
+        holder = await _started(adm, hold(go), 1)
+        t0 = time.monotonic()
+        shed = await Call(adm, answer(200)).run()
+        assert time.monotonic() - t0 >= 0.04
+        assert shed.status == 503 and shed.receives == 0 and shed.json() == busy_body(1)
+        assert _rejected(adm) == 1 and not adm._waiters
+        # a waiter that leaves (cancelled) holds nothing either
+        left = asyncio.create_task(Call(adm, answer(200)).run())
+        await _until(lambda: len(adm._waiters) == 1)
+        left.cancel()
+        with pytest.raises(asyncio.CancelledError):
+            await left
+        assert not adm._waiters
+        go.set()
+        assert (await holder).status == 200
+        assert adm.in_flight == 0 and _gauge(adm) == 0
+        assert (await Call(adm, answer(200)).run()).status == 200
 
     asyncio.run(scenario())
 
@@ -388,3 +439,19 @@ def test_slots_are_given_back_after_4xx_and_disconnects(server, request_body):
     _wait_in_flight(server, 1.0)
     leaver.close()
     _admits(server, request_body)
+
+
+def test_gdn_serve_pins_the_numeric_threads_unless_the_environment_says(monkeypatch):
+    from gdn_service import cli
+
+    for name in cli.NUMERIC_THREAD_VARIABLES:
+        monkeypatch.setenv(name, "")  # (recorded, so the test leaves the environment as it was)
+        monkeypatch.delenv(name)
+    monkeypatch.setenv("OPENBLAS_NUM_THREADS", "3")
+    cli.pin_numeric_threads()
+    import os
+
+    assert {n: os.environ[n] for n in cli.NUMERIC_THREAD_VARIABLES} == {
+        **dict.fromkeys(cli.NUMERIC_THREAD_VARIABLES, "1"),
+        "OPENBLAS_NUM_THREADS": "3",
+    }

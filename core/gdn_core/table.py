@@ -127,10 +127,15 @@ def table_cost_and_gradient(
     depth = margin - (vertices @ plane.normal - plane.offset)  # (B, V)
     active = depth > 0.0
     cost = np.where(active, depth, 0.0).sum(axis=1)
-    g = np.where(active[..., None], -plane.normal, 0.0)  # (B, V, 3): ∂C/∂v_k
     grad = np.zeros((len(T), 6))
-    grad[:, :3] = g.sum(axis=1)
-    grad[:, 3:] = np.cross(vertices - T[:, None, :3, 3], g).sum(axis=1)
+    # Only poses with a vertex within the margin have a gradient (during guidance most have
+    # none): the others' rows stay zero, the rest is the same arithmetic row by row.
+    touching = np.flatnonzero(active.any(axis=1))
+    if len(touching):
+        g = np.where(active[touching, :, None], -plane.normal, 0.0)  # (b, V, 3): ∂C/∂v_k
+        lever = vertices[touching] - T[touching, None, :3, 3]
+        grad[touching, :3] = g.sum(axis=1)
+        grad[touching, 3:] = np.cross(lever, g).sum(axis=1)
     return cost, grad
 
 

@@ -158,3 +158,32 @@ def test_the_encoders_cloud_ends_with_the_table_or_repeats_the_object():
     assert cloud_with_table(obj, plane, 0) is obj
     with pytest.raises(ValueError, match="fewer than"):
         cloud_with_table(obj[:100], plane, 128)
+
+
+def _table_cost_and_gradient_every_row(T, plane, margin, width=gripper.OPEN_WIDTH):
+    """The gradient over every pose (before it skipped the poses clear of the margin)."""
+    vertices = gripper.hull_vertices(T, width)
+    depth = margin - (vertices @ plane.normal - plane.offset)
+    active = depth > 0.0
+    cost = np.where(active, depth, 0.0).sum(axis=1)
+    g = np.where(active[..., None], -plane.normal, 0.0)
+    grad = np.zeros((len(T), 6))
+    grad[:, :3] = g.sum(axis=1)
+    grad[:, 3:] = np.cross(vertices - T[:, None, :3, 3], g).sum(axis=1)
+    return cost, grad
+
+
+@pytest.mark.parametrize("tilt", [0.0, 0.3])
+def test_skipping_poses_clear_of_the_margin_changes_no_bit(tilt):
+    rng = np.random.default_rng(5)
+    plane = TablePlane(np.array([0.0, np.sin(tilt), np.cos(tilt)]), 0.01)
+    T = _poses(rng, 300, (-0.05, 0.3))  # some through the table, most clear of it
+    widths = rng.uniform(0.0, gripper.OPEN_WIDTH, 300)
+    for width in (gripper.OPEN_WIDTH, widths):
+        cost, grad = table_cost_and_gradient(T, plane, 0.005, width)
+        cost_ref, grad_ref = _table_cost_and_gradient_every_row(T, plane, 0.005, width)
+        touching = (grad_ref != 0.0).any(axis=1)
+        assert 0 < touching.sum() < len(T)
+        assert np.array_equal(cost, cost_ref)
+        assert np.array_equal(grad, grad_ref)  # (−0.0 == 0.0: the rows clear of it are zeros)
+    assert np.array_equal(table_cost_and_gradient(T[:0], plane)[1], np.zeros((0, 6)))

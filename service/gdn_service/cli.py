@@ -44,8 +44,10 @@ def serve(
     ),
     model: Path | None = typer.Option(None, help="Model folder (default: GDN_MODEL_DIR)."),
 ) -> None:
-    """Serve API v1 with uvicorn. Limits and threads come from GDN_* environment variables;
-    the numeric libraries get one thread per worker (unless OMP_NUM_THREADS etc. say otherwise)."""
+    """Serve API v1 with uvicorn. Limits and threads come from GDN_* environment variables.
+
+    The numeric libraries get one thread per worker unless OMP_NUM_THREADS etc. say otherwise.
+    """
     pin_numeric_threads()  # before uvicorn starts a worker or imports the app (numpy)
     import uvicorn
 

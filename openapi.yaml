@@ -408,14 +408,15 @@ components:
           - type: 'null'
           title: Points
           description: Camera-frame points [[x, y, z], …] in metres (64 to 200 000);
-            exactly one of points, points_b64 and depth.
+            exactly one of points, points_b64 (the fast path) and depth.
         points_b64:
           anyOf:
           - type: string
           - type: 'null'
           title: Points B64
-          description: 'Instead of points: base64 of little-endian float32, n × 3
-            row-major.'
+          description: 'Instead of points, and the fast path: base64 of little-endian
+            float32, n × 3 row-major (a quarter of the bytes of `points`, no per-number
+            JSON parse).'
         depth:
           anyOf:
           - $ref: '#/components/schemas/DepthInput'

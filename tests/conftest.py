@@ -318,7 +318,7 @@ def tiny_evaluator(evaluator_data, tmp_path_factory) -> dict[str, Any]:
 
     out = tmp_path_factory.mktemp("evaluator")
     report = train_evaluators(
-        evaluator_data, SHIPPED_MODEL, out, chosen="both", base=EvaluatorConfig(epochs=2)
+        [evaluator_data], SHIPPED_MODEL, out, chosen="both", base=EvaluatorConfig(epochs=2)
     )
     model = tmp_path_factory.mktemp("model-with-evaluator") / "gdn"
     shutil.copytree(SHIPPED_MODEL, model, ignore=shutil.ignore_patterns(EVALUATOR_FILE))

@@ -176,8 +176,10 @@ def bench(
 
 
 def train_evaluator(
-    data: Path = typer.Option(
-        Path("artifacts/data/evaluator"), help="Evaluator data (gdn data evaluator)."
+    data: list[Path] = typer.Option(
+        [Path("artifacts/data/evaluator")],
+        help="Evaluator data folders (gdn data evaluator; repeat the option for several): their"
+        " training objects train, each dataset's test split is a held-out set.",
     ),
     model: Path = typer.Option(DEFAULT_MODEL, help="The generator the data was sampled with."),
     out: Path = typer.Option(Path("artifacts/evaluator"), help="Report, graph and weights here."),

@@ -39,14 +39,34 @@ from gdn_train.evaluator import (
 GUIDED = 0  # gdn_data.evaluator_data.SOURCES: the service's own sampler
 
 
-def split_objects(ex: Examples, data_split: dict[str, str], val_fraction: float, seed: int):
-    """(fit, calibration, held-out) object indices: train objects split by object, test held out."""
-    train = np.array([i for i, o in enumerate(ex.object_ids) if data_split[o] == "train"])
-    test = np.array([i for i, o in enumerate(ex.object_ids) if data_split[o] == "test"])
-    rng = np.random.default_rng(seed)
-    train = rng.permutation(train)
+def split_objects(ex: Examples, split: dict[str, str], val_fraction: float, seed: int):
+    """(fit, calibration) object indices: the training objects, split by object."""
+    train = np.array([i for i, o in enumerate(ex.object_ids) if split[o] == "train"])
+    train = np.random.default_rng(seed).permutation(train)
     n_val = max(1, round(val_fraction * len(train)))
-    return np.sort(train[n_val:]), np.sort(train[:n_val]), test
+    return np.sort(train[n_val:]), np.sort(train[:n_val])
+
+
+def load_sets(evaluator_data: list[Path]) -> tuple[list[dict[str, Any]], dict, dict]:
+    """Every folder's shards; object → split, object → dataset name (each folder's dataset)."""
+    from gdn_data.evaluator_data import load_evaluator_data
+
+    shards, split, dataset = [], {}, {}
+    for folder in evaluator_data:
+        data_cfg = json.loads((Path(folder) / "config.json").read_text())
+        manifest = json.loads((Path(data_cfg["data"]) / "manifest.json").read_text())
+        name = manifest["config"]["name"]
+        for o in manifest["objects"]:
+            if o["object_id"] in dataset and dataset[o["object_id"]] != name:
+                raise ValueError(
+                    f"{o['object_id']} is in both {dataset[o['object_id']]} and {name}"
+                )
+            split[o["object_id"]], dataset[o["object_id"]] = o["split"], name
+        found = load_evaluator_data(folder)
+        if not found:
+            raise ValueError(f"{folder} holds no evaluator shards: gdn data evaluator first")
+        shards += found
+    return shards, split, dataset
 
 
 def heuristic_scores(ex: Examples, idx: np.ndarray) -> np.ndarray:
@@ -62,35 +82,39 @@ def heuristic_scores(ex: Examples, idx: np.ndarray) -> np.ndarray:
 
 
 def train_evaluators(
-    evaluator_data: Path,
+    evaluator_data: list[Path],
     model_dir: Path,
     out: Path,
     designs: tuple[str, ...] = ("latent", "crop", "both"),
     chosen: str = "both",
     base: EvaluatorConfig = EvaluatorConfig(),
 ) -> dict[str, Any]:
-    """Steps 1–5 of the module doc; returns the report (also <out>/evaluator_report.json)."""
-    from gdn_data.evaluator_data import label_balance, load_evaluator_data
+    """Steps 1–5 of the module doc on the shards of every folder of evaluator_data (training
+    objects of all of them train; each dataset's test split is its own held-out set); returns
+    the report (also <out>/evaluator_report.json)."""
+    from gdn_data.evaluator_data import label_balance
     from gdn_inference.model import GraspModel
 
     t_start = time.perf_counter()
-    data_cfg = json.loads((Path(evaluator_data) / "config.json").read_text())
-    manifest = json.loads((Path(data_cfg["data"]) / "manifest.json").read_text())
-    data_split = {o["object_id"]: o["split"] for o in manifest["objects"]}
-    shards = load_evaluator_data(evaluator_data)
-    if not shards:
-        raise ValueError(f"{evaluator_data} holds no evaluator shards: gdn data evaluator first")
+    shards, split, dataset = load_sets([Path(f) for f in evaluator_data])
     model = GraspModel(model_dir, threads=1)
     # 1.–2.
     ex = build_examples(shards, model, base.crop_points)
-    fit_obj, cal_obj, test_obj = split_objects(ex, data_split, base.val_fraction, base.seed)
-    fit, cal, test = (ex.subset_objects(o) for o in (fit_obj, cal_obj, test_obj))
-    ranked = ex.source == GUIDED
-    ranked &= ex.kept
-    cal_ranked, test_ranked = cal[ranked[cal]], test[ranked[test]]
+    fit_obj, cal_obj = split_objects(ex, split, base.val_fraction, base.seed)
+    fit, cal = ex.subset_objects(fit_obj), ex.subset_objects(cal_obj)
+    ranked = (ex.source == GUIDED) & ex.kept
+    cal_ranked = cal[ranked[cal]]
+    held_out: dict[str, np.ndarray] = {}
+    for name in sorted({dataset[o] for o in ex.object_ids}):
+        objs = [i for i, o in enumerate(ex.object_ids) if dataset[o] == name and split[o] == "test"]
+        if objs:
+            held_out[name] = ex.subset_objects(np.array(objs))
     t_examples = time.perf_counter()
     # 3.–4.
-    scores = {"heuristic": heuristic_scores(ex, test_ranked)}
+    scores = {
+        name: {"heuristic": heuristic_scores(ex, idx[ranked[idx]])}
+        for name, idx in held_out.items()
+    }
     calibration_rows, nets = [], {}
     for design in designs:
         cfg = replace(base, design=design)
@@ -98,32 +122,46 @@ def train_evaluators(
         net, history = train_network(ex, fit, cfg)
         train_s = time.perf_counter() - t0
         a, b = fit_platt(predict_logits(net, ex, cal_ranked), ex.success[cal_ranked])
-        p = sigmoid(a * predict_logits(net, ex, test_ranked) + b)
-        ece, reliability = expected_calibration_error(p, ex.success[test_ranked])
-        p_all = sigmoid(a * predict_logits(net, ex, test) + b)
-        ece_all, _ = expected_calibration_error(p_all, ex.success[test])
-        scores[f"evaluator ({design})"] = p
-        scores[f"evaluator ({design}) × heuristic"] = p * scores["heuristic"]
-        calibration_rows.append(
-            {
-                "design": design,
-                "a": a,
-                "b": b,
-                "ece_ranked": ece,
-                "ece_all_sources": ece_all,
-                "reliability": reliability,
-                "train_s": train_s,
-                "final_loss": history[-1],
-            }
-        )
+        for name, idx in held_out.items():
+            r = idx[ranked[idx]]
+            p = sigmoid(a * predict_logits(net, ex, r) + b)
+            ece, reliability = expected_calibration_error(p, ex.success[r])
+            p_all = sigmoid(a * predict_logits(net, ex, idx) + b)
+            ece_all, _ = expected_calibration_error(p_all, ex.success[idx])
+            scores[name][f"evaluator ({design})"] = p
+            scores[name][f"evaluator ({design}) × heuristic"] = p * scores[name]["heuristic"]
+            calibration_rows.append(
+                {
+                    "held_out": name,
+                    "design": design,
+                    "a": a,
+                    "b": b,
+                    "ece_ranked": ece,
+                    "ece_all_sources": ece_all,
+                    "reliability": reliability,
+                    "train_s": train_s,
+                    "final_loss": history[-1],
+                }
+            )
         nets[design] = (net, cfg, a, b)
-    rows = ranking_metrics(ex, test_ranked, scores)
+    rows = [
+        {"held_out": name, **row}
+        for name, idx in held_out.items()
+        for row in ranking_metrics(ex, idx[ranked[idx]], scores[name])
+    ]
     report = {
-        "evaluator_data": str(evaluator_data),
+        "evaluator_data": [str(f) for f in evaluator_data],
         "model": str(model_dir),
-        "objects": {"fit": len(fit_obj), "calibration": len(cal_obj), "held_out": len(test_obj)},
-        "grasps": {"fit": len(fit), "calibration": len(cal), "held_out": len(test)},
-        "held_out_ranked_grasps": len(test_ranked),
+        "objects": {
+            "fit": len(fit_obj),
+            "calibration": len(cal_obj),
+            **{f"held_out {n}": len(np.unique(ex.obj[idx])) for n, idx in held_out.items()},
+        },
+        "grasps": {
+            "fit": len(fit),
+            "calibration": len(cal),
+            **{f"held_out {n}": len(idx) for n, idx in held_out.items()},
+        },
         "label_balance": label_balance(shards),
         "ranking": rows,
         "calibration": calibration_rows,
@@ -136,8 +174,8 @@ def train_evaluators(
     out.mkdir(parents=True, exist_ok=True)
     if chosen in nets:
         net, cfg, a, b = nets[chosen]
-        chosen_row = next(r for r in rows if r["score"] == f"evaluator ({chosen})")
-        cal_row = next(r for r in calibration_rows if r["design"] == chosen)
+        chosen_rows = [r for r in rows if r["score"] == f"evaluator ({chosen})"]
+        cal_rows = [r for r in calibration_rows if r["design"] == chosen]
         record = {
             "design": chosen,
             "inputs": GRAPH_INPUTS[chosen],
@@ -150,13 +188,16 @@ def train_evaluators(
             "calibration": {"method": "platt", "a": a, "b": b},
             "generator_digest": metadata_digest(model.metadata),
             "training": {
-                "evaluator_data": str(evaluator_data),
+                "evaluator_data": report["evaluator_data"],
                 "objects": report["objects"],
                 "grasps": report["grasps"],
                 "config": asdict(cfg),
-                "train_s": cal_row["train_s"],
-                "held_out": {k: chosen_row[k] for k in ("top1", "top5", "top10", "ap")},
-                "ece_held_out": cal_row["ece_ranked"],
+                "train_s": cal_rows[0]["train_s"] if cal_rows else None,
+                "held_out": {
+                    r["held_out"]: {k: r[k] for k in ("top1", "top5", "top10", "ap")}
+                    for r in chosen_rows
+                },
+                "ece_held_out": {r["held_out"]: r["ece_ranked"] for r in cal_rows},
             },
         }
         export_evaluator(net, cfg, record, out / EVALUATOR_FILE)
@@ -179,6 +220,7 @@ def report_markdown(report: dict[str, Any]) -> str:
     ranking = markdown_table(
         report["ranking"],
         [
+            ("held_out", "held-out set", ""),
             ("score", "ranking", ""),
             ("top1", "top-1", ".1%"),
             ("top5", "top-5", ".1%"),
@@ -191,6 +233,7 @@ def report_markdown(report: dict[str, Any]) -> str:
     calibration = markdown_table(
         report["calibration"],
         [
+            ("held_out", "held-out set", ""),
             ("design", "design", ""),
             ("ece_ranked", "ECE (ranked grasps)", ".3f"),
             ("ece_all_sources", "ECE (all sources)", ".3f"),
@@ -217,7 +260,7 @@ def plot_reliability(calibration_rows: list[dict[str, Any]], png: Path) -> None:
             [r["p_mean"] for r in rel],
             [r["success"] for r in rel],
             marker="o",
-            label=f"{row['design']} (ECE {row['ece_ranked']:.3f})",
+            label=f"{row['held_out']}: {row['design']} (ECE {row['ece_ranked']:.3f})",
         )
     ax.set_xlabel("predicted P(success)")
     ax.set_ylabel("physics success rate")

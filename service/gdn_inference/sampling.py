@@ -118,10 +118,14 @@ def sampler_mismatch(
 
 
 def _guide(
-    cloud_model: np.ndarray, scale: float, g: GuidanceSettings, table: TablePlane | None
+    cloud_model: np.ndarray | guidance.PreparedCloud,
+    scale: float,
+    g: GuidanceSettings,
+    table: TablePlane | None,
 ) -> diffusion.Guide:
     """The diffusion loop's guide hook: M clipped steps on the metric pose, back to normalised."""
-    cloud = guidance.PreparedCloud(cloud_model)  # once for the request's 2·(steps + K) passes
+    # once for the request's 2·(steps + K) passes (or the request's own, shared with the filter)
+    cloud = guidance.prepare_cloud(cloud_model)
 
     def guide(t_mean: np.ndarray, R_mean: np.ndarray, i: int, variance: float):
         # The paper scales λ by 1/Σ_i and the shift by Σ_i: they cancel (gdn_core.guidance).
@@ -152,6 +156,7 @@ def sample_grasps(
     table: TablePlane | None = None,
     guide_table: bool = True,
     z_p: np.ndarray | None = None,
+    prepared: guidance.PreparedCloud | None = None,
 ) -> np.ndarray:
     """Sample grasps for one cloud.
 
@@ -167,6 +172,8 @@ def sample_grasps(
             grasps off it too.
         z_p: the cloud's latent (1, D) when the caller has encoded it (`GraspModel.encode_view`
             with the same cloud and table); else it is encoded here.
+        prepared: `guidance.PreparedCloud(points_model)` when the caller shares one with its
+            filter and ranking (else guidance builds its own).
     Returns:
         (n, 4, 4) T_model_hand.
     """
@@ -191,7 +198,8 @@ def sample_grasps(
         t, R = _sample_euclidean(model, z_p, num_grasps, settings, rng)
     else:
         guided_table = table if guide_table else None
-        t, R = _sample_gdn(model, z_p, points_model, num_grasps, settings, rng, spent, guided_table)
+        cloud = points_model if prepared is None else prepared
+        t, R = _sample_gdn(model, z_p, cloud, num_grasps, settings, rng, spent, guided_table)
     if timings is not None:
         spent["denoise"] = time.perf_counter() - start - spent["encode"] - spent["guidance"]
         timings.update(spent)
@@ -202,7 +210,7 @@ def sample_grasps(
 def _sample_gdn(
     model: GraspModel,
     z_p: np.ndarray,
-    points_model: np.ndarray,
+    points_model: np.ndarray | guidance.PreparedCloud,
     num_grasps: int,
     settings: SamplerSettings,
     rng: np.random.Generator,

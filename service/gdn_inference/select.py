@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from gdn_core import frames
+from gdn_core import frames, guidance
 from gdn_core.pointcloud import remove_statistical_outliers
 from gdn_core.table import TABLE_MARGIN, TablePlane
 from gdn_inference import filters, ranking
@@ -62,7 +62,7 @@ class Selection:
 
 def filter_and_rank(
     T_model_hand: np.ndarray,
-    points_model: np.ndarray,
+    points_model: np.ndarray | guidance.PreparedCloud,
     keep: np.ndarray | None = None,
     evaluator: GraspEvaluator | None = None,
     z_p: np.ndarray | None = None,
@@ -71,7 +71,7 @@ def filter_and_rank(
 
     Args:
         T_model_hand: (n, 4, 4) grasps in the model frame.
-        points_model: (P, 3) the observed cloud in the model frame.
+        points_model: (P, 3) the observed cloud in the model frame, or its PreparedCloud.
         keep: (n,) bool, grasps still in the running (default all): the table filter's verdict.
         evaluator: rank by its calibrated P(success) (needs the cloud's latent z_p (1, D), the
             one the sampler used); None: the hand-tuned score.
@@ -87,7 +87,10 @@ def filter_and_rank(
     else:
         if z_p is None:
             raise ValueError("the evaluator needs the cloud's latent z_p")
-        scores = evaluator.probability(T_model_hand[survivors], points_model, z_p)
+        cloud = (
+            points_model.cloud if isinstance(points_model, guidance.PreparedCloud) else points_model
+        )
+        scores = evaluator.probability(T_model_hand[survivors], cloud, z_p)
     order = np.argsort(-scores, kind="stable")
     return survivors[order], scores[order], int((~clear).sum())
 
@@ -137,9 +140,12 @@ def select_grasps(
         between_stages("preprocess")
     # 3.–5. encode, denoise, guide (off the table too), in the model frame
     seconds: dict[str, float] = {}
+    # one prepared cloud for guidance, the collision filter and the ranking's clearance
+    prepared = guidance.PreparedCloud(points_model)
     plane_model = plane.expressed_in(T_base_model) if plane is not None else None
+    t_encode = time.perf_counter()
     z_p = model.encode_view(points_model, plane_model)  # the sampler's and the evaluator's
-    encode_s = time.perf_counter() - t_pre
+    encode_s = time.perf_counter() - t_encode
     T_model_hand = sample_grasps(
         model,
         points_model,
@@ -150,6 +156,7 @@ def select_grasps(
         table=plane_model,
         guide_table=table is not None and table.guide,
         z_p=z_p,
+        prepared=prepared,
     )
     seconds["encode"] = encode_s
     t_sampled = time.perf_counter()
@@ -162,7 +169,7 @@ def select_grasps(
         keep = filters.above_table(T_base_hand, plane, table.margin)
     # 7.–8. collision filter against the observed points, rank, drop the low scores
     order, scores, rejected_collision = filter_and_rank(
-        T_model_hand, points_model, keep, evaluator, z_p
+        T_model_hand, prepared, keep, evaluator, z_p
     )
     confident = scores >= min_score
     t_end = time.perf_counter()

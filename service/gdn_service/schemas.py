@@ -218,11 +218,12 @@ class GraspRequest(_Strict):
     points: Points | None = Field(
         None,
         description="Camera-frame points [[x, y, z], …] in metres (64 to 200 000); exactly one "
-        "of points, points_b64 and depth.",
+        "of points, points_b64 (the fast path) and depth.",
     )
     points_b64: str | None = Field(
         None,
-        description="Instead of points: base64 of little-endian float32, n × 3 row-major.",
+        description="Instead of points, and the fast path: base64 of little-endian float32, "
+        "n × 3 row-major (a quarter of the bytes of `points`, no per-number JSON parse).",
     )
     depth: DepthInput | None = Field(
         None,

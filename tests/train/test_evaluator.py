@@ -48,7 +48,8 @@ def test_the_tiny_evaluator_learns_and_reports_every_design(tiny_evaluator):
     for design in ("latent", "crop", "both"):
         assert f"evaluator ({design})" in names
     assert {r["design"] for r in report["calibration"]} == {"latent", "crop", "both"}
-    assert report["objects"]["held_out"] > 0 and report["held_out_ranked_grasps"] > 0
+    assert report["objects"]["held_out table-small"] > 0
+    assert {r["held_out"] for r in report["ranking"]} == {"table-small"}
     for row in report["calibration"]:
         assert 0.0 <= row["ece_ranked"] <= 1.0 and np.isfinite(row["final_loss"])
     assert (tiny_evaluator["out"] / "reliability.png").stat().st_size > 1000

@@ -70,3 +70,37 @@ def hand_crop(
     out[:, :m] = np.where(valid[..., None], chosen / CROP_SCALE, 0.0)
     mask[:, :m] = valid
     return out, mask
+
+
+GRASP_FEATURES = 16
+
+
+def grasp_features(
+    T_frame_hand: np.ndarray,
+    translation_scale: float,
+    table_normal: np.ndarray | None = None,
+    table_offset: float = 0.0,
+) -> np.ndarray:
+    """The evaluator's per-grasp vector (n, 16) float32: the generator's layout [R flat (9),
+    t / scale (3)], then the table seen from the hand: its normal in the hand frame (3) and the
+    grasp centre's height above it / CROP_SCALE (1); zeros without a table (a real normal is a
+    unit vector, so zeros cannot be mistaken for one).
+
+    Args:
+        T_frame_hand: (n, 4, 4) grasps. table_normal (3,), table_offset: the plane n·x = offset
+            in the same frame, or None.
+    """
+    T = np.asarray(T_frame_hand, dtype=np.float64)
+    if T.ndim != 3 or T.shape[1:] != (4, 4):
+        raise ValueError(f"T_frame_hand must have shape (n, 4, 4), got {T.shape}")
+    out = np.zeros((len(T), GRASP_FEATURES), dtype=np.float32)
+    out[:, :9] = T[:, :3, :3].reshape(len(T), 9)
+    out[:, 9:12] = T[:, :3, 3] / translation_scale
+    if table_normal is not None:
+        n = np.asarray(table_normal, dtype=np.float64)
+        if n.shape != (3,):
+            raise ValueError(f"table_normal must have shape (3,), got {n.shape}")
+        out[:, 12:15] = np.einsum("nji,j->ni", T[:, :3, :3], n)  # Rᵀ n
+        centre = T[:, :3, 3] + GRASP_CENTRE_Z * T[:, :3, 2]
+        out[:, 15] = (centre @ n - table_offset) / CROP_SCALE
+    return out

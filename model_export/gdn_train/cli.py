@@ -186,6 +186,7 @@ def train_evaluator(
     designs: str = typer.Option("latent,crop,both", help="Designs to train and measure."),
     chosen: str = typer.Option("crop", help="The design exported to <out>/evaluator.onnx."),
     epochs: int = typer.Option(12, min=1),
+    hidden: int = typer.Option(128, min=8, help="Width of the evaluator's hidden layers."),
     install: bool = typer.Option(
         False, help="Copy the exported evaluator into the model folder (the service ranks with it)."
     ),
@@ -205,7 +206,7 @@ def train_evaluator(
         raise typer.BadParameter(f"{chosen!r} is not among --designs", param_hint="--chosen")
     try:
         report = train_evaluators(
-            data, model, out, chosen_designs, chosen, EvaluatorConfig(epochs=epochs)
+            data, model, out, chosen_designs, chosen, EvaluatorConfig(epochs=epochs, hidden=hidden)
         )
     except ValueError as bad:
         raise typer.BadParameter(str(bad), param_hint="--data") from None

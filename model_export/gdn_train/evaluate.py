@@ -330,7 +330,9 @@ def evaluate_object(entry: dict[str, Any], cfg: EvalConfig) -> list[dict[str, An
                 model = None if method.model_dir is None else _model(method.model_dir)
                 evaluator = None if model is None else model.evaluator
                 z_p = None if evaluator is None else model.encode_view(points_model, table_model)
-                order, _, _ = filter_and_rank(T_model_hand, points_model, keep, evaluator, z_p)
+                order, _, _ = filter_and_rank(
+                    T_model_hand, points_model, keep, evaluator, z_p, table_model
+                )
                 nan = float("nan")
                 rows.append(
                     {

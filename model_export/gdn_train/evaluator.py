@@ -3,10 +3,13 @@
 Trained on the generator's own samples labelled by physics (`gdn_data.evaluator_data`), exported
 to ONNX beside the generator (`evaluator.onnx`), run by the service (`gdn_inference.evaluator`).
 Three designs share one network; each adds its terms into one hidden vector:
-- "latent" (a): the generator's object latent z_p (the frozen encoder's output for the cloud the
-  generator saw, table points included) + an embedding of the grasp ([R flat, t / scale], the
-  generator's own input layout) → MLP. The cloud costs nothing more: z_p is already computed.
-- "crop" (b): the grasp embedding + a small PointNet over `gdn_core.hand_crop` (the K observed
+- every design embeds the grasp (`gdn_core.hand_crop.grasp_features`: the generator's own input
+  layout [R flat, t / scale], and the table plane seen from the hand: its normal in the hand
+  frame and the grasp centre's height above it);
+- "latent" (a): + the generator's object latent z_p (the frozen encoder's output for the cloud
+  the generator saw, table points included) → MLP. The cloud costs nothing more: z_p is already
+  computed;
+- "crop" (b): + a small PointNet over `gdn_core.hand_crop` (the K observed
   points in and around the closing region, in the hand frame): what the fingers will meet.
 - "both": the sum of the two.
 Loss: binary cross-entropy with the positives weighted by negatives / positives (class-balanced).
@@ -28,7 +31,6 @@ from torch import Tensor, nn
 from tqdm import tqdm
 
 from gdn_core import hand_crop
-from gdn_core.grasp_codec import pose_to_rotmat_input
 from gdn_core.model_metadata import EVALUATOR_KEY
 from gdn_core.table import TablePlane, cloud_with_table
 
@@ -56,7 +58,8 @@ class EvaluatorConfig:
 class Examples:
     """Every labelled grasp of a set of evaluator shards, ready for the network.
 
-    grasp (N, 12) float32 [R flat, t / scale] in the model frame; view (N,) index into z_p
+    grasp (N, 16) float32 (`gdn_core.hand_crop.grasp_features`: the pose and the table seen
+    from the hand) in the model frame; view (N,) index into z_p
     (V, D) float32; crop (N, K, 3) float32 and mask (N, K); success, kept (N,) bool; source (N,)
     int8 (`gdn_data.evaluator_data.SOURCES`); obj (N,) index into object_ids; table (V,) bool;
     T_model_hand (N, 4, 4) float32 the grasps; points (V, P, 3) float32 each view's cloud.
@@ -81,12 +84,6 @@ class Examples:
         return np.flatnonzero(np.isin(self.obj, objects))
 
 
-def grasp_features(T_model_hand: np.ndarray, translation_scale: float) -> np.ndarray:
-    """(n, 4, 4) → (n, 12) float32: the generator's grasp layout."""
-    T = np.asarray(T_model_hand, dtype=np.float64)
-    return pose_to_rotmat_input(T[:, :3, 3] / translation_scale, T[:, :3, :3]).astype(np.float32)
-
-
 def view_latent(model: Any, points_model: np.ndarray, table: np.ndarray) -> np.ndarray:
     """z_p (D,) of a stored view as the generator saw it (table (4,): n, offset; zeros: none)."""
     plane = TablePlane(table[:3], float(table[3])) if np.any(table[:3]) else None
@@ -105,7 +102,10 @@ def build_examples(shards: list[dict[str, Any]], model: Any, crop_points: int) -
             rows = np.flatnonzero(s["view"] == v)
             T = s["T_model_hand"][rows].astype(np.float64)
             crop, mask = hand_crop.hand_crop(points, T, crop_points)
-            parts["grasp"].append(grasp_features(T, model.translation_scale))
+            normal = table[:3] if np.any(table[:3]) else None
+            parts["grasp"].append(
+                hand_crop.grasp_features(T, model.translation_scale, normal, float(table[3]))
+            )
             parts["view"].append(np.full(len(rows), views))
             parts["z_p"].append(view_latent(model, points, table)[None])
             parts["crop"].append(crop)
@@ -122,14 +122,16 @@ def build_examples(shards: list[dict[str, Any]], model: Any, crop_points: int) -
 
 
 class GraspEvaluatorNet(nn.Module):
-    """logit (N,) of grasps of one cloud: grasp (N, 12), z_p (1 | N, D), crop (N, K, 3), mask
+    """logit (N,) of grasps of one cloud: grasp (N, 16), z_p (1 | N, D), crop (N, K, 3), mask
     (N, K); the design decides which inputs it reads."""
 
     def __init__(self, design: str, point_dim: int, hidden: int):
         super().__init__()
         self.design = design
         self.point_dim = point_dim
-        self.grasp = nn.Sequential(nn.Linear(12, hidden), nn.ReLU(), nn.Linear(hidden, hidden))
+        self.grasp = nn.Sequential(
+            nn.Linear(hand_crop.GRASP_FEATURES, hidden), nn.ReLU(), nn.Linear(hidden, hidden)
+        )
         if design in ("latent", "both"):
             self.latent = nn.Linear(point_dim, hidden)
         if design in ("crop", "both"):
@@ -331,7 +333,7 @@ class _BothGraph(nn.Module):
 def example_graph_inputs(design: str, point_dim: int, crop_points: int, n: int = 7) -> tuple:
     gen = torch.Generator().manual_seed(0)
     named = {
-        "grasp": torch.randn(n, 12, generator=gen),
+        "grasp": torch.randn(n, hand_crop.GRASP_FEATURES, generator=gen),
         "z_p": torch.randn(1, point_dim, generator=gen),
         "crop": torch.randn(n, crop_points, 3, generator=gen),
         "mask": (torch.rand(n, crop_points, generator=gen) > 0.3).float(),

@@ -3,8 +3,9 @@
 The model folder's `evaluator.onnx` (`gdn train-evaluator`, `gdn_train.evaluator`) was trained on
 the generator's own samples labelled by physics, for the generator beside it (its record names
 the generator's metadata digest; another generator's latent would mean nothing to it). Its
-inputs, per design: the grasps in the generator's layout ([R flat, t / scale], model frame), the
-cloud's latent z_p (the encoder's output the sampler already computed), and/or the hand-frame
+inputs, per design: the grasps (`gdn_core.hand_crop.grasp_features`: the generator's layout
+[R flat, t / scale] in the model frame, and the table plane seen from the hand), the cloud's
+latent z_p (the encoder's output the sampler already computed), and/or the hand-frame
 crop of the cloud around each grasp's closing region (`gdn_core.hand_crop`). Its logit is
 calibrated by the record's Platt scaling: the score is σ(a · logit + b), a probability.
 """
@@ -18,13 +19,13 @@ from typing import Any
 import numpy as np
 
 from gdn_core import hand_crop
-from gdn_core.grasp_codec import pose_to_rotmat_input
 from gdn_core.model_metadata import (
     EVALUATOR_FILE,
     EVALUATOR_KEY,
     metadata_digest,
     validate_evaluator_record,
 )
+from gdn_core.table import TablePlane
 
 
 class GraspEvaluator:
@@ -59,16 +60,20 @@ class GraspEvaluator:
         self.b = float(self.record["calibration"]["b"])
 
     def logits(
-        self, T_model_hand: np.ndarray, points_model: np.ndarray, z_p: np.ndarray
+        self,
+        T_model_hand: np.ndarray,
+        points_model: np.ndarray,
+        z_p: np.ndarray,
+        table: TablePlane | None = None,
     ) -> np.ndarray:
-        """Uncalibrated logits (n,) of grasps (n, 4, 4) of one cloud (P, 3), z_p (1, D)."""
+        """Uncalibrated logits (n,) of grasps (n, 4, 4) of one cloud (P, 3), z_p (1, D), the
+        table plane in the model frame (or None)."""
         T = np.asarray(T_model_hand, dtype=np.float64)
         if len(T) == 0:
             return np.zeros(0)
+        normal, offset = (None, 0.0) if table is None else (table.normal, table.offset)
         feeds: dict[str, np.ndarray] = {
-            "grasp": pose_to_rotmat_input(
-                T[:, :3, 3] / self.translation_scale, T[:, :3, :3]
-            ).astype(np.float32),
+            "grasp": hand_crop.grasp_features(T, self.translation_scale, normal, offset)
         }
         if "z_p" in self.inputs:
             feeds["z_p"] = np.asarray(z_p, dtype=np.float32).reshape(1, -1)
@@ -79,10 +84,15 @@ class GraspEvaluator:
         return self.session.run(None, {k: feeds[k] for k in self.inputs})[0].astype(np.float64)
 
     def probability(
-        self, T_model_hand: np.ndarray, points_model: np.ndarray, z_p: np.ndarray
+        self,
+        T_model_hand: np.ndarray,
+        points_model: np.ndarray,
+        z_p: np.ndarray,
+        table: TablePlane | None = None,
     ) -> np.ndarray:
-        """Calibrated P(success) (n,) of grasps (n, 4, 4) of one cloud (P, 3), z_p (1, D)."""
-        x = self.a * self.logits(T_model_hand, points_model, z_p) + self.b
+        """Calibrated P(success) (n,) of grasps (n, 4, 4) of one cloud (P, 3), z_p (1, D), the
+        table plane in the model frame (or None)."""
+        x = self.a * self.logits(T_model_hand, points_model, z_p, table) + self.b
         return 0.5 * (1.0 + np.tanh(0.5 * x))
 
 

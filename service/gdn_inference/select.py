@@ -66,6 +66,7 @@ def filter_and_rank(
     keep: np.ndarray | None = None,
     evaluator: GraspEvaluator | None = None,
     z_p: np.ndarray | None = None,
+    table: TablePlane | None = None,
 ) -> tuple[np.ndarray, np.ndarray, int]:
     """The collision filter against the observed cloud, then the ranking of the survivors.
 
@@ -74,7 +75,8 @@ def filter_and_rank(
         points_model: (P, 3) the observed cloud in the model frame, or its PreparedCloud.
         keep: (n,) bool, grasps still in the running (default all): the table filter's verdict.
         evaluator: rank by its calibrated P(success) (needs the cloud's latent z_p (1, D), the
-            one the sampler used); None: the hand-tuned score.
+            one the sampler used, and the table plane in the model frame, or None); None: the
+            hand-tuned score.
     Returns:
         (order (k,) indices of the survivors best first (ties keep sampling order),
         scores (k,) descending, how many of `keep` the collision filter rejected).
@@ -90,7 +92,7 @@ def filter_and_rank(
         cloud = (
             points_model.cloud if isinstance(points_model, guidance.PreparedCloud) else points_model
         )
-        scores = evaluator.probability(T_model_hand[survivors], cloud, z_p)
+        scores = evaluator.probability(T_model_hand[survivors], cloud, z_p, table)
     order = np.argsort(-scores, kind="stable")
     return survivors[order], scores[order], int((~clear).sum())
 
@@ -169,7 +171,7 @@ def select_grasps(
         keep = filters.above_table(T_base_hand, plane, table.margin)
     # 7.–8. collision filter against the observed points, rank, drop the low scores
     order, scores, rejected_collision = filter_and_rank(
-        T_model_hand, prepared, keep, evaluator, z_p
+        T_model_hand, prepared, keep, evaluator, z_p, plane_model
     )
     confident = scores >= min_score
     t_end = time.perf_counter()

@@ -55,3 +55,18 @@ def test_rejects_bad_shapes():
         hand_crop.hand_crop(np.zeros((5, 2)), np.tile(np.eye(4), (1, 1, 1)))
     with pytest.raises(ValueError, match="T_frame_hand"):
         hand_crop.hand_crop(np.zeros((5, 3)), np.eye(4))
+
+
+def test_grasp_features_see_the_table_from_the_hand():
+    rng = np.random.default_rng(2)
+    T = _random_poses(30, rng)
+    normal = np.array([0.0, 0.6, 0.8])
+    f = hand_crop.grasp_features(T, 0.2, normal, 0.05)
+    np.testing.assert_allclose(f[:, :9], T[:, :3, :3].reshape(30, 9), atol=1e-6)
+    np.testing.assert_allclose(f[:, 9:12], T[:, :3, 3] / 0.2, atol=1e-6)
+    for g in range(30):  # naive: the normal in the hand frame, the centre's height
+        np.testing.assert_allclose(f[g, 12:15], T[g, :3, :3].T @ normal, atol=1e-6)
+        centre = frames.transform_points(T[g], np.array([[0, 0, GRASP_CENTRE_Z]]))[0]
+        height = (centre @ normal - 0.05) / hand_crop.CROP_SCALE
+        assert f[g, 15] == pytest.approx(height, abs=1e-5)
+    assert not hand_crop.grasp_features(T, 0.2)[:, 12:].any()

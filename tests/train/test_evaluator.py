@@ -60,7 +60,6 @@ def test_onnx_matches_torch(tiny_evaluator):
     import torch
 
     from gdn_core import hand_crop
-    from gdn_core.grasp_codec import pose_to_rotmat_input
     from gdn_inference.model import GraspModel
     from gdn_train.evaluator import GraspEvaluatorNet
 
@@ -80,7 +79,7 @@ def test_onnx_matches_torch(tiny_evaluator):
     z_p = model.encode_view(points, None)
     onnx_logits = model.evaluator.logits(T, points, z_p)
     crop, mask = hand_crop.hand_crop(points, T, cfg["crop_points"])
-    grasp = pose_to_rotmat_input(T[:, :3, 3] / model.translation_scale, T[:, :3, :3])
+    grasp = hand_crop.grasp_features(T, model.translation_scale)
     with torch.no_grad():
         torch_logits = net(
             torch.tensor(grasp, dtype=torch.float32),

@@ -305,7 +305,8 @@ def evaluator_data(table_small_dataset, tmp_path_factory) -> Path:
         data=str(table_small_dataset), model=str(SHIPPED_MODEL), **TINY_EVALUATOR_DATA
     )
     out = tmp_path_factory.mktemp("evaluator-data")
-    return generate_evaluator_data(cfg, out, "all", workers=2, progress=False)
+    # 12 of its 22 objects (the test split first in the manifest's order: both splits present)
+    return generate_evaluator_data(cfg, out, "all", workers=2, max_objects=12, progress=False)
 
 
 @pytest.fixture(scope="session")
@@ -318,7 +319,11 @@ def tiny_evaluator(evaluator_data, tmp_path_factory) -> dict[str, Any]:
 
     out = tmp_path_factory.mktemp("evaluator")
     report = train_evaluators(
-        [evaluator_data], SHIPPED_MODEL, out, chosen="both", base=EvaluatorConfig(epochs=2)
+        [evaluator_data],
+        SHIPPED_MODEL,
+        out,
+        chosen="both",
+        base=EvaluatorConfig(epochs=2, val_fraction=0.34),
     )
     model = tmp_path_factory.mktemp("model-with-evaluator") / "gdn"
     shutil.copytree(SHIPPED_MODEL, model, ignore=shutil.ignore_patterns(EVALUATOR_FILE))

@@ -151,6 +151,15 @@ def run_bench(model_dir: Path, requests: int = 200, quick: bool = False) -> dict
         ms, timings = _latencies(server.url, body, n)
         out["ddim10_guided"] = _summary(ms)
         out["stages_ms"] = {k: float(np.mean([t[k] for t in timings])) for k in timings[0]}
+        # the learned evaluator's cost: the filter + rank stage of the same request ranked by
+        # the heuristic, interleaved with the default's (the evaluator, when the model has one)
+        stage = {"default": [], "heuristic": []}
+        for _ in range(max(3, n // 4)):
+            for name, extra in (("default", {}), ("heuristic", {"ranking": "heuristic"})):
+                stage[name] += [
+                    t["filter"] for t in _latencies(server.url, {**body, **extra}, 1)[1]
+                ]
+        out["ranking_filter_ms"] = {k: float(np.median(v)) for k, v in stage.items()}
         ddpm = {**body, "sampler": {"method": "ddpm", "temperature": 0.75}}
         out["ddpm100_guided"] = _summary(_latencies(server.url, ddpm, max(3, n // 10))[0])
         out["by_num_grasps"] = {
@@ -224,6 +233,13 @@ def benchmarks_markdown(r: dict[str, Any]) -> str:
             "throughput, 2 workers, 4 clients",
             f"{tp['requests_per_s']:.1f} req/s, {tp['errors']} errors",
             "≥ 30 req/s, 0 errors",
+        ),
+        (
+            "learned evaluator: filter + rank stage, minus the heuristic's (median)",
+            f"{r['ranking_filter_ms']['default'] - r['ranking_filter_ms']['heuristic']:+.1f} ms"
+            f" ({r['ranking_filter_ms']['default']:.1f} against"
+            f" {r['ranking_filter_ms']['heuristic']:.1f})",
+            "≤ 10 ms",
         ),
         ("RSS per worker", rss, "≤ 300 MB"),
         ("start to ready", f"{r['start_to_ready_s']:.1f} s", "≤ 3 s"),

@@ -2,7 +2,8 @@
 recorded in tests/fixtures/golden_pipeline.npz. A change that moves a sampled grasp, a filter
 verdict or a ranking fails here; a deliberate change of behaviour (a new shipped model) rewrites
 the fixture and says why in its commit. (The packages' re-layering kept the fixture bit for bit;
-the table-aware model of session 11 rewrote it.)"""
+the table-aware model of session 11 rewrote it; the learned evaluator added "evaluator_ranked" and
+kept the others, which rank by the heuristic, bit for bit.)"""
 
 from __future__ import annotations
 
@@ -16,15 +17,30 @@ from gdn_service.schemas import GraspRequest
 from gdn_service.settings import ServiceSettings
 
 GOLDEN = Path(__file__).resolve().parents[1] / "fixtures" / "golden_pipeline.npz"
-# (the table's half-space guidance came later: these requests turn it off, to pin what they did)
+# (the table's half-space guidance came later: these requests turn it off, to pin what they did;
+# the learned evaluator later still: they rank by the heuristic, and "evaluator_ranked" pins the
+# evaluator's ranking of the first request's grasps)
 REQUESTS = {
-    "ddim_guided": dict(num_grasps=100, top_k=20, seed=7, table={"guide": False}),
+    "ddim_guided": dict(
+        num_grasps=100, top_k=20, seed=7, table={"guide": False}, ranking="heuristic"
+    ),
     "ddpm": dict(
-        num_grasps=50, top_k=10, seed=3, sampler={"method": "ddpm"}, table={"guide": False}
+        num_grasps=50,
+        top_k=10,
+        seed=3,
+        sampler={"method": "ddpm"},
+        table={"guide": False},
+        ranking="heuristic",
     ),
     "no_guidance_no_table": dict(
-        num_grasps=64, top_k=64, seed=11, guidance={"enabled": False}, table={"filter": False}
+        num_grasps=64,
+        top_k=64,
+        seed=11,
+        guidance={"enabled": False},
+        table={"filter": False},
+        ranking="heuristic",
     ),
+    "evaluator_ranked": dict(num_grasps=100, top_k=20, seed=7, table={"guide": False}),
 }
 
 

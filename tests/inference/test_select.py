@@ -59,8 +59,14 @@ def stages(model) -> Stages:
 
 
 def _select(
-    model: GraspModel, stages: Stages, table: TableFilter | None, seed: int = SEED
+    model: GraspModel,
+    stages: Stages,
+    table: TableFilter | None,
+    seed: int = SEED,
+    ranking_by: str | None = "heuristic",
 ) -> Selection:
+    """select_grasps on the stages' cloud; ranked by the heuristic (what `filter_and_rank`
+    ranks by without an evaluator) unless ranking_by says otherwise (None: the default)."""
     return select_grasps(
         model,
         stages.points_camera,
@@ -70,6 +76,7 @@ def _select(
         np.random.default_rng(seed),
         table=table,
         remove_outliers=False,  # the service's default: the cloud as sent
+        ranking_by=ranking_by,
     )
 
 
@@ -158,6 +165,23 @@ def test_no_table_filter_rejects_nothing_for_the_table(model, stages):
     high = _select(model, stages, TableFilter(TablePlane.horizontal(10.0), guide=False))
     assert high.rejected_table == NUM_GRASPS
     assert high.rejected_collision == 0 and len(high.order) == 0
+
+
+def test_the_default_ranking_is_the_models_evaluator(model, stages):
+    assert model.evaluator is not None  # the shipped model holds one
+    selection = _select(model, stages, None, ranking_by=None)
+    z_p = model.encode_view(stages.points_model, None)
+    order, scores, rejected = filter_and_rank(
+        stages.T_model_hand, stages.points_model, None, model.evaluator, z_p
+    )
+    assert selection.ranking == "evaluator"
+    assert selection.order.tolist() == order.tolist()
+    np.testing.assert_allclose(selection.scores, scores, rtol=1e-6, atol=1e-9)
+    heuristic = _select(model, stages, None)
+    assert heuristic.ranking == "heuristic" and heuristic.order.tolist() != order.tolist()
+    assert sorted(heuristic.order.tolist()) == sorted(order.tolist())  # same survivors
+    with pytest.raises(ValueError, match="ranking_by"):
+        _select(model, stages, None, ranking_by="best")
 
 
 def test_order_holds_only_grasps_that_pass_both_filters(model, stages):

@@ -144,11 +144,31 @@ def rank_check(
     grasps: int = typer.Option(100, min=1, help="Grasps sampled per view."),
     seed: int = typer.Option(0),
     json_path: Path | None = typer.Option(None, "--json", help="Also write the rows here."),
+    evaluator_data: list[Path] = typer.Option(
+        [],
+        help="Instead: the model's learned evaluator against the heuristic on these evaluator"
+        " data folders' test-split views (gdn data evaluator; repeat for several).",
+    ),
 ) -> None:
     """Top-1 / top-10 success of the service's ranking, and of the score without each factor."""
     import json
 
     from gdn_train.ranking_check import RankCheckConfig, ablation, labelled_views, markdown
+
+    if evaluator_data:
+        from gdn_train.evaluator_run import report_markdown
+        from gdn_train.ranking_check import shipped_evaluator_check
+
+        try:
+            report = shipped_evaluator_check(str(model), [str(f) for f in evaluator_data])
+        except ValueError as bad:
+            raise typer.BadParameter(str(bad), param_hint="--evaluator-data") from None
+        if json_path is not None:
+            json_path.write_text(json.dumps(report, indent=1))
+        typer.echo(report_markdown({**report, "calibration": []}).split("\n\n")[0])
+        for row in report["calibration"]:
+            typer.echo(f"ECE of the evaluator on {row['held_out']}: {row['ece']:.3f}")
+        return
 
     cfg = RankCheckConfig(str(model), str(data), "train", objects, views, grasps, seed)
     rows = ablation(labelled_views(cfg), seed)

@@ -62,7 +62,8 @@ class Examples:
     from the hand) in the model frame; view (N,) index into z_p
     (V, D) float32; crop (N, K, 3) float32 and mask (N, K); success, kept (N,) bool; source (N,)
     int8 (`gdn_data.evaluator_data.SOURCES`); obj (N,) index into object_ids; table (V,) bool;
-    T_model_hand (N, 4, 4) float32 the grasps; points (V, P, 3) float32 each view's cloud.
+    T_model_hand (N, 4, 4) float32 the grasps; points (V, P, 3) float32 each view's cloud;
+    planes (V, 4) each view's table plane (n, offset) in the model frame, zeros when floating.
     """
 
     grasp: np.ndarray
@@ -77,6 +78,7 @@ class Examples:
     table: np.ndarray
     T_model_hand: np.ndarray
     points: np.ndarray
+    planes: np.ndarray
     object_ids: list[str] = field(default_factory=list)
 
     def subset_objects(self, objects: np.ndarray) -> np.ndarray:
@@ -113,6 +115,7 @@ def build_examples(shards: list[dict[str, Any]], model: Any, crop_points: int) -
             parts["table"].append([bool(s["view_rest"][v] > 0)])
             parts["T_model_hand"].append(s["T_model_hand"][rows])
             parts["points"].append(points[None])
+            parts["planes"].append(np.asarray(table, dtype=np.float64)[None])
             for name, key in (("success", "success"), ("kept", "kept"), ("source", "source")):
                 parts[name].append(s[key][rows])
             parts["obj"].append(np.full(len(rows), o))

@@ -118,3 +118,45 @@ def markdown(rows: list[dict[str, Any]]) -> str:
         ("views", "views", "d"),
     ]
     return markdown_table(rows, columns)
+
+
+def shipped_evaluator_check(
+    model_dir: str, evaluator_data: list[str], split: str = "test"
+) -> dict[str, Any]:
+    """The model folder's evaluator as the service runs it (onnxruntime) against the heuristic,
+    on the `split` views of evaluator data (`gdn data evaluator`): per dataset, top-1 / 5 / 10
+    and AP over the service-sampled grasps its filters keep, and the evaluator's ECE there."""
+    from gdn_core.table import TablePlane
+    from gdn_inference.model import GraspModel
+    from gdn_train.evaluator import build_examples, expected_calibration_error, ranking_metrics
+    from gdn_train.evaluator_run import GUIDED, heuristic_scores, load_sets
+
+    model = GraspModel(model_dir, threads=1)
+    if model.evaluator is None:
+        raise ValueError(f"{model_dir} holds no evaluator.onnx")
+    shards, splits, dataset = load_sets([Path(f) for f in evaluator_data])
+    shards = [s for s in shards if split in (splits[s["object_id"]], "all")]
+    if not shards:
+        raise ValueError(f"no {split!r} objects in {evaluator_data}")
+    ex = build_examples(shards, model, model.evaluator.crop_points)
+    rows, calibration = [], []
+    for name in sorted({dataset[s["object_id"]] for s in shards}):
+        objs = [i for i, o in enumerate(ex.object_ids) if dataset[o] == name]
+        idx = ex.subset_objects(np.array(objs))
+        idx = idx[(ex.source[idx] == GUIDED) & ex.kept[idx]]
+        p = np.zeros(len(idx))
+        for v in np.unique(ex.view[idx]):
+            pos = np.flatnonzero(ex.view[idx] == v)
+            table = ex.planes[v]
+            plane = TablePlane(table[:3], float(table[3])) if np.any(table[:3]) else None
+            p[pos] = model.evaluator.probability(
+                ex.T_model_hand[idx[pos]].astype(np.float64),
+                ex.points[v].astype(np.float64),
+                ex.z_p[v][None],
+                plane,
+            )
+        scores = {"heuristic": heuristic_scores(ex, idx), "evaluator (shipped)": p}
+        rows += [{"held_out": name, **r} for r in ranking_metrics(ex, idx, scores)]
+        ece, reliability = expected_calibration_error(p, ex.success[idx])
+        calibration.append({"held_out": name, "ece": ece, "reliability": reliability})
+    return {"model": model_dir, "split": split, "ranking": rows, "calibration": calibration}

@@ -174,7 +174,7 @@ def test_the_default_ranking_is_the_models_evaluator(model, stages):
     order, scores, rejected = filter_and_rank(
         stages.T_model_hand, stages.points_model, None, model.evaluator, z_p
     )
-    assert selection.ranking == "evaluator"
+    assert selection.ranking == "evaluator" and selection.rejected_collision == rejected
     assert selection.order.tolist() == order.tolist()
     np.testing.assert_allclose(selection.scores, scores, rtol=1e-6, atol=1e-9)
     heuristic = _select(model, stages, None)

@@ -26,7 +26,8 @@ def generate(
         " dataset, for tuning sampler settings) | extra (800 more training objects, outside both:"
         " train.extra_data) | table (the default objects resting on a table, robot cameras;"
         " with --small: table-small) | novel-table (72 objects of six new shape families on a"
-        " table, its test split the held-out validation set; with --small: novel-table-small).",
+        " table, its test split the held-out validation set; with --small: novel-table-small) |"
+        " novel-table-extra (72 more of them, none shared).",
     ),
     out: Path | None = typer.Option(None, help="Dataset folder (default artifacts/data/<preset>)."),
     workers: int = typer.Option(0, help="Worker processes (0: one per core)."),

@@ -136,6 +136,18 @@ PRESETS: dict[str, DatasetConfig] = {
         table=TableSceneParams(near_table_candidates=60),
         categories=objects.NOVEL_CATEGORIES,
     ),
+    # 12 more per family after novel-table's (none shared), split the same way: more training
+    # objects of the new families for the evaluator, and 24 more held-out ones
+    "novel-table-extra": DatasetConfig(
+        name="novel-table-extra",
+        per_category=12,
+        n_random=0,
+        first_index=12,
+        test_fraction=0.34,
+        candidates=CandidateParams(num_candidates=120),
+        table=TableSceneParams(near_table_candidates=60),
+        categories=objects.NOVEL_CATEGORIES,
+    ),
     # CI's novel table scenes: two objects per family (one train, one test), as table-small.
     "novel-table-small": DatasetConfig(
         name="novel-table-small",

@@ -61,7 +61,7 @@ class Examples:
     grasp (N, 16) float32 (`gdn_core.hand_crop.grasp_features`: the pose and the table seen
     from the hand) in the model frame; view (N,) index into z_p
     (V, D) float32; crop (N, K, 3) float32 and mask (N, K); success, kept (N,) bool; source (N,)
-    int8 (`gdn_data.evaluator_data.SOURCES`); obj (N,) index into object_ids; table (V,) bool;
+    int8 (`gdn_data.evaluator_data.SOURCES`); obj (N,) index into object_ids;
     T_model_hand (N, 4, 4) float32 the grasps; points (V, P, 3) float32 each view's cloud;
     planes (V, 4) each view's table plane (n, offset) in the model frame, zeros when floating.
     """
@@ -75,7 +75,6 @@ class Examples:
     kept: np.ndarray
     source: np.ndarray
     obj: np.ndarray
-    table: np.ndarray
     T_model_hand: np.ndarray
     points: np.ndarray
     planes: np.ndarray
@@ -112,7 +111,6 @@ def build_examples(shards: list[dict[str, Any]], model: Any, crop_points: int) -
             parts["z_p"].append(view_latent(model, points, table)[None])
             parts["crop"].append(crop)
             parts["mask"].append(mask)
-            parts["table"].append([bool(s["view_rest"][v] > 0)])
             parts["T_model_hand"].append(s["T_model_hand"][rows])
             parts["points"].append(points[None])
             parts["planes"].append(np.asarray(table, dtype=np.float64)[None])

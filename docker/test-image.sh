@@ -165,11 +165,12 @@ log "user $user (uid $uid); no torch, pybullet, trimesh, onnx, nor the sim/data/
 # ---- 4. run the image's command, wait for /readyz
 port=$("$PYTHON" -c 'import socket; s = socket.socket(); s.bind(("127.0.0.1", 0)); print(s.getsockname()[1])')
 url=http://127.0.0.1:$port
-log "starting '${image_cmd[*]}' on port $port"
+grpc_port=$("$PYTHON" -c 'import socket; s = socket.socket(); s.bind(("127.0.0.1", 0)); print(s.getsockname()[1])')
+log "starting '${image_cmd[*]}' on port $port (REST) and $grpc_port (gRPC)"
 t_start=$(now)
 # setsid: its own process group, so that cleanup ends buildah and everything under it
 setsid buildah run --isolation=chroot --env GDN_PORT="$port" --env GDN_HOST=127.0.0.1 \
-    "$ctr" -- "${image_cmd[@]}" >"$work/server.log" 2>&1 &
+    --env GDN_GRPC_PORT="$grpc_port" "$ctr" -- "${image_cmd[@]}" >"$work/server.log" 2>&1 &
 server_pid=$!
 deadline=$(awk -v t="$t_start" -v d="$READY_TIMEOUT" 'BEGIN { printf "%d", t + d }')
 until [[ $(curl -s -o /dev/null -w '%{http_code}' "$url/readyz") == 200 ]]; do
@@ -180,8 +181,25 @@ done
 cold_start_s=$(elapsed "$t_start" "$(now)")
 log "ready after ${cold_start_s} s"
 
-in_image --env GDN_PORT="$port" "$ctr" -- "${health_cmd[@]}" ||
+in_image --env GDN_PORT="$port" --env GDN_GRPC_PORT="$grpc_port" "$ctr" -- "${health_cmd[@]}" ||
     die "the HEALTHCHECK command failed against the running server"
+# gRPC beside REST: the standard health service answers SERVING (host python with grpcio, if any)
+if "$PYTHON" -c 'import grpc_health.v1' 2>/dev/null; then
+    "$PYTHON" - "$grpc_port" <<'PY' || die "gRPC health is not SERVING on port $grpc_port"
+import sys
+
+import grpc
+from grpc_health.v1 import health_pb2, health_pb2_grpc
+
+with grpc.insecure_channel(f"127.0.0.1:{sys.argv[1]}") as channel:
+    stub = health_pb2_grpc.HealthStub(channel)
+    status = stub.Check(health_pb2.HealthCheckRequest(service=""), timeout=10).status
+sys.exit(0 if status == health_pb2.HealthCheckResponse.SERVING else 1)
+PY
+    log "gRPC health SERVING on port $grpc_port"
+else
+    log "gRPC check skipped: $PYTHON has no grpcio-health-checking"
+fi
 
 # ---- 5. real requests
 if "$PYTHON" - "$url" "$model_dir" "$image_model_dir" "$data_dir" "$work/requests.json" <<'PY'

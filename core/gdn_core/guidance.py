@@ -31,7 +31,11 @@ Poses and cloud must share one metric frame: a sampler working on normalised tra
 converts to metres before calling. Cost: a dense float32 pass over the pairs of the spheres near
 the cloud preselects the overlaps, which alone are recomputed in float64 (chunks of grasps bound
 the memory). A `PreparedCloud` holds what depends on the cloud alone, so a request's many cost
-evaluations build it once.
+evaluations build it once. A large cloud of the surroundings (a request's scene: the other
+objects and the table, up to hundreds of thousands of points) is an `IndexedCloud` instead: a
+cell list finds each sphere's candidate points among those of the 27 cells around it, so the
+work grows with the points near the gripper rather than with all of them. `guidance_step` and
+`guide_poses` add its cost to the object cloud's (`scene`).
 """
 
 from __future__ import annotations
@@ -109,6 +113,17 @@ class PreparedCloud:
     def __len__(self) -> int:
         return len(self.points)
 
+    @property
+    def dense_width(self) -> int:
+        """Candidate pairs one sphere may bring (the chunks of grasps are sized by it)."""
+        return len(self.points)
+
+    def candidate_pairs(
+        self, centres: np.ndarray, thresholds: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """`_candidate_pairs`: the dense float32 preselection over every point."""
+        return _dense_candidate_pairs(centres, self, thresholds)
+
     def near(self, centres: np.ndarray, reach: float | np.ndarray) -> np.ndarray:
         """(M,) False for centred centres (M, 3) certainly farther than their reach from every
         point; reach: float or (M,) per centre.
@@ -160,6 +175,104 @@ class PreparedCloud:
                 grown = shifted
             level[grown & (level > k)] = k
         return lo, cell, level
+
+
+# The 3 × 3 × 3 cells around a sphere's own: an `IndexedCloud`'s candidates of it.
+_NEIGHBOUR_CELLS = np.stack(np.meshgrid(*[np.arange(-1, 2)] * 3, indexing="ij"), axis=-1).reshape(
+    -1, 3
+)
+# Candidate pairs per block of spheres an `IndexedCloud` gathers before the exact distances
+# thin them out (memory), and the candidates per sphere the chunks of grasps are sized for.
+_INDEX_BLOCK_PAIRS = 4_000_000
+_INDEX_DENSE_WIDTH = 2048
+# (lo, cell, dims, sorted cell keys, point order)
+_CellList = tuple[np.ndarray, float, np.ndarray, np.ndarray, np.ndarray]
+
+
+class IndexedCloud(PreparedCloud):
+    """A `PreparedCloud` whose candidate pairs come from a cell list instead of a dense pass over
+    every point: for large clouds of the surroundings (a request's scene points). A query of
+    largest threshold r sorts the points by cells of size r (once per r): a point within r of a
+    sphere lies in one of the 27 cells around the sphere's, so only those are gathered, and their
+    exact float64 distances kept where below the threshold. Same cost, gradient and clearance
+    as a `PreparedCloud` of the points (the same pairs; sums in another order), at work that
+    grows with the points near the spheres, not with all of them.
+    """
+
+    def __init__(self, cloud_frame: np.ndarray):
+        cloud = _check_cloud(cloud_frame)
+        self.cloud = cloud
+        self.centre = cloud.mean(axis=0)
+        self.points = cloud - self.centre
+        self.c2 = np.einsum("ij,ij->i", self.points, self.points)
+        self._grids = {}
+        self._lists: dict[float, _CellList] = {}
+
+    @property
+    def dense_width(self) -> int:
+        return min(len(self.points), _INDEX_DENSE_WIDTH)
+
+    def _cell_list(self, reach: float) -> _CellList:
+        """(lo, cell, dims, sorted cell keys, point order) for cells ≥ reach, one empty cell of
+        padding on each side."""
+        if reach not in self._lists:
+            cell = reach * (1.0 + 1e-9)  # a pair closer than reach: at most one cell apart
+            lo = self.points.min(axis=0) - cell
+            q = np.floor((self.points - lo) / cell).astype(np.int64)
+            dims = q.max(axis=0) + 2
+            keys = np.ravel_multi_index(q.T, dims)
+            order = np.argsort(keys, kind="stable")
+            self._lists[reach] = (lo, cell, dims, keys[order], order)
+        return self._lists[reach]
+
+    def candidate_pairs(
+        self, centres: np.ndarray, thresholds: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """`_candidate_pairs` from the cell list: the pairs closer than their threshold."""
+        m = len(centres)
+        reach = float(thresholds.max()) if m else 0.0
+        if reach <= 0.0:
+            return np.zeros(0, dtype=np.int64), np.zeros((0, 3)), np.zeros(0)
+        lo, cell, dims, keys, order = self._cell_list(reach)
+        # A centre more than a cell outside the padded grid has no point within reach: clipped
+        # onto the border it gathers only candidates the exact distance drops.
+        q = np.clip(np.floor((centres - lo) / cell).astype(np.int64), 0, dims - 1)
+        around = q[:, None, :] + _NEIGHBOUR_CELLS  # (M, 27, 3)
+        inside = np.all((around >= 0) & (around < dims), axis=2)
+        cells = np.ravel_multi_index(around.reshape(-1, 3).T, dims, mode="clip")
+        start = np.searchsorted(keys, cells, "left")
+        counts = np.where(inside.ravel(), np.searchsorted(keys, cells, "right") - start, 0)
+        # blocks of consecutive centres of at most _INDEX_BLOCK_PAIRS candidates (or one centre)
+        total = np.cumsum(counts.reshape(m, -1).sum(axis=1))
+        rows_out, diff_out, d_out = [], [], []
+        first = 0
+        while first < m:
+            base = total[first - 1] if first else 0
+            last = int(np.searchsorted(total, base + _INDEX_BLOCK_PAIRS, "right"))
+            last = max(last, first + 1)
+            cell_slice = slice(first * len(_NEIGHBOUR_CELLS), last * len(_NEIGHBOUR_CELLS))
+            c = counts[cell_slice]
+            n = int(c.sum())
+            if n:
+                owner = np.repeat(np.arange(first, last), len(_NEIGHBOUR_CELLS))
+                rows = np.repeat(owner, c)
+                at = np.repeat(start[cell_slice] - np.cumsum(c) + c, c) + np.arange(n)
+                diff = np.take(centres, rows, axis=0) - np.take(self.points, order[at], axis=0)
+                d = np.sqrt(np.einsum("ij,ij->i", diff, diff))
+                close = d < np.take(thresholds, rows)
+                rows_out.append(rows[close])
+                diff_out.append(diff[close])
+                d_out.append(d[close])
+            first = last
+        if not rows_out:
+            return np.zeros(0, dtype=np.int64), np.zeros((0, 3)), np.zeros(0)
+        return np.concatenate(rows_out), np.concatenate(diff_out), np.concatenate(d_out)
+
+
+def prepare_scene(cloud_frame: np.ndarray | PreparedCloud) -> PreparedCloud:
+    """A `PreparedCloud` (an `IndexedCloud` among them) as is, or an `IndexedCloud` of an
+    (N, 3) cloud of the surroundings."""
+    return cloud_frame if isinstance(cloud_frame, PreparedCloud) else IndexedCloud(cloud_frame)
 
 
 def prepare_cloud(cloud_frame: np.ndarray | PreparedCloud) -> PreparedCloud:
@@ -214,16 +327,23 @@ def _sphere_cloud_terms(
 def _candidate_pairs(
     centres: np.ndarray, cloud: PreparedCloud, thresholds: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The sphere × point pairs that may lie closer than the sphere's threshold, exactly.
-
-    One dense float32 matrix product preselects them (conservatively: no pair with d < thr is
-    missed); they are then recomputed in float64, so rounding never changes a value.
+    """The sphere × point pairs that may lie closer than the sphere's threshold, exactly: none
+    with d < thr is missed, and others may come along (their overlap is ≤ 0).
 
     Args:
         centres: (M, 3) sphere centres, centred like the cloud. thresholds: (M,) distances.
     Returns:
         rows (P,) sphere indices in ascending order, diff (P, 3) = x_m − x_j, d (P,) = ‖diff‖.
     """
+    return cloud.candidate_pairs(centres, thresholds)
+
+
+def _dense_candidate_pairs(
+    centres: np.ndarray, cloud: PreparedCloud, thresholds: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """`_candidate_pairs` of a `PreparedCloud`: one dense float32 matrix product preselects the
+    pairs (conservatively); they are then recomputed in float64, so rounding never changes a
+    value."""
     m, n = len(centres), len(cloud)
     x2 = np.einsum("ij,ij->i", centres, centres)
     slack = _PRESELECT_SLACK * (x2 + cloud.c2.max() + thresholds**2)
@@ -271,7 +391,7 @@ def _cost_and_gradient(
     thresholds = sphere_radii() + cloud_radius + margin  # (S,)
     cost = np.zeros(B)
     grad = np.zeros((B, 6)) if with_gradient else None
-    chunk = max(1, _MAX_PAIRS // (S * len(cloud)))
+    chunk = max(1, _MAX_PAIRS // (S * cloud.dense_width))
     for start in range(0, B, chunk):
         xs = x[start : start + chunk]
         b = len(xs)
@@ -395,6 +515,7 @@ def guidance_step(
     max_rotation: float = MAX_ROTATION,
     table: TablePlane | None = None,
     table_margin: float = TABLE_MARGIN,
+    scene: np.ndarray | PreparedCloud | None = None,
 ) -> np.ndarray:
     """One clipped gradient-descent step on the collision cost: T ← T(clip(−λ ∇C)).
 
@@ -407,6 +528,8 @@ def guidance_step(
             ≤ ‖e‖ / (6√3) (second-order cross terms; 0.8 % at 5°).
         table: a plane in the same frame: its half-space cost (`gdn_core.table`, at
             table_margin) joins the cloud's, so grasps are pushed off the table too.
+        scene: (N, 3) points of the surroundings in the same frame (or their `IndexedCloud`):
+            their collision cost, at the same radius and margin, joins the cloud's.
     Returns:
         (B, 4, 4) guided poses; poses with zero cost are returned unchanged.
     """
@@ -416,6 +539,11 @@ def guidance_step(
     _, grad = collision_cost_and_gradient(T_frame_hand, cloud_frame, cloud_radius, margin, width)
     if table is not None:
         grad = grad + table_cost_and_gradient(T_frame_hand, table, table_margin, width)[1]
+    if scene is not None:
+        scene_grad = collision_cost_and_gradient(
+            T_frame_hand, prepare_scene(scene), cloud_radius, margin, width
+        )[1]
+        grad = grad + scene_grad
     dq = -step_size * grad
     dq = np.concatenate(
         [_clip_norm(dq[:, :3], max_translation), _clip_norm(dq[:, 3:], max_rotation)], axis=1
@@ -435,6 +563,7 @@ def guide_poses(
     max_rotation: float = MAX_ROTATION,
     table: TablePlane | None = None,
     table_margin: float = TABLE_MARGIN,
+    scene: np.ndarray | PreparedCloud | None = None,
 ) -> np.ndarray:
     """M = num_steps guidance steps, each at the gradient of the pose the last one reached.
 
@@ -448,6 +577,7 @@ def guide_poses(
         raise ValueError(f"num_steps must be an integer ≥ 0, got {num_steps!r}")
     T = _check_poses(T_frame_hand).copy()
     cloud = _prepared(cloud_frame)
+    scene = None if scene is None else prepare_scene(scene)
     per_grasp = np.ndim(width) > 0
     widths = np.broadcast_to(np.asarray(width, dtype=float), (len(T),)) if per_grasp else width
     moving = np.arange(len(T))  # the grasps the last step moved
@@ -463,6 +593,7 @@ def guide_poses(
             max_rotation,
             table,
             table_margin,
+            scene,
         )
         # A step depends on the grasp's own pose (and width) alone, so one it left in place (at
         # zero cost, most of them) would stay there: the next steps evaluate only those moved.
@@ -495,7 +626,7 @@ def sphere_clearance(
     reach = radii + cap
     gap = np.full(len(x), cap)
     near = np.flatnonzero(prepared.near(x, reach))
-    step = max(1, _MAX_PAIRS // len(prepared))
+    step = max(1, _MAX_PAIRS // prepared.dense_width)
     for start in range(0, len(near), step):
         r = near[start : start + step]
         # Spheres without a candidate have every point beyond radius + cap: their gap is cap.

@@ -160,6 +160,11 @@ components:
         rejected_collision:
           type: integer
           title: Rejected Collision
+          description: Grasps past the table filter hitting the cloud.
+        rejected_scene:
+          type: integer
+          title: Rejected Scene
+          description: Grasps past the table and cloud filters hitting the scene points.
         rejected_score:
           type: integer
           title: Rejected Score
@@ -167,7 +172,7 @@ components:
         rejected_approach:
           type: integer
           title: Rejected Approach
-          description: Grasps past the table, collision and score filters outside
+          description: Grasps past the table, collision, scene and score filters outside
             the approach_constraint.
         rejected_workspace:
           type: integer
@@ -186,6 +191,7 @@ components:
       - sampled
       - rejected_table
       - rejected_collision
+      - rejected_scene
       - rejected_score
       - rejected_approach
       - rejected_workspace
@@ -226,6 +232,13 @@ components:
           title: Max Depth
           description: 'Drop pixels farther than this (m): the background behind the
             object, far flying pixels. null: no limit.'
+        scene:
+          type: boolean
+          title: Scene
+          description: 'Also take the valid pixels outside the mask (within max_depth)
+            as the scene, as `scene_points` would send them: the other objects and
+            the table, which grasps must not hit. Needs a mask; not with scene_points.'
+          default: false
       additionalProperties: false
       type: object
       required:
@@ -424,6 +437,31 @@ components:
           description: 'Instead of points: a depth image, its intrinsics and the object''s
             mask; the service back-projects it (as many valid pixels as points may
             be sent).'
+        scene_points:
+          anyOf:
+          - items:
+              items:
+                type: number
+              type: array
+              maxItems: 3
+              minItems: 3
+            type: array
+          - type: 'null'
+          title: Scene Points
+          description: 'Camera-frame points of the object''s surroundings (the other
+            objects, the table), metres, 1 to the service''s max_scene_points: the
+            guidance pushes grasps off them and the grasps that hit them are rejected
+            (counts.rejected_scene). Those within 1 cm above the table plane are the
+            table''s, which the table filter handles exactly. The model sees the object''s
+            cloud alone. With table.estimate and no table.points, the table plane
+            is fitted to them.'
+        scene_points_b64:
+          anyOf:
+          - type: string
+          - type: 'null'
+          title: Scene Points B64
+          description: 'Instead of scene_points: base64 of little-endian float32,
+            n × 3 row-major.'
         camera_pose:
           anyOf:
           - items:
@@ -741,8 +779,9 @@ components:
           type: boolean
           title: Estimate
           description: 'Instead of height: fit the plane (RANSAC) to `table.points`
-            (or `table.points_b64`), points of the table seen by the camera; 422 when
-            they hold none.'
+            (or `table.points_b64`), points of the table seen by the camera, or without
+            them to the request''s scene points (`scene_points`, `depth.scene`); 422
+            when they hold none.'
           default: false
         points:
           anyOf:

@@ -28,6 +28,10 @@ from gdn_core.frames import UP_BASE
 # Clearance the table cost keeps the gripper's hulls above the plane (m): as the service's
 # default filter margin, so that a guided grasp passes the filter.
 TABLE_MARGIN = 0.001
+# A request's scene points at most this high above the table plane are the table's (m: depth
+# noise, RANSAC_THRESHOLD and the table's flatness): the plane filters grasps against it exactly,
+# where the scene's spheres would reject every grasp whose finger tips come near it.
+SCENE_TABLE_BAND = 0.01
 # RANSAC: a point within this distance of a candidate plane supports it (m: depth noise and a
 # table's flatness); a fit needs this share of the points and at least MIN_TABLE_POINTS of them.
 RANSAC_THRESHOLD = 0.004

@@ -122,6 +122,7 @@ def _guide(
     scale: float,
     g: GuidanceSettings,
     table: TablePlane | None,
+    scene: guidance.PreparedCloud | None = None,
 ) -> diffusion.Guide:
     """The diffusion loop's guide hook: M clipped steps on the metric pose, back to normalised."""
     # once for the request's 2·(steps + K) passes (or the request's own, shared with the filter)
@@ -140,6 +141,7 @@ def _guide(
             max_rotation=g.max_rotation,
             table=table,
             table_margin=g.table_margin,
+            scene=scene,
         )
         return T[:, :3, 3] / scale, T[:, :3, :3]
 
@@ -157,6 +159,7 @@ def sample_grasps(
     guide_table: bool = True,
     z_p: np.ndarray | None = None,
     prepared: guidance.PreparedCloud | None = None,
+    scene: guidance.PreparedCloud | None = None,
 ) -> np.ndarray:
     """Sample grasps for one cloud.
 
@@ -174,6 +177,8 @@ def sample_grasps(
             with the same cloud and table); else it is encoded here.
         prepared: `guidance.PreparedCloud(points_model)` when the caller shares one with its
             filter and ranking (else guidance builds its own).
+        scene: the surroundings (other objects, the table) in the model frame, as an
+            `guidance.IndexedCloud`: guidance pushes grasps off them too (GDN only).
     Returns:
         (n, 4, 4) T_model_hand.
     """
@@ -199,7 +204,9 @@ def sample_grasps(
     else:
         guided_table = table if guide_table else None
         cloud = points_model if prepared is None else prepared
-        t, R = _sample_gdn(model, z_p, cloud, num_grasps, settings, rng, spent, guided_table)
+        t, R = _sample_gdn(
+            model, z_p, cloud, num_grasps, settings, rng, spent, guided_table, scene
+        )
     if timings is not None:
         spent["denoise"] = time.perf_counter() - start - spent["encode"] - spent["guidance"]
         timings.update(spent)
@@ -216,6 +223,7 @@ def _sample_gdn(
     rng: np.random.Generator,
     spent: dict[str, float],
     table: TablePlane | None,
+    scene: guidance.PreparedCloud | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """GDN on SO(3) × R³, guided when settings.guidance asks; spent["guidance"] accumulates."""
     schedule = model.schedule
@@ -226,7 +234,7 @@ def _sample_gdn(
     g = settings.guidance
     guide = None
     if g is not None and g.inner_steps > 0:
-        plain_guide = _guide(points_model, model.translation_scale, g, table)
+        plain_guide = _guide(points_model, model.translation_scale, g, table, scene)
 
         def guide(t_mean: np.ndarray, R_mean: np.ndarray, i: int, variance: float):
             t0 = time.perf_counter()

@@ -17,7 +17,7 @@ import numpy as np
 
 from gdn_core import frames, guidance
 from gdn_core.pointcloud import remove_statistical_outliers
-from gdn_core.table import TABLE_MARGIN, TablePlane
+from gdn_core.table import SCENE_TABLE_BAND, TABLE_MARGIN, TablePlane
 from gdn_inference import filters, ranking
 from gdn_inference.evaluator import GraspEvaluator
 from gdn_inference.model import GraspModel
@@ -57,6 +57,7 @@ class Selection:
     rejected_collision: int
     rejected_score: int = 0
     ranking: str = "heuristic"
+    rejected_scene: int = 0  # clear of the object's cloud, colliding with the scene
     seconds: dict[str, float] = field(default_factory=dict)
 
 
@@ -109,12 +110,20 @@ def select_grasps(
     ranking_by: str | None = None,
     min_score: float = 0.0,
     between_stages: Callable[[str], None] | None = None,
+    scene_camera: np.ndarray | None = None,
 ) -> Selection:
     """Sample, filter and rank grasps for one camera-frame cloud (P, 3) seen from T_base_camera
     (4, 4); table None: no table filter. ranking_by: "evaluator" | "heuristic" | None (the
     evaluator when the model has one); grasps scoring below min_score are dropped.
     `between_stages(name)` is called after the stages "preprocess" and "sample": it may raise to
-    stop the work (a deadline that has passed)."""
+    stop the work (a deadline that has passed).
+
+    scene_camera: (m, 3) camera-frame points of the surroundings (other objects, the table), or
+    None. With the table filter on, those at most SCENE_TABLE_BAND above its plane are the
+    table's, which the plane handles exactly, and are left out; the rest, in the model frame
+    (`guidance.IndexedCloud`), join the guidance's cost and reject the grasps clear of the
+    object's cloud that collide with them (`Selection.rejected_scene`). The object's cloud alone
+    is what the model encodes and the ranking reads."""
     if ranking_by is None:
         ranking_by = "evaluator" if model.evaluator is not None else "heuristic"
     if ranking_by not in RANKINGS:
@@ -137,6 +146,7 @@ def select_grasps(
         if plane is None:
             points_base = frames.transform_points(T_base_camera, points_camera)
             plane = TablePlane.horizontal(filters.estimate_table_height(points_base))
+    scene = _scene_cloud(scene_camera, T_base_camera, T_base_model, plane)
     t_pre = time.perf_counter()
     if between_stages is not None:
         between_stages("preprocess")
@@ -159,6 +169,7 @@ def select_grasps(
         guide_table=table is not None and table.guide,
         z_p=z_p,
         prepared=prepared,
+        scene=scene,
     )
     seconds["encode"] = encode_s
     t_sampled = time.perf_counter()
@@ -173,6 +184,10 @@ def select_grasps(
     order, scores, rejected_collision = filter_and_rank(
         T_model_hand, prepared, keep, evaluator, z_p, plane_model
     )
+    rejected_scene = 0
+    if scene is not None and len(order):
+        clear = filters.clear_of_cloud(T_model_hand[order], scene)
+        order, scores, rejected_scene = order[clear], scores[clear], int((~clear).sum())
     confident = scores >= min_score
     t_end = time.perf_counter()
     seconds.update(preprocess=t_pre - t_start, filter=t_end - t_sampled, total=t_end - t_start)
@@ -185,4 +200,23 @@ def select_grasps(
         rejected_score=int((~confident).sum()),
         ranking=ranking_by,
         seconds=seconds,
+        rejected_scene=rejected_scene,
     )
+
+
+def _scene_cloud(
+    scene_camera: np.ndarray | None,
+    T_base_camera: np.ndarray,
+    T_base_model: np.ndarray,
+    plane: TablePlane | None,
+) -> guidance.IndexedCloud | None:
+    """The scene points above the table's band (all of them without a table), model frame."""
+    if scene_camera is None or not len(scene_camera):
+        return None
+    scene_base = frames.transform_points(T_base_camera, scene_camera)
+    if plane is not None:
+        scene_base = scene_base[plane.heights(scene_base) > SCENE_TABLE_BAND]
+    if not len(scene_base):
+        return None
+    T_model_base = frames.invert_rigid(T_base_model)
+    return guidance.IndexedCloud(frames.transform_points(T_model_base, scene_base))

@@ -27,6 +27,18 @@ _DEPTH_MODES = ("I;16", "I;16L", "I;16B", "I")  # Pillow's modes of a 16-bit gra
 
 def depth_points(depth: DepthInput, settings: ServiceSettings) -> np.ndarray:
     """(n, 3) float64 camera-frame points of the valid pixels (inside the mask)."""
+    return depth_clouds(depth, settings)[0]
+
+
+def depth_clouds(
+    depth: DepthInput, settings: ServiceSettings
+) -> tuple[np.ndarray, np.ndarray | None]:
+    """(the object's points (n, 3) float64: the valid pixels inside the mask, the scene's (m, 3):
+    with depth.scene the valid pixels outside it, else None; None too when there are none)."""
+    if depth.scene and depth.mask is None:
+        raise InputError(
+            "depth.scene", "needs depth.mask: the scene is the valid pixels outside it"
+        )
     k = depth.intrinsics
     pixels = k.width * k.height
     if pixels > settings.max_depth_pixels:
@@ -42,8 +54,11 @@ def depth_points(depth: DepthInput, settings: ServiceSettings) -> np.ndarray:
         valid &= image <= depth.max_depth
     if not valid.any():
         raise InputError("depth.image", "all pixels are zero or invalid: no depth to use")
+    scene = None
     if depth.mask is not None:
         mask = _mask(depth.mask, intrinsics)
+        if depth.scene:
+            scene = valid & ~mask
         if not mask.any():
             raise InputError("depth.mask", "no pixel of the object (the mask is all zero)")
         valid &= mask
@@ -61,7 +76,17 @@ def depth_points(depth: DepthInput, settings: ServiceSettings) -> np.ndarray:
             f"{n} valid pixels{where}, more than the maximum {settings.max_points} points: send "
             "the object's mask or a max_depth",
         )
-    return depth_to_points(np.where(valid, image, 0.0), intrinsics).astype(np.float64)
+    points = depth_to_points(np.where(valid, image, 0.0), intrinsics).astype(np.float64)
+    if scene is None or not scene.any():
+        return points, None
+    m = int(scene.sum())
+    if m > settings.max_scene_points:
+        raise InputError(
+            "depth.scene",
+            f"{m} valid pixels outside the mask, more than the maximum "
+            f"{settings.max_scene_points} scene points: give a max_depth",
+        )
+    return points, depth_to_points(np.where(scene, image, 0.0), intrinsics).astype(np.float64)
 
 
 def _depth_image(depth: DepthInput, intrinsics: Intrinsics) -> np.ndarray:

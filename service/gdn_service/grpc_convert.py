@@ -24,7 +24,11 @@ from gdn_service.schemas import (
 )
 
 # REST's field names that gRPC spells differently (the packed-bytes form of a cloud)
-GRPC_FIELD_NAMES = {"points_b64": "points_f32", "table.points_b64": "table.points_f32"}
+GRPC_FIELD_NAMES = {
+    "points_b64": "points_f32",
+    "table.points_b64": "table.points_f32",
+    "scene_points_b64": "scene_points_f32",
+}
 
 
 def grpc_field(field: str) -> str:
@@ -66,6 +70,10 @@ def request_fields(message: pb.GraspRequest) -> dict[str, Any]:
     """A `gdn.v1.GraspRequest` as the fields of REST's JSON body (to validate as GraspRequest)."""
     fields: dict[str, Any] = _scalars(message)
     _cloud(message, fields)
+    if len(message.scene_points):
+        fields["scene_points"] = _chunks(message.scene_points, 3)
+    if message.scene_points_f32:
+        fields["scene_points_b64"] = base64.b64encode(message.scene_points_f32).decode("ascii")
     if len(message.camera_pose):
         fields["camera_pose"] = _chunks(message.camera_pose, 4)
     for name in ("sampler", "guidance"):
@@ -110,6 +118,8 @@ def _depth_message(depth: Any, message: pb.DepthInput) -> None:
     _set(message.intrinsics, depth.intrinsics.model_dump())
     if depth.max_depth is not None:
         message.max_depth = depth.max_depth
+    if "scene" in depth.model_fields_set:
+        message.scene = depth.scene
     if isinstance(depth.mask, str):
         message.mask.png = base64.b64decode(depth.mask)
     elif depth.mask is not None:
@@ -139,6 +149,10 @@ def request_message(request: GraspRequest) -> pb.GraspRequest:
         message.points.extend(_flat(request.points))
     if request.points_b64 is not None:
         message.points_f32 = base64.b64decode(request.points_b64)
+    if request.scene_points is not None:
+        message.scene_points.extend(_flat(request.scene_points))
+    if request.scene_points_b64 is not None:
+        message.scene_points_f32 = base64.b64decode(request.scene_points_b64)
     if request.camera_pose is not None:
         message.camera_pose.extend(_flat(request.camera_pose))
     scalars = ("num_grasps", "top_k", "seed", "ranking")

@@ -165,6 +165,7 @@ class GraspPipeline:
                 ranking_by=request.ranking,
                 min_score=request.min_score,
                 between_stages=between_stages,
+                scene_camera=checked.scene_camera,
             )
             ranking = found.ranking
             for name, value in found.seconds.items():
@@ -174,6 +175,7 @@ class GraspPipeline:
             ok_box = ok_approach & _inside_box(T, box)
             counts["rejected_table"] += found.rejected_table
             counts["rejected_collision"] += found.rejected_collision
+            counts["rejected_scene"] += found.rejected_scene
             counts["rejected_score"] += found.rejected_score
             counts["rejected_approach"] += int((~ok_approach).sum())
             counts["rejected_workspace"] += int((ok_approach & ~ok_box).sum())
@@ -211,6 +213,7 @@ class GraspPipeline:
 _REJECTIONS = (
     "rejected_table",
     "rejected_collision",
+    "rejected_scene",
     "rejected_score",
     "rejected_approach",
     "rejected_workspace",
@@ -218,6 +221,7 @@ _REJECTIONS = (
 _WHY = {
     "rejected_table": "reached the table",
     "rejected_collision": "collided with the cloud",
+    "rejected_scene": "collided with the scene",
     "rejected_score": "scored below min_score",
     "rejected_approach": "approached outside the approach_constraint",
     "rejected_workspace": "had their grasp centre outside the workspace",

@@ -131,7 +131,8 @@ class TableOptions(_Options):
     estimate: bool = Field(
         False,
         description="Instead of height: fit the plane (RANSAC) to `table.points` (or "
-        "`table.points_b64`), points of the table seen by the camera; 422 when they hold none.",
+        "`table.points_b64`), points of the table seen by the camera, or without them to the "
+        "request's scene points (`scene_points`, `depth.scene`); 422 when they hold none.",
     )
     points: Points | None = Field(
         None, description="Camera-frame points of the table for `estimate` (30 to 200 000)."
@@ -197,6 +198,12 @@ class DepthInput(_Options):
         description="Drop pixels farther than this (m): the background behind the object, "
         "far flying pixels. null: no limit.",
     )
+    scene: bool = Field(
+        False,
+        description="Also take the valid pixels outside the mask (within max_depth) as the "
+        "scene, as `scene_points` would send them: the other objects and the table, which "
+        "grasps must not hit. Needs a mask; not with scene_points.",
+    )
 
 
 class ApproachConstraint(_Options):
@@ -229,6 +236,19 @@ class GraspRequest(_Strict):
         None,
         description="Instead of points: a depth image, its intrinsics and the object's mask; "
         "the service back-projects it (as many valid pixels as points may be sent).",
+    )
+    scene_points: Points | None = Field(
+        None,
+        description="Camera-frame points of the object's surroundings (the other objects, the "
+        "table), metres, 1 to the service's max_scene_points: the guidance pushes grasps off "
+        "them and the grasps that hit them are rejected (counts.rejected_scene). Those within "
+        "1 cm above the table plane are the table's, which the table filter handles exactly. "
+        "The model sees the object's cloud alone. With table.estimate and no table.points, "
+        "the table plane is fitted to them.",
+    )
+    scene_points_b64: str | None = Field(
+        None,
+        description="Instead of scene_points: base64 of little-endian float32, n × 3 row-major.",
     )
     camera_pose: Matrix4 | None = Field(
         None,
@@ -308,10 +328,13 @@ class Grasp(BaseModel):
 class Counts(BaseModel):
     sampled: int
     rejected_table: int
-    rejected_collision: int
+    rejected_collision: int = Field(description="Grasps past the table filter hitting the cloud.")
+    rejected_scene: int = Field(
+        description="Grasps past the table and cloud filters hitting the scene points."
+    )
     rejected_score: int = Field(description="Ranked grasps below min_score.")
     rejected_approach: int = Field(
-        description="Grasps past the table, collision and score filters outside the "
+        description="Grasps past the table, collision, scene and score filters outside the "
         "approach_constraint."
     )
     rejected_workspace: int = Field(

@@ -32,6 +32,12 @@ class ServiceSettings(BaseSettings):
     threads: int = Field(1, ge=1, le=64, description="onnxruntime intra-op threads per worker.")
     min_points: int = Field(64, ge=16, description="Fewest points a request may send.")
     max_points: int = Field(200_000, ge=1024, description="Most points a request may send.")
+    max_scene_points: int = Field(
+        500_000,
+        ge=1,
+        description="Most scene points a request may send (scene_points, or depth.scene's "
+        "valid pixels outside the mask).",
+    )
     max_grasps: int = Field(1000, ge=1, description="Largest num_grasps a request may ask.")
     max_depth_pixels: int = Field(
         1920 * 1200,

@@ -20,7 +20,7 @@ from gdn_core.table import (
     fit_table_plane,
 )
 from gdn_inference.sampling import sampler_mismatch
-from gdn_service.depth import depth_points
+from gdn_service.depth import depth_clouds
 from gdn_service.input_error import InputError, decode_base64
 from gdn_service.schemas import GraspRequest, TableOptions
 from gdn_service.settings import ServiceSettings
@@ -33,6 +33,8 @@ class CheckedRequest:
     request: GraspRequest
     # the table in the base frame; None: the lowest point of the cloud (or no table filter)
     table_plane: TablePlane | None = None
+    # (m, 3) float64 camera-frame points of the surroundings, None without
+    scene_camera: np.ndarray | None = None
 
 
 def _decode_b64(text: str, field: str = "points_b64") -> np.ndarray:
@@ -156,23 +158,70 @@ def check_request(
         )
     check_approach(request)
     check_workspace(request)
+    scene_given = request.scene_points is not None or request.scene_points_b64 is not None
+    if request.scene_points is not None and request.scene_points_b64 is not None:
+        raise InputError("scene_points", "send one of scene_points and scene_points_b64")
+    if scene_given and request.depth is not None and request.depth.scene:
+        raise InputError("scene_points", "send scene points or depth.scene: true, not both")
+    scene, scene_field = None, None
     if request.points is not None:
         points = _points_array(request.points, "points")
         field = "points"
     elif request.depth is not None:
         # back-projected here: from now on, one code path with sent points
-        points, field = depth_points(request.depth, settings), "depth.image"
+        points, scene = depth_clouds(request.depth, settings)
+        field, scene_field = "depth.image", "depth.scene"
     else:
         points = _decode_b64(request.points_b64 or "")
         field = "points_b64"
     points_camera = check_points(points, field, settings)
+    if request.scene_points is not None:
+        scene_field = "scene_points"
+        scene = check_scene_points(
+            _points_array(request.scene_points, scene_field), scene_field, settings
+        )
+    elif request.scene_points_b64 is not None:
+        scene_field = "scene_points_b64"
+        scene = check_scene_points(
+            _decode_b64(request.scene_points_b64, scene_field), scene_field, settings
+        )
     T_base_camera = check_pose(request.camera_pose, settings)
+    scene_for_table = None if scene is None else (scene, scene_field)
     return CheckedRequest(
         points_camera=points_camera,
         T_base_camera=T_base_camera,
         request=request,
-        table_plane=check_table(request.table, settings, T_base_camera, request.seed),
+        table_plane=check_table(
+            request.table, settings, T_base_camera, request.seed, scene_for_table
+        ),
+        scene_camera=scene,
     )
+
+
+def check_scene_points(points: np.ndarray, field: str, settings: ServiceSettings) -> np.ndarray:
+    """(m, 3) finite scene points within the coordinate limit, 1 to settings.max_scene_points."""
+    if points.ndim != 2 or points.shape[1] != 3:
+        raise InputError(field, f"must be a list of [x, y, z] triples, got shape {points.shape}")
+    n = len(points)
+    if n == 0:
+        raise InputError(field, "no points: send at least one, or leave the field out")
+    if n > settings.max_scene_points:
+        raise InputError(
+            field, f"{n} points, more than the maximum {settings.max_scene_points} scene points"
+        )
+    bad = ~np.isfinite(points).all(axis=1)
+    if bad.any():
+        first = int(np.argmax(bad))
+        raise InputError(field, f"{int(bad.sum())} points are NaN or infinite (first: {first})")
+    far = np.abs(points).max(axis=1) > settings.max_coordinate
+    if far.any():
+        first = int(np.argmax(far))
+        raise InputError(
+            field,
+            f"{int(far.sum())} points have a coordinate beyond ±{settings.max_coordinate:g} m "
+            f"(first: {first}, {points[first].tolist()}); units are metres",
+        )
+    return points
 
 
 def check_approach(request: GraspRequest) -> np.ndarray | None:
@@ -214,10 +263,16 @@ def _points_array(points: list[list[float]], field: str) -> np.ndarray:
 
 
 def check_table(
-    table: TableOptions, settings: ServiceSettings, T_base_camera: np.ndarray, seed: int | None
+    table: TableOptions,
+    settings: ServiceSettings,
+    T_base_camera: np.ndarray,
+    seed: int | None,
+    scene: tuple[np.ndarray, str] | None = None,
 ) -> TablePlane | None:
     """The table plane in the base frame from the request's one way of giving it (height, plane
-    or estimate), None for the lowest point of the cloud; InputError names what is wrong."""
+    or estimate), None for the lowest point of the cloud; InputError names what is wrong.
+    scene: the request's checked scene points (camera frame) and their field, which `estimate`
+    fits when no table points are given."""
     given = [name for name in ("height", "plane") if getattr(table, name) is not None]
     given += ["estimate"] if table.estimate else []
     if len(given) > 1:
@@ -243,11 +298,22 @@ def check_table(
         points, field = _points_array(table.points, "table.points"), "table.points"
     elif table.points_b64 is not None:
         points, field = _decode_b64(table.points_b64, "table.points_b64"), "table.points_b64"
+    elif scene is not None:
+        points, field = scene
+        if len(points) < MIN_TABLE_POINTS:
+            raise InputError(
+                field,
+                f"table.estimate fits these {len(points)} points, a table plane needs at least "
+                f"{MIN_TABLE_POINTS}",
+            )
     else:
         raise InputError(
-            "table.estimate", "needs table.points or table.points_b64: camera-frame table points"
+            "table.estimate",
+            "needs table.points or table.points_b64 (camera-frame table points), or scene "
+            "points to fit the table to",
         )
-    points = check_points(points, field, settings, min_points=MIN_TABLE_POINTS)
+    if scene is None or field != scene[1]:
+        points = check_points(points, field, settings, min_points=MIN_TABLE_POINTS)
     rng = np.random.default_rng(seed)
     try:
         return fit_table_plane(transform_points(T_base_camera, points), rng)

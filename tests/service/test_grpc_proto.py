@@ -20,7 +20,8 @@ def test_the_proto_has_every_field_of_the_rest_request():
     def names(message) -> set[str]:
         return {f.name for f in message.DESCRIPTOR.fields}
 
-    rest = set(GraspRequest.model_fields) - {"points_b64"} | {"points_f32"}
+    packed = {"points_b64", "scene_points_b64"}
+    rest = set(GraspRequest.model_fields) - packed | {"points_f32", "scene_points_f32"}
     assert names(pb.GraspRequest) == rest
     table = set(TableOptions.model_fields) - {"points_b64"} | {"points_f32"}
     assert names(pb.TableOptions) == table

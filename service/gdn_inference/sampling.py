@@ -204,9 +204,7 @@ def sample_grasps(
     else:
         guided_table = table if guide_table else None
         cloud = points_model if prepared is None else prepared
-        t, R = _sample_gdn(
-            model, z_p, cloud, num_grasps, settings, rng, spent, guided_table, scene
-        )
+        t, R = _sample_gdn(model, z_p, cloud, num_grasps, settings, rng, spent, guided_table, scene)
     if timings is not None:
         spent["denoise"] = time.perf_counter() - start - spent["encode"] - spent["guidance"]
         timings.update(spent)

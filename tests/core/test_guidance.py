@@ -425,3 +425,57 @@ def test_a_prepared_cloud_gives_the_numbers_of_the_plain_array():
     np.testing.assert_array_equal(
         sphere_clearance(T, prepared, 0.01), sphere_clearance(T, cloud, 0.01)
     )
+
+
+def _cube_surface(centre: np.ndarray, size: float, per_side: int = 12) -> np.ndarray:
+    """Points on the six faces of a cube (a box of the scene)."""
+    g = np.linspace(-size / 2, size / 2, per_side)
+    u, v = [a.ravel() for a in np.meshgrid(g, g)]
+    faces = []
+    for axis in range(3):
+        for side in (-size / 2, size / 2):
+            p = np.zeros((len(u), 3))
+            p[:, axis] = side
+            p[:, (axis + 1) % 3], p[:, (axis + 2) % 3] = u, v
+            faces.append(p)
+    return np.concatenate(faces) + centre
+
+
+def test_an_indexed_cloud_gives_the_dense_costs_gradients_and_clearances():
+    rng = np.random.default_rng(3)
+    scene = np.concatenate(
+        [rng.uniform([-0.3, -0.3, -0.01], [0.3, 0.3, 0.0], (20_000, 3)),
+         _cube_surface(np.array([0.05, 0.0, 0.05]), 0.06)]
+    )  # fmt: skip
+    T = _poses(random_rotmat(60, rng), rng.uniform(-0.15, 0.15, (60, 3)))
+    dense, indexed = guidance.PreparedCloud(scene), guidance.IndexedCloud(scene)
+    for radius, margin in [(0.0, 0.0), (0.005, 0.005)]:
+        c0, g0 = collision_cost_and_gradient(T, dense, radius, margin)
+        c1, g1 = collision_cost_and_gradient(T, indexed, radius, margin)
+        assert (c0 > 0).sum() > 10  # the test sees collisions
+        np.testing.assert_allclose(c1, c0, rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(g1, g0, rtol=1e-12, atol=1e-10)
+    np.testing.assert_array_equal(
+        guidance.sphere_clearance(T, indexed, 0.01), guidance.sphere_clearance(T, dense, 0.01)
+    )
+
+
+def test_guidance_with_a_scene_moves_grasps_off_it():
+    """Grasps about an object (a small cube) whose hand overlaps a box of the scene beside it:
+    guided with the scene, their cost against the scene drops; guided without, it stays."""
+    rng = np.random.default_rng(5)
+    cloud = _cube_surface(np.zeros(3), 0.03, 8)
+    scene = _cube_surface(np.array([0.0, 0.07, 0.0]), 0.05)
+    # top-down grasps of the cube, the fingers along ±y: one finger in the scene's box
+    R = np.array(
+        [euler_xyz_to_rotmat(np.array([math.pi, 0.0, a])) for a in rng.uniform(-0.2, 0.2, 16)]
+    )
+    t = np.array([0.0, 0.0, 0.105]) + rng.normal(0.0, 0.003, (16, 3))
+    T = _poses(R, t)
+    before = collision_cost(T, scene, 0.0, 0.0)
+    assert (before > 0).all()
+    guided = guide_poses(T, cloud, 10, 0.01, 0.0, 0.0, scene=scene)
+    alone = guide_poses(T, cloud, 10, 0.01, 0.0, 0.0)
+    after = collision_cost(guided, scene, 0.0, 0.0)
+    assert after.sum() < 0.2 * before.sum() and (after < before).all()
+    np.testing.assert_array_less(before.sum() * 0.5, collision_cost(alone, scene, 0.0, 0.0).sum())

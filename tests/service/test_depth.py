@@ -159,3 +159,43 @@ def test_run_lengths_round_trip():
         mask[0, 0] = first
         runs = RunLengthMask(**mask_run_lengths(mask))
         np.testing.assert_array_equal(_mask(runs, Intrinsics(1.0, 1.0, 4.0, 3.0, 9, 7)), mask)
+
+
+def test_depth_scene_is_the_valid_pixels_outside_the_mask(pipeline, rendered):
+    """depth.scene: true serves as scene_points of the pixels outside the mask would: here the
+    wall and a patch beside the mug at its depth."""
+    depth, mask, T = rendered
+    depth = depth.copy()
+    rows, cols = np.nonzero(mask)
+    patch = (slice(rows.min(), rows.max()), slice(cols.max() + 2, cols.max() + 40))
+    depth[patch] = np.median(depth[mask])
+    image, runs = encode_f32_m(depth), mask_run_lengths(mask)
+    by_depth = _served(pipeline, T, depth={**_depth(image, "f32_m", runs), "scene": True})
+    sent = depth.astype(np.float32).astype(np.float64)
+    points = depth_to_points(np.where(mask, sent, 0.0), K).astype(np.float64)
+    scene = depth_to_points(np.where(mask, 0.0, sent), K).astype(np.float64)
+    by_points = _served(pipeline, T, points=points.tolist(), scene_points=scene.tolist())
+    assert by_depth == by_points
+    checked = pipeline.check(
+        GraspRequest(depth={**_depth(image, "f32_m", runs), "scene": True}, camera_pose=T.tolist())
+    )
+    assert len(checked.scene_camera) == mask.size - mask.sum()
+
+
+def test_depth_scene_needs_a_mask_and_no_scene_points(pipeline, rendered):
+    depth, mask, T = rendered
+    image = encode_f32_m(depth)
+    cases = [
+        ({**_depth(image, "f32_m"), "scene": True}, {}, "depth.scene", "needs depth.mask"),
+        ({**_depth(image, "f32_m", mask_run_lengths(mask)), "scene": True},
+         {"scene_points": [[0.0, 0.0, 1.0]]}, "scene_points", "not both"),
+    ]  # fmt: skip
+    for d, extra, field, words in cases:
+        with pytest.raises(InputError) as refused:
+            pipeline.check(GraspRequest(depth=d, camera_pose=T.tolist(), **extra))
+        assert refused.value.field == field and words in refused.value.reason
+    few = GraspPipeline(ServiceSettings(max_scene_points=1000))
+    with pytest.raises(InputError) as refused:
+        d = {**_depth(image, "f32_m", mask_run_lengths(mask)), "scene": True}
+        few.check(GraspRequest(depth=d, camera_pose=T.tolist()))
+    assert refused.value.field == "depth.scene" and "give a max_depth" in refused.value.reason

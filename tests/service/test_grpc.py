@@ -317,3 +317,49 @@ def test_a_bad_depth_image_has_rests_422_text(server, mug_view):
     assert info.value.code() == grpc.StatusCode.INVALID_ARGUMENT
     d = rest.json()["details"][0]
     assert info.value.details() == f"{d['field']}: {d['reason']}"
+
+
+def _scene_camera(mug_view) -> np.ndarray:
+    """Camera-frame scene points about the mug: the table under it and a box beside it."""
+    from gdn_core.frames import invert_rigid, transform_points
+
+    points, T = mug_view
+    base = transform_points(T, points)
+    centre, z = base.mean(axis=0), base[:, 2].min()
+    g = np.linspace(-0.2, 0.2, 40)
+    x, y = [a.ravel() for a in np.meshgrid(g + centre[0], g + centre[1])]
+    table = np.column_stack([x, y, np.full_like(x, z)])
+    s = np.linspace(-0.03, 0.03, 10)
+    box = np.stack(np.meshgrid(s, s, s), axis=-1).reshape(-1, 3) + centre + [0.0, 0.07, 0.0]
+    return transform_points(invert_rigid(T), np.concatenate([table, box]))
+
+
+def test_a_scene_request_gives_rests_grasps(server, mug_view):
+    import base64
+
+    scene = _scene_camera(mug_view)
+    raw = base64.b64encode(np.ascontiguousarray(scene, dtype="<f4").tobytes()).decode("ascii")
+    for cloud in ({"scene_points": scene.tolist()}, {"scene_points_b64": raw}):
+        request = _request(
+            mug_view, num_grasps=30, top_k=8, seed=5, table={"estimate": True}, **cloud
+        )
+        body = request.model_dump(mode="json", exclude_none=True)
+        rest = httpx.post(server.url + "/v1/grasps", json=body, timeout=60)
+        assert rest.status_code == 200, rest.text
+        answer = server.stub.GenerateGrasps(grpc_convert.request_message(request), timeout=60)
+        over_grpc = grpc_convert.response_model(answer).model_dump(exclude={"timings_ms"})
+        over_rest = rest.json()
+        del over_rest["timings_ms"]
+        assert over_grpc == over_rest
+        assert over_grpc["grasps"]
+
+
+def test_bad_packed_scene_points_name_the_protos_field(server, mug_view):
+    points, T = mug_view
+    message = pb.GraspRequest(
+        points=points.ravel().tolist(), camera_pose=T.ravel().tolist(), scene_points_f32=b"\0" * 7
+    )
+    with pytest.raises(grpc.RpcError) as info:
+        server.stub.GenerateGrasps(message, timeout=10)
+    assert info.value.code() == grpc.StatusCode.INVALID_ARGUMENT
+    assert info.value.details().startswith("scene_points_f32: 7 bytes is not a whole number")

@@ -19,6 +19,11 @@ exceptions::
     with GraspClient("grpc://127.0.0.1:50051") as client:
         result = client.grasps(points, T_base_camera=np.eye(4), num_grasps=100, top_k=5, seed=0)
 
+A depth image, its intrinsics and the object's mask go as they are (the service back-projects
+them; `depth.scene=True` also sends the pixels outside the mask as the scene)::
+
+    result = client.grasps_from_depth(depth_m, intrinsics, mask, T_base_camera, top_k=5)
+
 Request and response models are the service's own (`gdn_service.schemas`; over gRPC converted
 by `gdn_service.grpc_convert`), so the SDK cannot drift from the API. Clouds above
 `B64_THRESHOLD` points travel as float32 (`points_b64`; gRPC: raw bytes, `points_f32`).
@@ -41,6 +46,12 @@ from urllib.parse import urlsplit
 import httpx
 import numpy as np
 
+from gdn_core.depth_codec import (
+    encode_f32_m,
+    encode_mask_png,
+    encode_png16_mm,
+    mask_run_lengths,
+)
 from gdn_service.schemas import ErrorResponse, GraspRequest, GraspResponse
 
 B64_THRESHOLD = 5000
@@ -132,21 +143,81 @@ class RetryPolicy:
         return backoff * (0.5 + random.random() / 2)  # jitter: spread retries of many clients
 
 
+def _cloud_field(points: Any, name: str) -> dict[str, Any]:
+    """{name: [[x, y, z], …]}, or {name_b64: …} (float32) above B64_THRESHOLD points."""
+    points = np.asarray(points, dtype=np.float64)
+    if points.ndim != 2 or points.shape[1] != 3:
+        raise ValueError(f"{name} must have shape (n, 3), got {points.shape}")
+    if len(points) > B64_THRESHOLD:
+        raw = np.ascontiguousarray(points, dtype="<f4").tobytes()
+        return {f"{name}_b64": base64.b64encode(raw).decode("ascii")}
+    return {name: points.tolist()}
+
+
+def _with_scene(options: dict[str, Any]) -> dict[str, Any]:
+    """options with an array `scene_points` (camera frame) in its wire form."""
+    scene = options.get("scene_points")
+    if scene is None or isinstance(scene, list):
+        return options
+    return {**{k: v for k, v in options.items() if k != "scene_points"},
+            **_cloud_field(scene, "scene_points")}  # fmt: skip
+
+
 def build_request(
     points: np.ndarray, T_base_camera: np.ndarray | None = None, **options: Any
 ) -> GraspRequest:
-    """A `GraspRequest` from an (n, 3) cloud (camera frame) and T_base_camera (4, 4)."""
-    points = np.asarray(points, dtype=np.float64)
-    if points.ndim != 2 or points.shape[1] != 3:
-        raise ValueError(f"points must have shape (n, 3), got {points.shape}")
-    cloud: dict[str, Any]
-    if len(points) > B64_THRESHOLD:
-        raw = np.ascontiguousarray(points, dtype="<f4").tobytes()
-        cloud = {"points_b64": base64.b64encode(raw).decode("ascii")}
-    else:
-        cloud = {"points": points.tolist()}
+    """A `GraspRequest` from an (n, 3) cloud (camera frame) and T_base_camera (4, 4); an
+    option `scene_points` may be an (m, 3) array (camera frame)."""
+    cloud = _cloud_field(points, "points")
     pose = None if T_base_camera is None else np.asarray(T_base_camera, dtype=float).tolist()
-    return GraspRequest(**cloud, camera_pose=pose, **options)
+    return GraspRequest(**cloud, camera_pose=pose, **_with_scene(options))
+
+
+def build_depth_request(
+    depth_m: np.ndarray,
+    intrinsics: Any,
+    mask: np.ndarray | None = None,
+    T_base_camera: np.ndarray | None = None,
+    encoding: str = "f32_m",
+    mask_form: str = "runs",
+    max_depth: float | None = None,
+    scene: bool = False,
+    **options: Any,
+) -> GraspRequest:
+    """A `GraspRequest` of a depth image: depth_m (H, W) metres along the optical axis (0 or
+    NaN: no return); intrinsics with fx, fy, cx, cy, width, height (`gdn_core.camera.Intrinsics`
+    or a dict); mask (H, W) bool of the target object (None: every valid pixel).
+
+    encoding: "f32_m" (exact, 4 B a pixel) or "png16_mm" (millimetres, smaller; Pillow);
+    mask_form: "runs" (run lengths) or "png" (Pillow). scene: the valid pixels outside the mask
+    are the scene (`depth.scene`). Other options as `GraspRequest`'s fields."""
+    depth_m = np.asarray(depth_m)
+    if depth_m.ndim != 2:
+        raise ValueError(f"depth_m must have shape (H, W), got {depth_m.shape}")
+    encoders = {"f32_m": encode_f32_m, "png16_mm": encode_png16_mm}
+    if encoding not in encoders:
+        raise ValueError(f"encoding must be one of {sorted(encoders)}, got {encoding!r}")
+    names = ("fx", "fy", "cx", "cy", "width", "height")
+    if isinstance(intrinsics, dict):
+        k = {n: intrinsics[n] for n in names}
+    else:
+        k = {n: getattr(intrinsics, n) for n in names}
+    depth: dict[str, Any] = {
+        "image": encoders[encoding](depth_m),
+        "encoding": encoding,
+        "intrinsics": {n: float(v) if n[0] in "fc" else int(v) for n, v in k.items()},
+    }
+    if mask is not None:
+        if mask_form not in ("runs", "png"):
+            raise ValueError(f"mask_form must be 'runs' or 'png', got {mask_form!r}")
+        mask = np.asarray(mask, dtype=bool)
+        depth["mask"] = mask_run_lengths(mask) if mask_form == "runs" else encode_mask_png(mask)
+    if max_depth is not None:
+        depth["max_depth"] = max_depth
+    if scene:
+        depth["scene"] = True
+    pose = None if T_base_camera is None else np.asarray(T_base_camera, dtype=float).tolist()
+    return GraspRequest(depth=depth, camera_pose=pose, **_with_scene(options))
 
 
 def _result(response: GraspResponse) -> GraspResult:
@@ -173,8 +244,7 @@ def _checked(response: httpx.Response) -> httpx.Response:
     return response
 
 
-def _body(points: np.ndarray, T_base_camera: np.ndarray | None, options: dict) -> dict:
-    request = build_request(points, T_base_camera, **options)
+def _body(request: GraspRequest) -> dict:
     return request.model_dump(mode="json", exclude_none=True)
 
 
@@ -308,12 +378,29 @@ class GraspClient:
         self, points: np.ndarray, T_base_camera: np.ndarray | None = None, **options: Any
     ) -> GraspResult:
         """Ranked grasps for an (n, 3) camera-frame cloud; options as `GraspRequest`'s fields."""
+        return self.send(build_request(points, T_base_camera, **options))
+
+    def grasps_from_depth(
+        self,
+        depth_m: np.ndarray,
+        intrinsics: Any,
+        mask: np.ndarray | None = None,
+        T_base_camera: np.ndarray | None = None,
+        **options: Any,
+    ) -> GraspResult:
+        """Ranked grasps for a depth image (H, W) metres, its intrinsics and the object's mask
+        (H, W) bool; options as `build_depth_request`'s (encoding, mask_form, max_depth, scene)
+        and `GraspRequest`'s fields."""
+        return self.send(build_depth_request(depth_m, intrinsics, mask, T_base_camera, **options))
+
+    def send(self, request: GraspRequest) -> GraspResult:
+        """One `GraspRequest` as it is (REST or gRPC), with the client's retries."""
         if self._grpc is not None:
             from gdn_service import grpc_convert
 
-            request = grpc_convert.request_message(build_request(points, T_base_camera, **options))
-            return _result(grpc_convert.response_model(self._call("GenerateGrasps", request)))
-        response = self._send("POST", "/v1/grasps", json=_body(points, T_base_camera, options))
+            message = grpc_convert.request_message(request)
+            return _result(grpc_convert.response_model(self._call("GenerateGrasps", message)))
+        response = self._send("POST", "/v1/grasps", json=_body(request))
         return _result(GraspResponse.model_validate(response.json()))
 
     def model(self) -> dict[str, Any]:
@@ -408,14 +495,26 @@ class AsyncGraspClient:
     async def grasps(
         self, points: np.ndarray, T_base_camera: np.ndarray | None = None, **options: Any
     ) -> GraspResult:
+        return await self.send(build_request(points, T_base_camera, **options))
+
+    async def grasps_from_depth(
+        self,
+        depth_m: np.ndarray,
+        intrinsics: Any,
+        mask: np.ndarray | None = None,
+        T_base_camera: np.ndarray | None = None,
+        **options: Any,
+    ) -> GraspResult:
+        request = build_depth_request(depth_m, intrinsics, mask, T_base_camera, **options)
+        return await self.send(request)
+
+    async def send(self, request: GraspRequest) -> GraspResult:
         if self._grpc is not None:
             from gdn_service import grpc_convert
 
-            request = grpc_convert.request_message(build_request(points, T_base_camera, **options))
-            answer = await self._call("GenerateGrasps", request)
+            answer = await self._call("GenerateGrasps", grpc_convert.request_message(request))
             return _result(grpc_convert.response_model(answer))
-        body = _body(points, T_base_camera, options)
-        response = await self._send("POST", "/v1/grasps", json=body)
+        response = await self._send("POST", "/v1/grasps", json=_body(request))
         return _result(GraspResponse.model_validate(response.json()))
 
     async def model(self) -> dict[str, Any]:

@@ -5,23 +5,29 @@ cloud of its valid pixels, which the pipeline then serves exactly as sent points
 Encodings: `png16_mm`, a 16-bit grayscale PNG of millimetres (0: no return); `f32_m`, raw
 little-endian float32 metres, height × width row-major (0 or NaN: no return). Masks: a
 single-channel PNG of the image's size (nonzero = the object) or run lengths over the row-major
-pixels, background first (`schemas.RunLengthMask`). The encoders below are the client's side.
+pixels, background first (`schemas.RunLengthMask`). The encoders, the client's side, are
+`gdn_core.depth_codec`'s (the SDK may not import the service), re-exported here.
 """
 
 from __future__ import annotations
 
-import base64
 import io
 import warnings
 
 import numpy as np
 
 from gdn_core.camera import Intrinsics, depth_to_points
+from gdn_core.depth_codec import (  # noqa: F401  (the encoders' old home)
+    PNG_SIGNATURE,
+    encode_f32_m,
+    encode_mask_png,
+    encode_png16_mm,
+    mask_run_lengths,
+)
 from gdn_service.input_error import InputError, decode_base64
 from gdn_service.schemas import DepthInput, RunLengthMask
 from gdn_service.settings import ServiceSettings
 
-PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 _DEPTH_MODES = ("I;16", "I;16L", "I;16B", "I")  # Pillow's modes of a 16-bit grayscale PNG
 
 
@@ -156,47 +162,3 @@ def _mask(mask: str | RunLengthMask, intrinsics: Intrinsics) -> np.ndarray:
     if array.ndim != 2:
         raise InputError("depth.mask", f"must be a single-channel PNG, got shape {array.shape}")
     return array != 0
-
-
-# The client's side: what a robot sends.
-
-
-def encode_png16_mm(depth_m: np.ndarray) -> str:
-    """(H, W) metres (0 or NaN: no return) → base64 of a 16-bit PNG of millimetres (rounded)."""
-    from PIL import Image
-
-    d = np.nan_to_num(np.asarray(depth_m, dtype=np.float64), nan=0.0)
-    if d.min() < 0 or d.max() * 1000.0 > 65535:
-        raise ValueError("png16_mm holds depths in [0, 65.535] m")
-    mm = np.round(d * 1000.0).astype(np.uint16)
-    buffer = io.BytesIO()
-    Image.fromarray(mm).save(buffer, format="PNG")
-    return base64.b64encode(buffer.getvalue()).decode("ascii")
-
-
-def encode_f32_m(depth_m: np.ndarray) -> str:
-    """(H, W) metres → base64 of little-endian float32, row-major."""
-    raw = np.ascontiguousarray(depth_m, dtype="<f4").tobytes()
-    return base64.b64encode(raw).decode("ascii")
-
-
-def encode_mask_png(mask: np.ndarray) -> str:
-    """(H, W) bool → base64 of an 8-bit PNG (255 = object)."""
-    from PIL import Image
-
-    buffer = io.BytesIO()
-    Image.fromarray(np.where(np.asarray(mask, dtype=bool), 255, 0).astype(np.uint8)).save(
-        buffer, format="PNG"
-    )
-    return base64.b64encode(buffer.getvalue()).decode("ascii")
-
-
-def mask_run_lengths(mask: np.ndarray) -> dict:
-    """(H, W) bool → `{"counts": [...], "order": "row-major"}`, background first."""
-    flat = np.asarray(mask, dtype=bool).ravel()
-    edges = np.flatnonzero(np.diff(flat.astype(np.int8))) + 1
-    bounds = np.concatenate([[0], edges, [flat.size]])
-    counts = np.diff(bounds).tolist()
-    if flat.size and flat[0]:
-        counts = [0, *counts]
-    return {"counts": counts, "order": "row-major"}

@@ -81,3 +81,52 @@ def test_busy_is_retried_after_retry_after_ms_and_size_errors_are_not():
 def test_unknown_schemes_are_refused():
     with pytest.raises(ValueError, match="scheme"):
         GraspClient("ftp://127.0.0.1:1")
+
+
+def _rendered(mug_view):
+    """(depth (H, W) m, mask (H, W), intrinsics, T, the mask's points): the mug's points
+    z-buffered into a 320 × 240 image, a wall at 1.5 m behind it."""
+    from gdn_core.camera import Intrinsics, depth_to_points, points_to_pixels
+
+    points, T = mug_view
+    K = Intrinsics.from_fov(40.0, 320, 240)
+    uv = np.rint(points_to_pixels(points, K)).astype(int)
+    depth = np.full((K.height, K.width), np.inf)
+    np.minimum.at(depth, (uv[:, 1], uv[:, 0]), points[:, 2])
+    mask = np.isfinite(depth)
+    depth[~mask] = 1.5
+    depth = depth.astype(np.float32)
+    sent = depth_to_points(np.where(mask, depth, 0.0).astype(np.float64), K)
+    return depth, mask, K, T, sent
+
+
+def test_grasps_from_depth_are_those_of_its_points_over_rest_and_grpc(server, mug_view):
+    depth, mask, K, T, sent = _rendered(mug_view)
+    options = dict(num_grasps=20, top_k=5, seed=4)
+    with GraspClient(server.url) as rest, GraspClient(server.grpc_url, timeout=30) as grpc_:
+        by_points = rest.grasps(sent, T, **options)
+        for client in (rest, grpc_):
+            by_depth = client.grasps_from_depth(depth, K, mask, T, **options)
+            assert np.array_equal(by_depth.poses, by_points.poses)
+            assert by_depth.response.counts == by_points.response.counts
+        # the pixels outside the mask as the scene, as scene_points would send them
+        with_scene = grpc_.grasps_from_depth(depth, K, mask, T, scene=True, **options)
+        listed = rest.grasps(sent, T, scene_points=_outside(depth, mask, K), **options)
+        assert np.array_equal(with_scene.poses, listed.poses)
+        dict_k = {n: getattr(K, n) for n in ("fx", "fy", "cx", "cy", "width", "height")}
+        png = rest.grasps_from_depth(
+            depth, dict_k, mask, T, encoding="png16_mm", mask_form="png", **options
+        )
+        assert len(png.poses) > 0
+
+    async def go():
+        async with AsyncGraspClient(server.grpc_url) as client:
+            return await client.grasps_from_depth(depth, K, mask, T, **options)
+
+    assert np.array_equal(asyncio.run(go()).poses, by_points.poses)
+
+
+def _outside(depth, mask, K) -> np.ndarray:
+    from gdn_core.camera import depth_to_points
+
+    return depth_to_points(np.where(mask, 0.0, depth).astype(np.float64), K)

@@ -36,6 +36,12 @@ def pick(
     camera_roll: float = typer.Option(
         0.0, help="Degrees: the scene camera turned about its optical axis (on its side: 90)."
     ),
+    input_form: str = typer.Option(
+        "points",
+        "--input",
+        help="What each request sends: points (the object's back-projected cloud) or depth "
+        "(the rendered depth image, its intrinsics and the object's mask).",
+    ),
     compare_floating: bool = typer.Option(
         False,
         "--compare-floating",
@@ -44,8 +50,11 @@ def pick(
     ),
 ) -> None:
     """Pick test objects off a table with a simulated Panda, grasps from the service."""
-    from gdn_client.pick import CAT10, PickConfig, local_service, run_picks
+    from gdn_client.pick import CAT10, INPUTS, PickConfig, local_service, run_picks
     from gdn_client.report import print_report
+
+    if input_form not in INPUTS:
+        raise typer.BadParameter(f"--input must be one of {', '.join(INPUTS)}, got {input_form}")
 
     chosen = [c.strip() for c in categories.split(",") if c.strip()]
     cfg = PickConfig(
@@ -53,6 +62,7 @@ def pick(
         poses=poses, tries=tries, seed=seed, num_grasps=num_grasps, sampler=sampler,
         guidance=guidance, table_guidance=table_guidance,
         out=str(out), gui=gui, compare_floating=compare_floating, camera_roll_deg=camera_roll,
+        input=input_form,
     )  # fmt: skip
     if url is None:
         from gdn_service.settings import ServiceSettings

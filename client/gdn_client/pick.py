@@ -2,8 +2,10 @@
 
 Per trial: a table-top scene with one test-split object in a random stable pose (`PickScene`),
 then up to `tries` tries, closed loop: one RGB-D observation of the scene as it is, one request
-through the SDK (the object's cloud and `T_base_camera`), `executor.pick` down the ranked list,
-a PNG (`pictures`) and, when asked, the floating-hand comparison (`floating_check`); a failed
+through the SDK (the object's cloud and `T_base_camera`, or with `input="depth"` the rendered
+depth image, its intrinsics and the object's mask, which the service back-projects),
+`executor.pick` down the ranked list, a PNG (`pictures`) and, when asked, the floating-hand
+comparison (`floating_check`); a failed
 execution leaves the object where it ended, and the next try sees it there. The service is
 started with the shipped model (a uvicorn subprocess on loopback) unless a URL is given;
 `report` sums the trials up.
@@ -36,6 +38,7 @@ TABLE_MODEL_GRASPS = 100
 FLOATING_GRASPS = 1000
 # Request seeds of a trial's tries: seed, seed + stride, … (distinct from other trials' seeds).
 TRY_SEED_STRIDE = 1_000_003
+INPUTS = ("points", "depth")
 
 
 @dataclass(frozen=True)
@@ -63,6 +66,12 @@ class PickConfig:
     compare_floating: bool = False
     # the scene camera turned about its optical axis (`CameraConfig.roll_deg`)
     camera_roll_deg: float = 0.0
+    # what a request sends: the object's back-projected points, or the depth image + its mask
+    input: str = "points"
+
+    def __post_init__(self) -> None:
+        if self.input not in INPUTS:
+            raise ValueError(f"input must be one of {INPUTS}, got {self.input!r}")
 
 
 @contextmanager
@@ -80,10 +89,7 @@ def run_try(
 ) -> dict[str, Any]:
     """One try: observe the scene as it is, request grasps, execute down the ranked list."""
     obs = scene.observe()
-    t0 = time.perf_counter()
-    result = client.grasps(
-        obs.points_camera,
-        obs.T_base_camera,
+    options = dict(
         num_grasps=cfg.num_grasps,
         top_k=cfg.top_k,
         seed=seed,
@@ -91,6 +97,15 @@ def run_try(
         guidance={"enabled": cfg.guidance},
         table={"height": TABLE_TOP_Z, "guide": cfg.table_guidance},
     )
+    t0 = time.perf_counter()
+    if cfg.input == "depth":
+        # the service back-projects the object's pixels: the same cloud as obs.points_camera
+        mask = obs.segmentation == scene.object
+        result = client.grasps_from_depth(
+            obs.depth, obs.intrinsics, mask, obs.T_base_camera, **options
+        )
+    else:
+        result = client.grasps(obs.points_camera, obs.T_base_camera, **options)
     latency_ms = 1000.0 * (time.perf_counter() - t0)
     # no grasp returned: an empty report, whose pick_outcome (None) is NO_GRASP
     report = pick(scene, result.poses, cfg.max_attempts)
@@ -103,6 +118,7 @@ def run_try(
     outcome = report.pick_outcome
     return {
         "request_seed": seed,
+        "input": cfg.input,
         "points": len(obs.points_camera),
         "returned": len(result.poses),
         "attempts": len(report.attempts),

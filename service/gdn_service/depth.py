@@ -5,28 +5,46 @@ cloud of its valid pixels, which the pipeline then serves exactly as sent points
 Encodings: `png16_mm`, a 16-bit grayscale PNG of millimetres (0: no return); `f32_m`, raw
 little-endian float32 metres, height × width row-major (0 or NaN: no return). Masks: a
 single-channel PNG of the image's size (nonzero = the object) or run lengths over the row-major
-pixels, background first (`schemas.RunLengthMask`). The encoders below are the client's side.
+pixels, background first (`schemas.RunLengthMask`). The encoders, the client's side, are
+`gdn_core.depth_codec`'s (the SDK may not import the service), re-exported here.
 """
 
 from __future__ import annotations
 
-import base64
 import io
 import warnings
 
 import numpy as np
 
 from gdn_core.camera import Intrinsics, depth_to_points
+from gdn_core.depth_codec import (  # noqa: F401  (the encoders' old home)
+    PNG_SIGNATURE,
+    encode_f32_m,
+    encode_mask_png,
+    encode_png16_mm,
+    mask_run_lengths,
+)
 from gdn_service.input_error import InputError, decode_base64
 from gdn_service.schemas import DepthInput, RunLengthMask
 from gdn_service.settings import ServiceSettings
 
-PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 _DEPTH_MODES = ("I;16", "I;16L", "I;16B", "I")  # Pillow's modes of a 16-bit grayscale PNG
 
 
 def depth_points(depth: DepthInput, settings: ServiceSettings) -> np.ndarray:
     """(n, 3) float64 camera-frame points of the valid pixels (inside the mask)."""
+    return depth_clouds(depth, settings)[0]
+
+
+def depth_clouds(
+    depth: DepthInput, settings: ServiceSettings
+) -> tuple[np.ndarray, np.ndarray | None]:
+    """(the object's points (n, 3) float64: the valid pixels inside the mask, the scene's (m, 3):
+    with depth.scene the valid pixels outside it, else None; None too when there are none)."""
+    if depth.scene and depth.mask is None:
+        raise InputError(
+            "depth.scene", "needs depth.mask: the scene is the valid pixels outside it"
+        )
     k = depth.intrinsics
     pixels = k.width * k.height
     if pixels > settings.max_depth_pixels:
@@ -42,8 +60,11 @@ def depth_points(depth: DepthInput, settings: ServiceSettings) -> np.ndarray:
         valid &= image <= depth.max_depth
     if not valid.any():
         raise InputError("depth.image", "all pixels are zero or invalid: no depth to use")
+    scene = None
     if depth.mask is not None:
         mask = _mask(depth.mask, intrinsics)
+        if depth.scene:
+            scene = valid & ~mask
         if not mask.any():
             raise InputError("depth.mask", "no pixel of the object (the mask is all zero)")
         valid &= mask
@@ -61,7 +82,17 @@ def depth_points(depth: DepthInput, settings: ServiceSettings) -> np.ndarray:
             f"{n} valid pixels{where}, more than the maximum {settings.max_points} points: send "
             "the object's mask or a max_depth",
         )
-    return depth_to_points(np.where(valid, image, 0.0), intrinsics).astype(np.float64)
+    points = depth_to_points(np.where(valid, image, 0.0), intrinsics).astype(np.float64)
+    if scene is None or not scene.any():
+        return points, None
+    m = int(scene.sum())
+    if m > settings.max_scene_points:
+        raise InputError(
+            "depth.scene",
+            f"{m} valid pixels outside the mask, more than the maximum "
+            f"{settings.max_scene_points} scene points: give a max_depth",
+        )
+    return points, depth_to_points(np.where(scene, image, 0.0), intrinsics).astype(np.float64)
 
 
 def _depth_image(depth: DepthInput, intrinsics: Intrinsics) -> np.ndarray:
@@ -131,47 +162,3 @@ def _mask(mask: str | RunLengthMask, intrinsics: Intrinsics) -> np.ndarray:
     if array.ndim != 2:
         raise InputError("depth.mask", f"must be a single-channel PNG, got shape {array.shape}")
     return array != 0
-
-
-# The client's side: what a robot sends.
-
-
-def encode_png16_mm(depth_m: np.ndarray) -> str:
-    """(H, W) metres (0 or NaN: no return) → base64 of a 16-bit PNG of millimetres (rounded)."""
-    from PIL import Image
-
-    d = np.nan_to_num(np.asarray(depth_m, dtype=np.float64), nan=0.0)
-    if d.min() < 0 or d.max() * 1000.0 > 65535:
-        raise ValueError("png16_mm holds depths in [0, 65.535] m")
-    mm = np.round(d * 1000.0).astype(np.uint16)
-    buffer = io.BytesIO()
-    Image.fromarray(mm).save(buffer, format="PNG")
-    return base64.b64encode(buffer.getvalue()).decode("ascii")
-
-
-def encode_f32_m(depth_m: np.ndarray) -> str:
-    """(H, W) metres → base64 of little-endian float32, row-major."""
-    raw = np.ascontiguousarray(depth_m, dtype="<f4").tobytes()
-    return base64.b64encode(raw).decode("ascii")
-
-
-def encode_mask_png(mask: np.ndarray) -> str:
-    """(H, W) bool → base64 of an 8-bit PNG (255 = object)."""
-    from PIL import Image
-
-    buffer = io.BytesIO()
-    Image.fromarray(np.where(np.asarray(mask, dtype=bool), 255, 0).astype(np.uint8)).save(
-        buffer, format="PNG"
-    )
-    return base64.b64encode(buffer.getvalue()).decode("ascii")
-
-
-def mask_run_lengths(mask: np.ndarray) -> dict:
-    """(H, W) bool → `{"counts": [...], "order": "row-major"}`, background first."""
-    flat = np.asarray(mask, dtype=bool).ravel()
-    edges = np.flatnonzero(np.diff(flat.astype(np.int8))) + 1
-    bounds = np.concatenate([[0], edges, [flat.size]])
-    counts = np.diff(bounds).tolist()
-    if flat.size and flat[0]:
-        counts = [0, *counts]
-    return {"counts": counts, "order": "row-major"}

@@ -26,6 +26,19 @@ def _as_float(x: np.ndarray) -> np.ndarray:
     return x if np.issubdtype(x.dtype, np.floating) else x.astype(np.float64)
 
 
+# [v]× flattened row-major: slot _SKEW_SLOTS[k] holds _SKEW_SIGNS[k] · v[_SKEW_SOURCES[k]]
+# ([[0, −z, y], [z, 0, −x], [−y, x, 0]]); the diagonal stays +0.
+_SKEW_SLOTS = np.array([1, 2, 3, 5, 6, 7])
+_SKEW_SOURCES = np.array([2, 1, 2, 0, 1, 0])
+_SKEW_SIGNS = np.array([-1, 1, 1, -1, -1, 1], dtype=np.int8)
+
+
+def _sum3(x: np.ndarray) -> np.ndarray:
+    """x[..., 0] + x[..., 1] + x[..., 2]: np.sum(x, axis=-1)'s value for 3 entries (NumPy sums
+    fewer than 8 entries in order), without the reduction's overhead on small batches."""
+    return x[..., 0] + x[..., 1] + x[..., 2]
+
+
 def skew(v: np.ndarray) -> np.ndarray:
     """Skew-symmetric matrices [v]× with [v]× w = v × w.
 
@@ -36,9 +49,11 @@ def skew(v: np.ndarray) -> np.ndarray:
     """
     v = np.asarray(v)
     _check_shape(v, (3,), "v")
-    x, y, z = v[..., 0], v[..., 1], v[..., 2]
-    o = np.zeros_like(x)
-    return np.stack([o, -z, y, z, o, -x, -y, x, o], axis=-1).reshape(*v.shape[:-1], 3, 3)
+    # one gather and one product instead of nine stacked pieces (×1 and ×−1 are exact: the
+    # same values, signed zeros included, as [0, −z, y, z, 0, −x, −y, x, 0])
+    K = np.zeros((*v.shape[:-1], 9), dtype=v.dtype)
+    K[..., _SKEW_SLOTS] = v[..., _SKEW_SOURCES] * _SKEW_SIGNS.astype(v.dtype)
+    return K.reshape(*v.shape[:-1], 3, 3)
 
 
 def rotvec_to_rotmat(v: np.ndarray) -> np.ndarray:
@@ -51,16 +66,26 @@ def rotvec_to_rotmat(v: np.ndarray) -> np.ndarray:
     """
     v = _as_float(v)
     _check_shape(v, (3,), "v")
-    theta2 = np.sum(v * v, axis=-1)
+    theta2 = _sum3(v * v)
     theta = np.sqrt(theta2)
     small = theta < _SMALL_ANGLE
-    safe = np.where(small, 1.0, theta)
-    # a = sin θ / θ, b = (1 − cos θ) / θ²; Taylor series below _SMALL_ANGLE.
-    a = np.where(small, 1.0 - theta2 / 6.0, np.sin(safe) / safe)
-    b = np.where(small, 0.5 - theta2 / 24.0, (1.0 - np.cos(safe)) / (safe * safe))
+    # a = sin θ / θ, b = (1 − cos θ) / θ²; Taylor series below _SMALL_ANGLE. Without a small
+    # angle (the usual batch) the closed forms alone: the values np.where would pick.
+    if small.any():
+        safe = np.where(small, 1.0, theta)
+        a = np.where(small, 1.0 - theta2 / 6.0, np.sin(safe) / safe)
+        b = np.where(small, 0.5 - theta2 / 24.0, (1.0 - np.cos(safe)) / (safe * safe))
+    else:
+        a = np.sin(theta) / theta
+        b = (1.0 - np.cos(theta)) / (theta * theta)
     K = skew(v)
-    eye = np.broadcast_to(np.eye(3, dtype=v.dtype), K.shape)
-    return eye + a[..., None, None] * K + b[..., None, None] * (K @ K)
+    # I + a K + b K², summed in that order, in place (+ is commutative, signed zeros included)
+    out = a[..., None, None] * K
+    out += np.eye(3, dtype=out.dtype)
+    KK = K @ K
+    KK *= b[..., None, None]
+    out += KK
+    return out
 
 
 def rotmat_to_quat(R: np.ndarray) -> np.ndarray:
@@ -83,40 +108,42 @@ def rotmat_to_quat(R: np.ndarray) -> np.ndarray:
 # m02 + m20, m12 + m21]; the diagonal slots' 0 is a placeholder overwritten by s_k / 4.
 _QUAT_PARTS = np.array([[0, 1, 2, 0], [0, 3, 4, 0], [3, 0, 5, 1], [4, 5, 0, 2]])
 _QUAT_DIAGONAL = np.array([3, 0, 1, 2])
+# part p = m[_PART_FIRST[p]] + _PART_SIGN[p] · m[_PART_SECOND[p]] in the row-major flat matrix
+# (a + (−1)·b is a − b exactly), so each formula's entries are gathered from m directly: for
+# formula k, _QUAT_GATHER[k] holds the four first then the four second operands' positions.
+_PART_FIRST = np.array([7, 2, 3, 1, 2, 5])
+_PART_SECOND = np.array([5, 6, 1, 3, 6, 7])
+_PART_SIGN = np.array([-1.0, -1.0, -1.0, 1.0, 1.0, 1.0])
+_QUAT_GATHER = np.concatenate([_PART_FIRST[_QUAT_PARTS], _PART_SECOND[_QUAT_PARTS]], axis=-1)
+_QUAT_SIGN = _PART_SIGN[_QUAT_PARTS]
 
 
 def _rotmat_to_quat(m: np.ndarray) -> np.ndarray:
     # Only the chosen formula is evaluated per matrix (its entries gathered, rather than all four
-    # quaternions computed and one selected): fewer small array operations, 20 % faster at B = 100.
-    tr = m[..., 0, 0] + m[..., 1, 1] + m[..., 2, 2]
-    d = np.stack([tr, m[..., 0, 0], m[..., 1, 1], m[..., 2, 2]], axis=-1)
+    # quaternions computed and one selected), on the flat (n, 9) matrices with few small array
+    # operations; the arithmetic is the stacked formulas' above, operation for operation.
+    batch = m.shape[:-2]
+    f = m.reshape(-1, 9)
+    rows = np.arange(len(f))
+    m00, m11, m22 = f[:, 0], f[:, 4], f[:, 8]
+    tr = m00 + m11 + m22
+    d = np.empty((len(f), 4), dtype=f.dtype)
+    d[:, 0] = tr
+    d[:, 1:] = f[:, ::4]
     choice = np.argmax(d, axis=-1)
-    radicand = np.stack(
-        [
-            1.0 + tr,
-            1.0 + m[..., 0, 0] - m[..., 1, 1] - m[..., 2, 2],
-            1.0 + m[..., 1, 1] - m[..., 0, 0] - m[..., 2, 2],
-            1.0 + m[..., 2, 2] - m[..., 0, 0] - m[..., 1, 1],
-        ],
-        axis=-1,
-    )
-    chosen = np.take_along_axis(radicand, choice[..., None], axis=-1)
-    s = np.sqrt(np.maximum(chosen, 1e-300)) * 2.0  # (..., 1)
-    parts = np.stack(
-        [
-            m[..., 2, 1] - m[..., 1, 2],
-            m[..., 0, 2] - m[..., 2, 0],
-            m[..., 1, 0] - m[..., 0, 1],
-            m[..., 0, 1] + m[..., 1, 0],
-            m[..., 0, 2] + m[..., 2, 0],
-            m[..., 1, 2] + m[..., 2, 1],
-        ],
-        axis=-1,
-    )
-    q = np.take_along_axis(parts, _QUAT_PARTS[choice], axis=-1) / s
-    np.put_along_axis(q, _QUAT_DIAGONAL[choice][..., None], 0.25 * s, axis=-1)
-    q = q / np.linalg.norm(q, axis=-1, keepdims=True)
-    return np.where(q[..., 3:4] < 0, -q, q)
+    # the radicands 1 + tr, 1 + m00 − m11 − m22, 1 + m11 − m00 − m22, 1 + m22 − m00 − m11
+    d[:, 0] = 1.0 + tr
+    d[:, 1:] = ((1.0 + d[:, 1:]) - f[:, [4, 0, 0]]) - f[:, [8, 8, 4]]
+    s = np.sqrt(np.maximum(d[rows, choice], 1e-300)) * 2.0  # (n,)
+    g = f[rows[:, None], _QUAT_GATHER[choice]]
+    sign = _QUAT_SIGN[choice]
+    q = g[:, :4] + (sign if sign.dtype == f.dtype else sign.astype(f.dtype)) * g[:, 4:]
+    q /= s[:, None]
+    q[rows, _QUAT_DIAGONAL[choice]] = 0.25 * s
+    qq = q * q
+    q /= np.sqrt(qq[:, 0] + qq[:, 1] + qq[:, 2] + qq[:, 3])[:, None]  # np.linalg.norm's sum
+    np.negative(q, out=q, where=q[:, 3:4] < 0)
+    return q.reshape(*batch, 4)
 
 
 def quat_to_rotmat(q: np.ndarray) -> np.ndarray:
@@ -162,11 +189,14 @@ def rotmat_to_rotvec(R: np.ndarray) -> np.ndarray:
     """
     q = rotmat_to_quat(R)
     v, w = q[..., :3], q[..., 3]
-    s = np.linalg.norm(v, axis=-1)
+    s = np.sqrt(_sum3(v * v))  # np.linalg.norm(v, axis=-1)
     theta = 2.0 * np.arctan2(s, w)
     small = s < 1e-12
     # θ / sin(θ/2), with its limit 2 (+θ²/12) when the rotation is near identity.
-    scale = np.where(small, 2.0 + theta * theta / 12.0, theta / np.where(small, 1.0, s))
+    if small.any():
+        scale = np.where(small, 2.0 + theta * theta / 12.0, theta / np.where(small, 1.0, s))
+    else:
+        scale = theta / s
     return v * scale[..., None]
 
 

@@ -190,3 +190,97 @@ def test_degenerate_inputs_raise():
         so3.sixd_to_rotmat(np.array([1.0, 0, 0, 2.0, 0, 0]))
     with pytest.raises(ValueError, match="parallel"):
         so3.sixd_to_rotmat(np.array([0.0, 0, 0, 0, 1, 0]))
+
+
+# The stacked forms the fast Exp/Log/quaternion replaced (issue 22, denoise stage): the fast
+# ones must give the same bits, so that the shipped pipeline's outputs (tests/service/
+# test_golden.py) do not move. Matrix products stay `@` in both (BLAS rounds them its own way).
+def _reference_exp(v):
+    theta2 = np.sum(v * v, axis=-1)
+    theta = np.sqrt(theta2)
+    small = theta < 1e-4
+    safe = np.where(small, 1.0, theta)
+    a = np.where(small, 1.0 - theta2 / 6.0, np.sin(safe) / safe)
+    b = np.where(small, 0.5 - theta2 / 24.0, (1.0 - np.cos(safe)) / (safe * safe))
+    x, y, z = v[..., 0], v[..., 1], v[..., 2]
+    o = np.zeros_like(x)
+    K = np.stack([o, -z, y, z, o, -x, -y, x, o], axis=-1).reshape(*v.shape[:-1], 3, 3)
+    eye = np.broadcast_to(np.eye(3, dtype=v.dtype), K.shape)
+    return eye + a[..., None, None] * K + b[..., None, None] * (K @ K)
+
+
+def _reference_quat(m):
+    parts_of = np.array([[0, 1, 2, 0], [0, 3, 4, 0], [3, 0, 5, 1], [4, 5, 0, 2]])
+    diagonal = np.array([3, 0, 1, 2])
+    with np.errstate(divide="ignore", invalid="ignore"):
+        tr = m[..., 0, 0] + m[..., 1, 1] + m[..., 2, 2]
+        d = np.stack([tr, m[..., 0, 0], m[..., 1, 1], m[..., 2, 2]], axis=-1)
+        choice = np.argmax(d, axis=-1)
+        radicand = np.stack(
+            [
+                1.0 + tr,
+                1.0 + m[..., 0, 0] - m[..., 1, 1] - m[..., 2, 2],
+                1.0 + m[..., 1, 1] - m[..., 0, 0] - m[..., 2, 2],
+                1.0 + m[..., 2, 2] - m[..., 0, 0] - m[..., 1, 1],
+            ],
+            axis=-1,
+        )
+        s = np.sqrt(np.maximum(np.take_along_axis(radicand, choice[..., None], -1), 1e-300)) * 2
+        parts = np.stack(
+            [
+                m[..., 2, 1] - m[..., 1, 2],
+                m[..., 0, 2] - m[..., 2, 0],
+                m[..., 1, 0] - m[..., 0, 1],
+                m[..., 0, 1] + m[..., 1, 0],
+                m[..., 0, 2] + m[..., 2, 0],
+                m[..., 1, 2] + m[..., 2, 1],
+            ],
+            axis=-1,
+        )
+        q = np.take_along_axis(parts, parts_of[choice], axis=-1) / s
+        np.put_along_axis(q, diagonal[choice][..., None], 0.25 * s, axis=-1)
+        q = q / np.linalg.norm(q, axis=-1, keepdims=True)
+        return np.where(q[..., 3:4] < 0, -q, q)
+
+
+def _reference_log(R):
+    q = _reference_quat(R)
+    v, w = q[..., :3], q[..., 3]
+    s = np.linalg.norm(v, axis=-1)
+    theta = 2.0 * np.arctan2(s, w)
+    small = s < 1e-12
+    scale = np.where(small, 2.0 + theta * theta / 12.0, theta / np.where(small, 1.0, s))
+    return v * scale[..., None]
+
+
+def _same_bits(a, b):
+    return a.shape == b.shape and a.dtype == b.dtype and a.tobytes() == b.tobytes()
+
+
+def test_fast_exp_log_give_the_stacked_forms_bits():
+    rng = np.random.default_rng(22)
+    vectors = [_edge_rotvecs(rng), np.zeros((3, 3)), rng.normal(size=(2, 4, 3))]
+    for batch in (1, 7, 100, 1000):
+        for scale in (1e-6, 1e-3, 1.0, 3.0, 10.0):
+            v = rng.normal(size=(batch, 3)) * scale
+            v[::5] *= 1e-5  # batches mixing small angles and the closed form
+            vectors += [v, v.astype(np.float32), rng.normal(size=(batch, 6))[:, 3:]]
+    for v in vectors:
+        assert _same_bits(so3.rotvec_to_rotmat(v), _reference_exp(v))
+        x, y, z = v[..., 0], v[..., 1], v[..., 2]
+        o = np.zeros_like(x)
+        K = np.stack([o, -z, y, z, o, -x, -y, x, o], axis=-1).reshape(*v.shape[:-1], 3, 3)
+        assert _same_bits(so3.skew(v), K)
+        R = _reference_exp(v)
+        assert _same_bits(so3.rotmat_to_quat(R), _reference_quat(R))
+        assert _same_bits(so3.rotmat_to_rotvec(R), _reference_log(R))
+    # not rotations, reflections, π turns, transposed (non-contiguous) batches
+    for m in (
+        rng.normal(size=(50, 3, 3)),
+        np.diag([1.0, -1.0, -1.0]),
+        np.diag([-1.0, -1.0, 1.0])[None].repeat(4, 0),
+        np.swapaxes(_reference_exp(rng.normal(size=(100, 3))), -1, -2),
+        np.zeros((0, 3, 3)),
+    ):
+        assert _same_bits(so3.rotmat_to_quat(m), _reference_quat(m))
+        assert _same_bits(so3.rotmat_to_rotvec(m), _reference_log(m))

@@ -58,8 +58,10 @@ _SERVER_ENV = {
 }
 
 
-def _start(model_dir: Path, workers: int) -> LocalServer:
-    server = LocalServer(model_dir, workers=workers, env=_SERVER_ENV)
+def _start(model_dir: Path, workers: int, providers: str = "cpu") -> LocalServer:
+    # GDN_PROVIDERS: the sessions' execution providers (cuda: untested here, no GPU was lent)
+    env = {**_SERVER_ENV, "GDN_PROVIDERS": providers}
+    server = LocalServer(model_dir, workers=workers, env=env)
     try:
         server.wait_ready(120.0, streak=20)  # 20 in a row: every worker is up
     except BaseException:
@@ -135,8 +137,12 @@ def _throughput(url: str, body: dict, clients: int, seconds: float) -> dict[str,
             "seconds": wall}  # fmt: skip
 
 
-def run_bench(model_dir: Path, requests: int = 200, quick: bool = False) -> dict[str, Any]:
-    """Every figure of the module docstring; `quick` shrinks the counts (for tests)."""
+def run_bench(
+    model_dir: Path, requests: int = 200, quick: bool = False, providers: str = "cpu"
+) -> dict[str, Any]:
+    """Every figure of the module docstring; `quick` shrinks the counts (for tests);
+    `providers`: the service's GDN_PROVIDERS ("cuda" runs the sessions on a GPU; the
+    torch-eager reference stays on the CPU)."""
     from gdn_core.frames import points_camera_to_model
     from gdn_core.pointcloud import preprocess_points
     from gdn_train.reference import TorchReference
@@ -144,10 +150,13 @@ def run_bench(model_dir: Path, requests: int = 200, quick: bool = False) -> dict
     points, T_world_camera, object_id = bench_view()
     body = {**BENCH_REQUEST, "points": points.tolist(), "camera_pose": T_world_camera.tolist()}
     n = 10 if quick else requests
-    out: dict[str, Any] = {"object": object_id, "raw_points": len(points)}
-    server = _start(model_dir, workers=1)
+    out: dict[str, Any] = {"object": object_id, "raw_points": len(points), "providers": providers}
+    server = _start(model_dir, workers=1, providers=providers)
     try:
         out["start_to_ready_s"] = server.ready_s
+        with httpx.Client(base_url=server.url, timeout=60) as client:
+            limits = client.get("/v1/model").raise_for_status().json()["limits"]
+        out["providers_in_use"] = limits["providers_in_use"]
         ms, timings = _latencies(server.url, body, n)
         out["ddim10_guided"] = _summary(ms)
         out["stages_ms"] = {k: float(np.mean([t[k] for t in timings])) for k in timings[0]}
@@ -193,7 +202,7 @@ def run_bench(model_dir: Path, requests: int = 200, quick: bool = False) -> dict
     out["speedup_vs_reference"] = (
         out["torch_reference_sampling"]["p50"] / out["ddim10_guided"]["p50"]
     )
-    two = _start(model_dir, workers=2)
+    two = _start(model_dir, workers=2, providers=providers)
     try:
         out["throughput_2_workers"] = _throughput(two.url, body, 4, 5.0 if quick else 30.0)
         out["rss_mb_2_workers"] = worker_rss_mb(two)
@@ -249,7 +258,9 @@ def benchmarks_markdown(r: dict[str, Any]) -> str:
         "",
         f"`gdn bench` on {r['date']}, {r['machine']}. One uvicorn worker with one intra-op",
         f"thread, over real HTTP on loopback; the cloud: a rendered view of {r['object']}",
-        f"({r['raw_points']} raw points → 1024).",
+        f"({r['raw_points']} raw points → 1024). Providers (GDN_PROVIDERS="
+        f"{r.get('providers', 'cpu')}): generator on"
+        f" {', '.join(r.get('providers_in_use', {}).get('generator', ['CPUExecutionProvider']))}.",
         "",
         "| figure | measured | target |",
         "|---|---|---|",

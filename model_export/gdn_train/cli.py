@@ -165,11 +165,21 @@ def bench(
     markdown: str = typer.Option(
         "BENCHMARKS.md", help="Write the BENCHMARKS.md table here ('' to skip)."
     ),
+    providers: str = typer.Option(
+        "cpu",
+        help="The service's onnxruntime providers (GDN_PROVIDERS): cpu, or cuda (needs "
+        "onnxruntime-gpu, the [gpu] extra, and a CUDA device; untested here: no GPU was lent).",
+    ),
 ) -> None:
     """Latency, throughput, memory and start-up of the service over HTTP vs torch eager."""
+    from gdn_inference.model import check_providers
     from gdn_train.bench import benchmarks_markdown, run_bench, write_outputs
 
-    result = run_bench(model, requests, quick)
+    try:
+        check_providers(providers)  # before the servers start: their error is in their logs
+    except (ValueError, RuntimeError) as exc:
+        raise typer.BadParameter(str(exc), param_hint="--providers") from exc
+    result = run_bench(model, requests, quick, providers.strip().lower())
     # a str, not a Path: Path("") is "." (the folder), so '' could not mean "skip"
     write_outputs(result, json_path, Path(markdown) if markdown else None)
     typer.echo(benchmarks_markdown(result))

@@ -31,11 +31,17 @@ from gdn_core.table import TablePlane
 class GraspEvaluator:
     """An exported evaluator: `probability(T_model_hand, points_model, z_p)` → (n,) in [0, 1]."""
 
-    def __init__(self, path: Path | str, generator_metadata: dict[str, Any], threads: int = 1):
+    def __init__(
+        self,
+        path: Path | str,
+        generator_metadata: dict[str, Any],
+        threads: int = 1,
+        providers: str | list[str] = "cpu",
+    ):
         from gdn_inference.model import _session
 
         path = Path(path)
-        self.session = _session(path, threads)
+        self.session = _session(path, threads, providers)
         meta = self.session.get_modelmeta().custom_metadata_map
         if EVALUATOR_KEY not in meta:
             raise ValueError(f"{path} carries no {EVALUATOR_KEY}")
@@ -96,7 +102,14 @@ class GraspEvaluator:
         return 0.5 * (1.0 + np.tanh(0.5 * x))
 
 
-def load_evaluator(model_dir: Path | str, generator_metadata: dict[str, Any], threads: int = 1):
+def load_evaluator(
+    model_dir: Path | str,
+    generator_metadata: dict[str, Any],
+    threads: int = 1,
+    providers: str | list[str] = "cpu",
+):
     """The model folder's evaluator, or None when it has none."""
     path = Path(model_dir) / EVALUATOR_FILE
-    return GraspEvaluator(path, generator_metadata, threads) if path.is_file() else None
+    if not path.is_file():
+        return None
+    return GraspEvaluator(path, generator_metadata, threads, providers)

@@ -20,33 +20,88 @@ from gdn_core.pointnet_groups import GroupingLevel, batch_pointnet_groups
 from gdn_core.schedule import DiffusionSchedule
 from gdn_core.table import TablePlane, cloud_with_table
 
+# GDN_PROVIDERS / `providers` / `gdn bench --providers`: the onnxruntime execution providers
+# of every session (encoder, generator, evaluator), in onnxruntime's order of preference.
+PROVIDERS = {
+    "cpu": ["CPUExecutionProvider"],
+    "cuda": ["CUDAExecutionProvider", "CPUExecutionProvider"],
+}
+PROVIDERS_SETTING = "GDN_PROVIDERS"
 
-def _session(path: Path, threads: int) -> Any:
+
+class ProviderUnavailableError(RuntimeError):
+    """The providers setting asks for an execution provider this onnxruntime cannot run."""
+
+
+def provider_list(providers: str | list[str] | tuple[str, ...]) -> list[str]:
+    """ "cpu" | "cuda" (case-insensitive) → onnxruntime provider names; a list passes as is.
+    ValueError for another name."""
+    if isinstance(providers, list | tuple):
+        return list(providers)
+    key = providers.strip().lower()
+    if key not in PROVIDERS:
+        raise ValueError(
+            f"{PROVIDERS_SETTING}={providers!r}: must be one of {sorted(PROVIDERS)} "
+            "(cuda needs the [gpu] extra, onnxruntime-gpu, and a CUDA device)"
+        )
+    return list(PROVIDERS[key])
+
+
+def check_providers(providers: str | list[str] | tuple[str, ...]) -> list[str]:
+    """The provider names, each available in this onnxruntime, else ProviderUnavailableError naming
+    the setting and the missing provider (at start-up, before any session is built)."""
     import onnxruntime as ort
 
+    wanted = provider_list(providers)
+    available = ort.get_available_providers()
+    missing = [p for p in wanted if p not in available]
+    if missing:
+        raise ProviderUnavailableError(
+            f"{PROVIDERS_SETTING}={providers if isinstance(providers, str) else ','.join(wanted)}"
+            f" asks for {', '.join(missing)}, which this onnxruntime {ort.__version__} lacks (it"
+            f" has {', '.join(available)}): install onnxruntime-gpu in place of onnxruntime"
+            f" (the [gpu] extra; README, 'On a GPU') on a machine with CUDA, or set"
+            f" {PROVIDERS_SETTING}=cpu"
+        )
+    return wanted
+
+
+def _session(path: Path, threads: int, providers: str | list[str] = "cpu") -> Any:
+    import onnxruntime as ort
+
+    wanted = check_providers(providers)
     options = ort.SessionOptions()
     # The default sizes the pool to the host's cores and ignores container CPU quotas; a server
     # must not burn idle CPU in spinning threads either.
     options.intra_op_num_threads = threads
     options.inter_op_num_threads = 1
     options.add_session_config_entry("session.intra_op.allow_spinning", "0")
-    return ort.InferenceSession(str(path), options, providers=["CPUExecutionProvider"])
+    session = ort.InferenceSession(str(path), options, providers=wanted)
+    # onnxruntime falls back to the CPU, with only a warning, when a listed provider fails to
+    # load (onnxruntime-gpu without its CUDA libraries): a service asked for CUDA must not
+    if wanted[0] not in session.get_providers():
+        raise ProviderUnavailableError(
+            f"{PROVIDERS_SETTING}: {wanted[0]} is installed but did not load for {path.name}"
+            f" (onnxruntime runs it on {', '.join(session.get_providers())}): check the CUDA"
+            " and cuDNN libraries onnxruntime-gpu needs, or set GDN_PROVIDERS=cpu"
+        )
+    return session
 
 
 class GraspModel:
     """The encoder and generator sessions of one exported model, and what its metadata says."""
 
-    def __init__(self, model_dir: Path | str, threads: int = 1):
+    def __init__(self, model_dir: Path | str, threads: int = 1, providers: str | list[str] = "cpu"):
         model_dir = Path(model_dir)
         if not (model_dir / "encoder.onnx").is_file():
             raise FileNotFoundError(f"{model_dir} holds no encoder.onnx")
-        self.encoder = _session(model_dir / "encoder.onnx", threads)
+        self.encoder = _session(model_dir / "encoder.onnx", threads, providers)
         meta = self.encoder.get_modelmeta().custom_metadata_map
         if METADATA_KEY not in meta:
             raise ValueError(f"{model_dir}/encoder.onnx carries no {METADATA_KEY}")
         self.metadata: dict[str, Any] = metadata_from_json(meta[METADATA_KEY])
         graphs = self.metadata["graphs"]
-        self.generator = _session(model_dir / graphs["generator"]["file"], threads)
+        self.generator = _session(model_dir / graphs["generator"]["file"], threads, providers)
         gen_meta = self.generator.get_modelmeta().custom_metadata_map.get(METADATA_KEY)
         if gen_meta is None or metadata_from_json(gen_meta) != self.metadata:
             raise ValueError(f"{model_dir}: the generator's metadata differs from the encoder's")
@@ -77,7 +132,15 @@ class GraspModel:
         # the learned evaluator trained for this generator, when the folder holds one
         from gdn_inference.evaluator import load_evaluator
 
-        self.evaluator = load_evaluator(model_dir, self.metadata, threads)
+        self.evaluator = load_evaluator(model_dir, self.metadata, threads, providers)
+
+    @property
+    def providers_in_use(self) -> dict[str, list[str]]:
+        """Each session's execution providers as onnxruntime runs it (GET /v1/model)."""
+        sessions = {"encoder": self.encoder, "generator": self.generator}
+        if self.evaluator is not None:
+            sessions["evaluator"] = self.evaluator.session
+        return {name: list(session.get_providers()) for name, session in sessions.items()}
 
     def preprocess(self, points_camera: np.ndarray) -> np.ndarray:
         """A raw camera-frame cloud (n, 3) → the model's input cloud (num_points, 3)."""

@@ -142,9 +142,8 @@ class GraspServicer(pb_grpc.GraspServiceServicer):
     def GetModel(self, request: pb.GetModelRequest, context: grpc.ServicerContext):
         self._authorize(context)
         pipeline = self._pipeline(context)
-        limits = self.state.settings.model_dump(mode="json", exclude={"api_keys"})
         return grpc_convert.model_message(
-            pipeline.model_info.model_dump(), pipeline.served_metadata(), limits
+            pipeline.model_info.model_dump(), pipeline.served_metadata(), pipeline.served_limits()
         )
 
 

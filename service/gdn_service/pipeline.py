@@ -82,7 +82,9 @@ class GraspPipeline:
 
     def __init__(self, settings: ServiceSettings):
         self.settings = settings
-        self.model = GraspModel(settings.model_dir, threads=settings.threads)
+        self.model = GraspModel(
+            settings.model_dir, threads=settings.threads, providers=settings.providers
+        )
         self.model_info = ModelInfo(
             name=Path(settings.model_dir).name,
             version=self.model.metadata["training"].get("exported", "unknown"),
@@ -95,6 +97,13 @@ class GraspPipeline:
         figures) or None."""
         evaluator = self.model.evaluator
         return {**self.model.metadata, "evaluator": None if evaluator is None else evaluator.record}
+
+    def served_limits(self) -> dict:
+        """The settings as GET /v1/model and GetModel answer them ("limits"; no API keys), with
+        "providers_in_use": each session's onnxruntime execution providers."""
+        limits = self.settings.model_dump(mode="json", exclude={"api_keys"})
+        limits["providers_in_use"] = self.model.providers_in_use
+        return limits
 
     @property
     def num_diffusion_steps(self) -> int | None:

@@ -103,11 +103,10 @@ async def get_model(request: Request, pipeline: Pipeline) -> dict[str, Any]:
     """The served model's metadata and the service's limits."""
     if pipeline is None:
         return error_response(503, "not_ready", [], {"Retry-After": "1"})
-    limits = request.app.state.settings.model_dump(mode="json", exclude={"api_keys"})
     return {
         "model": pipeline.model_info.model_dump(),
         "metadata": pipeline.served_metadata(),
-        "limits": limits,
+        "limits": pipeline.served_limits(),
     }
 
 

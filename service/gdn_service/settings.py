@@ -7,13 +7,17 @@ from __future__ import annotations
 
 from functools import lru_cache
 from pathlib import Path
-from typing import Annotated, Any
+from typing import Annotated, Any, Literal
 
 from pydantic import BeforeValidator, Field
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
 # The shipped model, relative to the repository root (or wherever GDN_MODEL_DIR points).
 DEFAULT_MODEL_DIR = Path(__file__).resolve().parents[2] / "models" / "gdn-default"
+
+
+def _lower(value: Any) -> Any:
+    return value.strip().lower() if isinstance(value, str) else value
 
 
 def _port_or_off(value: Any) -> Any:
@@ -30,6 +34,13 @@ class ServiceSettings(BaseSettings):
 
     model_dir: Path = Field(DEFAULT_MODEL_DIR, description="Folder of the exported ONNX model.")
     threads: int = Field(1, ge=1, le=64, description="onnxruntime intra-op threads per worker.")
+    providers: Annotated[Literal["cpu", "cuda"], BeforeValidator(_lower)] = Field(
+        "cpu",
+        description="onnxruntime execution providers of the model's sessions: cpu, or cuda "
+        "(CUDAExecutionProvider, then the CPU for what CUDA cannot run; needs onnxruntime-gpu, "
+        "the [gpu] extra, and a CUDA device: start-up fails, naming GDN_PROVIDERS, without "
+        "them). GET /v1/model shows the providers each session runs on.",
+    )
     min_points: int = Field(64, ge=16, description="Fewest points a request may send.")
     max_points: int = Field(200_000, ge=1024, description="Most points a request may send.")
     max_grasps: int = Field(1000, ge=1, description="Largest num_grasps a request may ask.")

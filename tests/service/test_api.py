@@ -205,6 +205,9 @@ def test_model_and_metrics_endpoints(server):
     model = httpx.get(server.url + "/v1/model").json()
     assert model["metadata"]["model_kind"] == "gdn" and len(model["model"]["sha256"]) == 64
     assert model["limits"]["max_points"] == 200_000
+    # the sessions' execution providers: the setting, and what onnxruntime runs each on
+    assert model["limits"]["providers"] == "cpu"
+    assert model["limits"]["providers_in_use"]["generator"] == ["CPUExecutionProvider"]
     text = httpx.get(server.url + "/metrics").text
     assert 'gdn_requests_total{route="/v1/grasps",status="200"}' in text
     assert "gdn_stage_seconds_bucket" in text and "gdn_in_flight" in text

@@ -76,6 +76,12 @@ def _session(path: Path, threads: int, providers: str | list[str] = "cpu") -> An
     options.intra_op_num_threads = threads
     options.inter_op_num_threads = 1
     options.add_session_config_entry("session.intra_op.allow_spinning", "0")
+    # onnxruntime's defaults, stated: every graph optimisation, the CPU arena and memory
+    # patterns (BENCHMARKS.md, "Issue 22 levers": each alternative measured no faster, and IO
+    # binding of the denoiser's buffers slower)
+    options.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
+    options.enable_cpu_mem_arena = True
+    options.enable_mem_pattern = True
     session = ort.InferenceSession(str(path), options, providers=wanted)
     # onnxruntime falls back to the CPU, with only a warning, when a listed provider fails to
     # load (onnxruntime-gpu without its CUDA libraries): a service asked for CUDA must not

@@ -171,7 +171,7 @@ def test_the_default_ranking_is_the_models_evaluator(model, stages):
     assert model.evaluator is not None  # the shipped model holds one
     selection = _select(model, stages, None, ranking_by=None)
     z_p = model.encode_view(stages.points_model, None)
-    order, scores, _rejected = filter_and_rank(
+    order, scores, rejected = filter_and_rank(
         stages.T_model_hand, stages.points_model, None, model.evaluator, z_p
     )
     assert selection.ranking == "evaluator" and selection.rejected_collision == rejected

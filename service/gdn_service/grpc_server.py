@@ -13,7 +13,8 @@ INVALID_ARGUMENT "field: reason" (422's texts), UNAUTHENTICATED (401), RESOURCE_
 trailing metadata `retry-after-ms` (503 busy + Retry-After), UNAVAILABLE (503 not ready; a
 draining server), DEADLINE_EXCEEDED (checked before the work and between the pipeline's stages,
 so a request whose deadline passed stops computing). Every error carries REST's ErrorResponse,
-serialized, in the trailing metadata `gdn-error-bin`. Messages over GDN_MAX_BODY_BYTES are
+serialized, in the trailing metadata `gdn-error-bin`; bytes that are not the method's message
+are INVALID_ARGUMENT naming "body" (not grpcio's INTERNAL). Messages over GDN_MAX_BODY_BYTES are
 refused by gRPC itself (RESOURCE_EXHAUSTED). Health (grpc.health.v1: NOT_SERVING until the model
 is loaded and once draining) and reflection stay open without an API key, as /healthz does.
 """
@@ -49,6 +50,45 @@ RETRY_KEY = "retry-after-ms"
 
 class _DeadlinePassedError(Exception):
     pass
+
+
+class Undecodable:
+    """What the request deserializer returns for bytes that are not the method's message (the
+    servicer answers INVALID_ARGUMENT naming "body", as REST's 422 for a body that is not JSON;
+    left to grpcio, the failure is INTERNAL "Exception deserializing request!")."""
+
+    def __init__(self, name: str, error: Exception):
+        self.reason = f"not a {name} message (protobuf): {error}"
+
+
+def _lenient(message_class: Any) -> Any:
+    name = message_class.DESCRIPTOR.full_name
+
+    def deserialize(raw: bytes) -> Any:
+        try:
+            return message_class.FromString(raw)
+        except Exception as e:  # protobuf's DecodeError, and whatever a parser may raise
+            return Undecodable(name, e)
+
+    return deserialize
+
+
+def add_servicer(servicer: pb_grpc.GraspServiceServicer, server: grpc.Server) -> None:
+    """pb_grpc.add_GraspServiceServicer_to_server with deserializers that never raise."""
+    handlers = {
+        "GenerateGrasps": grpc.unary_unary_rpc_method_handler(
+            servicer.GenerateGrasps,
+            request_deserializer=_lenient(pb.GraspRequest),
+            response_serializer=pb.GraspResponse.SerializeToString,
+        ),
+        "GetModel": grpc.unary_unary_rpc_method_handler(
+            servicer.GetModel,
+            request_deserializer=_lenient(pb.GetModelRequest),
+            response_serializer=pb.ModelResponse.SerializeToString,
+        ),
+    }
+    server.add_generic_rpc_handlers((grpc.method_handlers_generic_handler(SERVICE_NAME, handlers),))
+    server.add_registered_method_handlers(SERVICE_NAME, handlers)
 
 
 def _abort(
@@ -93,6 +133,12 @@ class GraspServicer(pb_grpc.GraspServiceServicer):
         if not isinstance(authorization, str) or not bearer_key_matches(authorization, keys):
             _abort(context, grpc.StatusCode.UNAUTHENTICATED, "unauthorized", [])
 
+    @staticmethod
+    def _decoded(request: Any, context: grpc.ServicerContext) -> None:
+        if isinstance(request, Undecodable):
+            details = [{"field": "body", "reason": request.reason}]
+            _abort(context, grpc.StatusCode.INVALID_ARGUMENT, "invalid_request", details)
+
     def _pipeline(self, context: grpc.ServicerContext) -> Any:
         pipeline = self.state.pipeline
         if pipeline is None:
@@ -101,6 +147,7 @@ class GraspServicer(pb_grpc.GraspServiceServicer):
 
     def GenerateGrasps(self, request: pb.GraspRequest, context: grpc.ServicerContext):
         self._authorize(context)
+        self._decoded(request, context)
         slots: Slots = self.state.slots
         if not slots.take():
             reason = f"{slots.limit} requests in flight, the limit"
@@ -141,6 +188,7 @@ class GraspServicer(pb_grpc.GraspServiceServicer):
 
     def GetModel(self, request: pb.GetModelRequest, context: grpc.ServicerContext):
         self._authorize(context)
+        self._decoded(request, context)
         pipeline = self._pipeline(context)
         return grpc_convert.model_message(
             pipeline.model_info.model_dump(), pipeline.served_metadata(), pipeline.served_limits()
@@ -167,7 +215,7 @@ class GrpcServer:
                 ("grpc.so_reuseport", 1),  # one server per uvicorn worker on the same port
             ],
         )
-        pb_grpc.add_GraspServiceServicer_to_server(GraspServicer(state), self.server)
+        add_servicer(GraspServicer(state), self.server)
         self.health = health.HealthServicer()
         for name in ("", SERVICE_NAME):
             self.health.set(name, health_pb2.HealthCheckResponse.NOT_SERVING)

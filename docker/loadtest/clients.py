@@ -1,12 +1,20 @@
 """Requests/s and the share of 503s of `gdn serve --workers 2` as a new user runs it, against
-1, 2, 4, 8 closed-loop clients (issue 22).
+1, 2, 4, 8 closed-loop clients (issue 22), over REST or gRPC (issue 21 item 7).
 
 The service's defaults (GDN_MAX_CONCURRENCY 2, the admission wait), no OMP_* / *_NUM_THREADS in
 the environment (what `gdn serve` itself pins is what counts), the `gdn bench` request (a real
 2710-point view as `points` lists, 100 grasps, DDIM(10) + guidance + table), a new connection
 per request (`gdn_train.bench._throughput`), clients on the same machine.
 
+`--protocol grpc`: the same request as a `gdn.v1.GraspRequest` (gdn_service.grpc_convert: the
+points as repeated doubles, what REST's `points` lists are) to `GenerateGrasps` on the same
+server's gRPC port, a new channel per request (as REST's new connection: each uvicorn worker
+runs its own gRPC server on the port with SO_REUSEPORT, and a kept channel would pin its client
+to one worker), a 60 s deadline on every call; RESOURCE_EXHAUSTED is gRPC's 503 (busy).
+`--protocol both` measures REST, then gRPC, on one server.
+
     python docker/loadtest/clients.py [--clients 1 2 4 8] [--seconds 15] [--json out.json]
+        [--protocol rest|grpc|both]
 """
 
 from __future__ import annotations
@@ -15,6 +23,8 @@ import argparse
 import json
 import os
 import tempfile
+import threading
+import time
 from pathlib import Path
 
 from gdn_service.local import LocalServer
@@ -30,25 +40,94 @@ THREAD_VARIABLES = (
 )
 
 
-def measure(clients: list[int], seconds: float, workers: int = 2) -> dict:
+GRPC_TIMEOUT_S = 60.0
+BUSY = {"rest": "503", "grpc": "RESOURCE_EXHAUSTED"}
+
+
+def grpc_throughput(target: str, body: dict, clients: int, seconds: float) -> dict:
+    """`_throughput` over gRPC: `clients` closed loops calling GenerateGrasps on `target`
+    (host:port) until `seconds` pass; status codes by name ("OK", "RESOURCE_EXHAUSTED", …)."""
+    import grpc
+
+    from gdn_service import grpc_convert
+    from gdn_service.proto.gdn.v1 import grasp_service_pb2_grpc as pb_grpc
+    from gdn_service.schemas import GraspRequest
+
+    message = grpc_convert.request_message(GraspRequest(**body))
+    ok, errors, codes = [0], [0], {}
+    stop = time.perf_counter() + seconds
+    lock = threading.Lock()
+
+    def loop(k: int) -> None:
+        i = 0
+        while time.perf_counter() < stop:
+            request = type(message)()
+            request.CopyFrom(message)
+            request.seed = 1000 * k + i
+            i += 1
+            with grpc.insecure_channel(target) as channel:  # a channel per request
+                try:
+                    pb_grpc.GraspServiceStub(channel).GenerateGrasps(
+                        request, timeout=GRPC_TIMEOUT_S
+                    )
+                    code = "OK"
+                except grpc.RpcError as e:
+                    code = e.code().name
+            with lock:
+                codes[code] = codes.get(code, 0) + 1
+                (ok if code == "OK" else errors)[0] += 1
+
+    t0 = time.perf_counter()
+    threads = [threading.Thread(target=loop, args=(k,)) for k in range(clients)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    wall = time.perf_counter() - t0
+    return {"requests_per_s": ok[0] / wall, "ok": ok[0], "errors": errors[0],
+            "status_codes": codes, "clients": clients, "seconds": wall}  # fmt: skip
+
+
+def measure(
+    clients: list[int], seconds: float, workers: int = 2, protocols: tuple[str, ...] = ("rest",)
+) -> dict:
+    """`by_clients` holds the first protocol's figures (the REST-only layout of issue 22);
+    `by_protocol[p][n]` every protocol's."""
     points, T_world_camera, _ = bench_view()
     body = {**BENCH_REQUEST, "points": points.tolist(), "camera_pose": T_world_camera.tolist()}
     for name in THREAD_VARIABLES:
         os.environ.pop(name, None)
-    out: dict = {"workers": workers, "seconds": seconds, "by_clients": {}}
+    out: dict = {"workers": workers, "seconds": seconds, "by_clients": {}, "by_protocol": {}}
     with tempfile.TemporaryDirectory() as tmp:
         server = LocalServer(
-            DEFAULT_MODEL_DIR, workers=workers, serve_cli=True, log=Path(tmp) / "server.log"
+            DEFAULT_MODEL_DIR,
+            workers=workers,
+            serve_cli=True,
+            log=Path(tmp) / "server.log",
+            grpc="grpc" in protocols,
         )
         try:
             server.wait_ready(120.0, streak=20)
-            _throughput(server.url, body, 2, 3.0)  # warm both workers
-            for n in clients:
-                r = _throughput(server.url, body, n, seconds)
-                total = r["ok"] + r["errors"]
-                r["share_503"] = r["status_codes"].get("503", 0) / max(total, 1)
-                out["by_clients"][str(n)] = r
-                print(f"{n} clients: {r['requests_per_s']:.1f} req/s, 503s {r['share_503']:.1%}")
+            for protocol in protocols:
+
+                def drive(n: int, s: float, protocol: str = protocol) -> dict:
+                    if protocol == "grpc":
+                        return grpc_throughput(server.grpc_target, body, n, s)
+                    return _throughput(server.url, body, n, s)
+
+                drive(2, 3.0)  # warm both workers
+                figures = out["by_protocol"].setdefault(protocol, {})
+                for n in clients:
+                    r = drive(n, seconds)
+                    total = r["ok"] + r["errors"]
+                    r["share_503"] = r["status_codes"].get(BUSY[protocol], 0) / max(total, 1)
+                    figures[str(n)] = r
+                    print(
+                        f"{protocol} {n} clients: {r['requests_per_s']:.1f} req/s, "
+                        f"busy {r['share_503']:.1%}, errors {r['errors']}, {r['status_codes']}",
+                        flush=True,
+                    )
+            out["by_clients"] = out["by_protocol"][protocols[0]]
         finally:
             server.stop()
     return out
@@ -59,8 +138,10 @@ def main() -> None:
     parser.add_argument("--clients", type=int, nargs="+", default=[1, 2, 4, 8])
     parser.add_argument("--seconds", type=float, default=15.0)
     parser.add_argument("--json", type=Path, default=None)
+    parser.add_argument("--protocol", choices=["rest", "grpc", "both"], default="rest")
     args = parser.parse_args()
-    result = measure(args.clients, args.seconds)
+    protocols = ("rest", "grpc") if args.protocol == "both" else (args.protocol,)
+    result = measure(args.clients, args.seconds, protocols=protocols)
     if args.json is not None:
         args.json.write_text(json.dumps(result, indent=1))
 

@@ -10,6 +10,13 @@ own (against a server that is already up)::
 
 Each answer becomes a `Record` (outcomes.py); only `ok` is a success, and `shed` too when the
 user class allows shedding (the overload scenario).
+
+`GrpcGraspUser` sends the same request over gRPC (`GenerateGrasps`, the message
+gdn_service.grpc_convert makes of the JSON body: points as repeated doubles), a new channel
+per request (as `Connection: close` for REST), the same deadline as REST's read timeout, and
+reports to locust's `request` event as the HTTP user does (request_type "grpc"); its host is
+host:port of the gRPC API. It is abstract (the command above keeps running the HTTP user
+alone): `run.py --protocol grpc` drives it through `user_class(..., protocol="grpc")`.
 """
 
 from __future__ import annotations
@@ -20,7 +27,7 @@ import random
 import time
 from functools import lru_cache
 
-from locust import HttpUser, events, task
+from locust import HttpUser, User, events, task
 from locust.exception import StopUser
 from outcomes import (
     OK,
@@ -29,6 +36,7 @@ from outcomes import (
     Record,
     Recorder,
     classify_error,
+    classify_grpc,
     classify_response,
 )
 
@@ -60,11 +68,20 @@ def benchmark_request() -> tuple[bytes, dict[str, object]]:
     }
 
 
-class GraspUser(HttpUser):
-    """Posts the benchmark request. `rate_per_user` > 0: requests/s on a fixed schedule (a late
-    answer does not push the next request back, so the offered rate holds while the mean
-    latency stays under the period); 0: closed loop. `shed_ok`: a 503 + Retry-After counts as
-    a success (the service shedding load, as it must under overload); otherwise a failure."""
+@lru_cache(maxsize=1)
+def benchmark_message():
+    """The benchmark request (seed 0) as its gRPC message, serialized once."""
+    from gdn_service import grpc_convert
+    from gdn_service.schemas import GraspRequest
+
+    body, _ = benchmark_request()
+    return grpc_convert.request_message(GraspRequest.model_validate_json(body))
+
+
+class _Paced:
+    """`rate_per_user` > 0: requests/s on a fixed schedule (a late answer does not push the
+    next request back, so the offered rate holds while the mean latency stays under the
+    period); 0: closed loop."""
 
     rate_per_user: float = 0.0
     shed_ok: bool = False
@@ -85,6 +102,12 @@ class GraspUser(HttpUser):
             return 0.0
         self._due += 1.0 / self.rate_per_user
         return max(0.0, self._due - time.monotonic())
+
+
+class GraspUser(_Paced, HttpUser):
+    """Posts the benchmark request, paced as `_Paced` says. `shed_ok`: a 503 + Retry-After
+    counts as a success (the service shedding load, as it must under overload); otherwise a
+    failure."""
 
     @task
     def post_grasps(self) -> None:
@@ -123,12 +146,83 @@ class GraspUser(HttpUser):
                 response.failure(f"{outcome}: {response.error or response.status_code}")
 
 
+_GEVENT_GRPC = []
+
+
+def _grpc_under_gevent():
+    """grpc, made cooperative with gevent (once, before the first channel)."""
+    import grpc
+
+    if not _GEVENT_GRPC:
+        from grpc.experimental import gevent as grpc_gevent
+
+        grpc_gevent.init_gevent()
+        _GEVENT_GRPC.append(True)
+    return grpc
+
+
+class GrpcGraspUser(_Paced, User):
+    """The benchmark request over gRPC (`host`: host:port), paced and judged as GraspUser's:
+    RESOURCE_EXHAUSTED + retry-after-ms is the 503 + Retry-After (shed). Abstract: only the
+    subclasses `user_class` makes run."""
+
+    abstract = True
+
+    @task
+    def generate_grasps(self) -> None:
+        from gdn_service.proto.gdn.v1 import grasp_service_pb2_grpc as pb_grpc
+
+        grpc = _grpc_under_gevent()
+        recorder = self.recorder
+        if recorder is not None and not recorder.take():
+            raise StopUser()
+        message = benchmark_message()
+        if recorder is not None:
+            recorder.in_flight += 1
+        start = time.monotonic()
+        code, details, trailing, size = "OK", "", {}, 0
+        with grpc.insecure_channel(self.host) as channel:  # a channel per request
+            try:
+                answer = pb_grpc.GraspServiceStub(channel).GenerateGrasps(
+                    message, timeout=READ_TIMEOUT_S
+                )
+                size = answer.ByteSize()
+            except grpc.RpcError as e:
+                code, details = e.code().name, e.details() or ""
+                trailing = dict(e.trailing_metadata() or ())
+        end = time.monotonic()
+        closed = recorder is not None and recorder.closed(end)
+        outcome = classify_grpc(code, details, trailing, closed)
+        retry_ms = trailing.get("retry-after-ms")
+        if recorder is not None:
+            recorder.in_flight -= 1
+            number = grpc.StatusCode[code].value[0]
+            recorder.records.append(Record(start, end, outcome, number, retry_ms))
+        passed = outcome in (OK, REFUSED_AFTER_CLOSE) or (outcome == SHED and self.shed_ok)
+        self.environment.events.request.fire(
+            request_type="grpc",
+            name=f"GenerateGrasps [{outcome}]",
+            response_time=1000.0 * (end - start),
+            response_length=size,
+            exception=None if passed else RuntimeError(f"{outcome}: {code} {details}"),
+            context={},
+        )
+
+
+USER_CLASSES = {"rest": GraspUser, "grpc": GrpcGraspUser}
+
+
 def user_class(
-    name: str, rate_per_user: float, shed_ok: bool, recorder: Recorder, seed: int = 0
-) -> type[GraspUser]:
-    """A GraspUser subclass with these settings (one per scenario)."""
+    name: str,
+    rate_per_user: float,
+    shed_ok: bool,
+    recorder: Recorder,
+    seed: int = 0,
+    protocol: str = "rest",
+) -> type[_Paced]:
+    """A GraspUser (REST) or GrpcGraspUser subclass with these settings (one per scenario)."""
     attrs = {"rate_per_user": rate_per_user, "shed_ok": shed_ok, "recorder": recorder, "seed": seed}
-    return type(name, (GraspUser,), attrs)
+    return type(name, (USER_CLASSES[protocol],), {**attrs, "abstract": False})
 
 
 @events.init_command_line_parser.add_listener
@@ -150,5 +244,6 @@ def _add_options(parser) -> None:
 def _apply_options(environment, **_kwargs) -> None:
     options = environment.parsed_options
     if options is not None:
-        GraspUser.rate_per_user = options.rate_per_user
-        GraspUser.shed_ok = options.shed_ok
+        for cls in USER_CLASSES.values():
+            cls.rate_per_user = options.rate_per_user
+            cls.shed_ok = options.shed_ok

@@ -77,12 +77,32 @@ def classify_response(status: int, retry_after: str | None, body: bytes) -> str:
     return f"http_{status}"
 
 
+def classify_grpc(code: str, details: str, trailing: dict, closed: bool) -> str:
+    """The outcome of a GenerateGrasps call, by its status code's name ("OK", …): `shed` needs
+    RESOURCE_EXHAUSTED with `retry-after-ms` and the ErrorResponse "busy" (a message over the
+    size limit is RESOURCE_EXHAUSTED too, without them); UNAVAILABLE without a connection
+    (refused, or the server draining refused the new RPC: neither ran it) is refused, one
+    whose connection broke is a reset; DEADLINE_EXCEEDED a timeout."""
+    if code == "OK":
+        return OK
+    if code == "RESOURCE_EXHAUSTED" and "retry-after-ms" in trailing and details.startswith("busy"):
+        return SHED
+    if code == "DEADLINE_EXCEEDED":
+        return TIMEOUT
+    if code == "UNAVAILABLE":
+        text = details.lower()
+        if any(w in text for w in ("reset", "socket closed", "broken pipe", "rst_stream")):
+            return RESET
+        return REFUSED_AFTER_CLOSE if closed else REFUSED
+    return f"grpc_{code.lower()}"
+
+
 @dataclass(frozen=True)
 class Record:
     start: float  # time.monotonic() when the request was sent
     end: float
     outcome: str
-    status: int  # 0: no HTTP answer
+    status: int  # HTTP status, 0: no HTTP answer; gRPC: the status code's number (OK: 0)
     retry_after: str | None = None
 
     @property

@@ -64,6 +64,17 @@ FULL = Plan(capacity_s=10.0, ramp=True, steady_s=60.0, overload_s=30.0, recovery
 SHORT = Plan(capacity_s=6.0, ramp=False, steady_s=10.0, overload_s=10.0, recovery_s=8.0)
 
 
+PROTOCOL = ["rest"]  # run() sets it: which user class every scenario runs
+
+
+def _user_class(name: str, *args: Any, **kwargs: Any) -> type:
+    return user_class(name, *args, **kwargs, protocol=PROTOCOL[0])
+
+
+def _host(server: LocalServer) -> str:
+    return server.grpc_target if PROTOCOL[0] == "grpc" else server.url
+
+
 @contextmanager
 def running(url: str, cls: type, users: int) -> Iterator[list[str]]:
     """`users` of `cls` load the server while the block runs; yields the users' own errors
@@ -94,9 +105,9 @@ def measure_capacity(server: LocalServer, plan: Plan, limit: int) -> dict[str, A
     steps = []
     for users in range(1, limit + 1) if plan.ramp else (limit,):
         recorder = Recorder(limit=math.ceil(MAX_RPS * plan.capacity_s))
-        cls = user_class(f"Capacity{users}", 0.0, False, recorder)
+        cls = _user_class(f"Capacity{users}", 0.0, False, recorder)
         t0, cpu = time.monotonic(), CpuMeter(server)
-        with running(server.url, cls, users) as errs:
+        with running(_host(server), cls, users) as errs:
             hold(plan.capacity_s, recorder)
         t1 = time.monotonic()
         done = [r for r in recorder.records if r.end >= t0 + plan.warmup_s]
@@ -124,7 +135,7 @@ def run_steady(
     per_user = target / users
     recorder = Recorder(limit=math.ceil(1.2 * target * plan.steady_s) + users)
     t0, cpu = time.monotonic(), CpuMeter(server)
-    with running(server.url, user_class("Steady", per_user, False, recorder), users) as errs:
+    with running(_host(server), _user_class("Steady", per_user, False, recorder), users) as errs:
         hold(plan.steady_s, recorder)
     t1 = time.monotonic()
     phased_in = t0 + 1.0 / per_user  # every user has sent its first request
@@ -154,9 +165,9 @@ def run_overload(
     period = min(max(1.0, 2.0 * slots / capacity), MAX_PERIOD_S)
     users = math.ceil(offered * period)
     recorder = Recorder(limit=math.ceil(1.3 * offered * plan.overload_s) + users)
-    cls = user_class("Overload", offered / users, True, recorder)
+    cls = _user_class("Overload", offered / users, True, recorder)
     t0, cpu = time.monotonic(), CpuMeter(server)
-    with running(server.url, cls, users) as errs:
+    with running(_host(server), cls, users) as errs:
         hold(plan.overload_s, recorder)
     t1 = time.monotonic()
     records = recorder.records
@@ -205,9 +216,9 @@ def run_recovery_and_sigterm(
     time_scale multiplies the recovery target (see `run.py`'s --time-scale)."""
     users = steady["users"]
     recorder = Recorder(limit=math.ceil(1.2 * steady["target_rps"] * (plan.recovery_s + 5)) + 20)
-    cls = user_class("AfterOverload", steady["rate_per_user"], False, recorder, seed=1)
+    cls = _user_class("AfterOverload", steady["rate_per_user"], False, recorder, seed=1)
     cpu = CpuMeter(server)
-    with running(server.url, cls, users) as errs:
+    with running(_host(server), cls, users) as errs:
         hold(plan.recovery_s, recorder)
         cores = cpu.cores()
         deadline = time.monotonic() + 2.0
@@ -266,15 +277,29 @@ def run_recovery_and_sigterm(
 
 
 def run(
-    out: Path, plan: Plan, max_concurrency: int, note: str, time_scale: float = 1.0
+    out: Path,
+    plan: Plan,
+    max_concurrency: int,
+    note: str,
+    time_scale: float = 1.0,
+    protocol: str = "rest",
 ) -> dict[str, Any]:
+    """`protocol` "grpc": every scenario's users call GenerateGrasps (GrpcGraspUser) on the
+    same `gdn serve`'s gRPC port instead of POST /v1/grasps."""
+    PROTOCOL[0] = protocol
     out.mkdir(parents=True, exist_ok=True)
     t_start = time.monotonic()
     load_start = os.getloadavg()
     _, request = benchmark_request()
     env = {**BENCH_SERVER_ENV, "GDN_MAX_CONCURRENCY": str(max_concurrency)}
     server = LocalServer(
-        MODEL_DIR, workers=WORKERS, env=env, cwd=REPO, serve_cli=True, log=out / "server.log"
+        MODEL_DIR,
+        workers=WORKERS,
+        env=env,
+        cwd=REPO,
+        serve_cli=True,
+        log=out / "server.log",
+        grpc=protocol == "grpc",
     )
     try:
         server.wait_ready(120.0, streak=20)  # 20 in a row: both workers are up
@@ -296,6 +321,7 @@ def run(
         "machine": machine(),
         "cpus": os.cpu_count(),
         "note": note,
+        "protocol": protocol,
         "time_scale": time_scale,
         "mode": "short" if plan == SHORT else "full",
         "plan": asdict(plan),

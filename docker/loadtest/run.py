@@ -30,6 +30,7 @@ The scenarios are in phases.py, what they measure beside the requests in meters.
 and the report in report.py; this file reads the command line.
 
     python docker/loadtest/run.py --out artifacts/loadtest [--short] [--write-md LOADTEST.md]
+        [--protocol grpc]
     python docker/loadtest/run.py --from-json artifacts/loadtest/loadtest.json \
         --write-md LOADTEST.md
 """
@@ -70,6 +71,13 @@ def main(argv: list[str] | None = None) -> int:
         "slower the shared machine runs now than idle. The other checks compare figures of "
         "the same run (capacity, steady p50) and are not scaled; the reported figures never are.",
     )
+    parser.add_argument(
+        "--protocol",
+        choices=["rest", "grpc"],
+        default="rest",
+        help="rest: POST /v1/grasps (locustfile.GraspUser); grpc: GenerateGrasps on the same "
+        "server's gRPC port (locustfile.GrpcGraspUser), every scenario and check the same.",
+    )
     parser.add_argument("--write-md", type=Path, help="Refresh this file's figures section.")
     parser.add_argument("--from-json", type=Path, help="Only report a run's JSON, run nothing.")
     args = parser.parse_args(argv)
@@ -79,7 +87,9 @@ def main(argv: list[str] | None = None) -> int:
         result["checks"] = checks(result)  # judged again: the criteria are report.py's
     else:
         plan = SHORT if args.short else FULL
-        result = run(args.out, plan, args.max_concurrency, args.note, args.time_scale)
+        result = run(
+            args.out, plan, args.max_concurrency, args.note, args.time_scale, args.protocol
+        )
         (args.out / "loadtest.json").write_text(json.dumps(result, indent=1))
     print_table(result)
     if args.write_md:

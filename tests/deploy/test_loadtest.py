@@ -191,3 +191,55 @@ def test_sigterm_completes_in_flight_requests_and_resets_nothing(short_run):
     assert set(after) <= {"ok", "refused_after_close", "reset"}, after
     assert after.get("reset", 0) <= 1, after
     assert sigterm["unanswered_at_end"] == 0
+
+
+def test_grpc_codes_are_told_apart():
+    classify = outcomes.classify_grpc
+    busy = {"retry-after-ms": "1000", "gdn-error-bin": b""}
+    assert classify("OK", "", {}, closed=False) == outcomes.OK
+    assert classify("RESOURCE_EXHAUSTED", "busy: 2 requests in flight", busy, False) == (
+        outcomes.SHED
+    )
+    # over the message-size limit: RESOURCE_EXHAUSTED too, but not load shedding
+    assert classify("RESOURCE_EXHAUSTED", "Received message larger than max", {}, False) == (
+        "grpc_resource_exhausted"
+    )
+    assert classify("DEADLINE_EXCEEDED", "Deadline Exceeded", {}, False) == outcomes.TIMEOUT
+    refused = "failed to connect to all addresses; last error: UNAVAILABLE: Connection refused"
+    assert classify("UNAVAILABLE", refused, {}, closed=False) == outcomes.REFUSED
+    assert classify("UNAVAILABLE", refused, {}, closed=True) == outcomes.REFUSED_AFTER_CLOSE
+    assert classify("UNAVAILABLE", "Connection reset by peer", {}, closed=True) == outcomes.RESET
+    assert classify("INTERNAL", "oops", {}, closed=False) == "grpc_internal"
+
+
+@pytest.mark.slow
+def test_short_run_over_grpc_passes_its_checks(tmp_path, cpu_slowdown):
+    """run.py --short --protocol grpc: every scenario with locustfile.GrpcGraspUser (about
+    40 s on an idle machine)."""
+    slowdown = cpu_slowdown()
+    command = [sys.executable, str(LOADTEST / "run.py"), "--short", "--protocol", "grpc",
+               "--out", str(tmp_path), "--time-scale", f"{slowdown:.3f}"]  # fmt: skip
+    proc = subprocess.run(
+        command, cwd=REPO, capture_output=True, text=True, timeout=3 * SHORT_WALL_S * slowdown
+    )
+    report = tmp_path / "loadtest.json"
+    assert report.is_file(), f"no report (rc {proc.returncode}):\n{proc.stdout}\n{proc.stderr}"
+    result = json.loads(report.read_text())
+    assert result["protocol"] == "grpc"
+    failed = {k: v["detail"] for k, v in result["checks"].items() if not v["passed"]}
+    assert not failed and proc.returncode == 0, proc.stdout
+    assert result["steady"]["outcomes"] == {"ok": result["steady"]["requests"]}
+    assert result["overload"]["outcomes"].get("shed", 0) > 0  # RESOURCE_EXHAUSTED + retry-after
+
+
+def test_grpc_closed_loop_clients_smoke(tmp_path):
+    """docker/loadtest/clients.py --protocol both: one client a few seconds each way, no errors."""
+    out = tmp_path / "clients.json"
+    command = [sys.executable, str(LOADTEST / "clients.py"), "--clients", "1", "--seconds", "2",
+               "--protocol", "both", "--json", str(out)]  # fmt: skip
+    proc = subprocess.run(command, cwd=REPO, capture_output=True, text=True, timeout=180)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    result = json.loads(out.read_text())["by_protocol"]
+    assert result["rest"]["1"]["errors"] == 0 and result["rest"]["1"]["ok"] > 0
+    assert result["grpc"]["1"]["errors"] == 0 and result["grpc"]["1"]["ok"] > 0
+    assert set(result["grpc"]["1"]["status_codes"]) == {"OK"}

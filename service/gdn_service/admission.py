@@ -63,6 +63,18 @@ class Slots:
             self.metrics.rejected_busy.inc()
         return taken
 
+    def take_within(self, wait_s: float) -> bool:
+        """`take`, waiting up to `wait_s` for a slot (gRPC's threads: the wait REST's admission
+        makes on the event loop, GDN_ADMISSION_WAIT_MS), looking every WAIT_POLL_S."""
+        deadline = time.monotonic() + wait_s
+        while not self.try_take():
+            remaining = deadline - time.monotonic()
+            if remaining <= 0.0:
+                self.metrics.rejected_busy.inc()
+                return False
+            time.sleep(min(WAIT_POLL_S, remaining))
+        return True
+
     def give_back(self) -> None:
         with self._lock:
             self.in_flight -= 1

@@ -10,7 +10,8 @@ connections over the workers as it spreads REST's. With REST off (`gdn serve --p
 `GenerateGrasps` converts the message to the REST schema's `GraspRequest` (gdn_service.
 grpc_convert) and calls the same `GraspPipeline.run`; errors are REST's, as status codes:
 INVALID_ARGUMENT "field: reason" (422's texts), UNAUTHENTICATED (401), RESOURCE_EXHAUSTED + the
-trailing metadata `retry-after-ms` (503 busy + Retry-After), UNAVAILABLE (503 not ready; a
+trailing metadata `retry-after-ms` (503 busy + Retry-After, after the same admission wait,
+GDN_ADMISSION_WAIT_MS), UNAVAILABLE (503 not ready; a
 draining server), DEADLINE_EXCEEDED (checked before the work and between the pipeline's stages,
 so a request whose deadline passed stops computing). Every error carries REST's ErrorResponse,
 serialized, in the trailing metadata `gdn-error-bin`; bytes that are not the method's message
@@ -46,6 +47,7 @@ SERVICE_NAME = pb.DESCRIPTOR.services_by_name["GraspService"].full_name  # gdn.v
 GRACE_S = 30.0  # in-flight RPCs may finish for this long after a drain begins (as uvicorn's)
 ERROR_KEY = "gdn-error-bin"  # trailing metadata: REST's ErrorResponse, serialized
 RETRY_KEY = "retry-after-ms"
+ADMISSION_WAITERS = 16  # threads for RPCs waiting for a slot at once (more queue in the pool)
 
 
 class _DeadlinePassedError(Exception):
@@ -149,7 +151,13 @@ class GraspServicer(pb_grpc.GraspServiceServicer):
         self._authorize(context)
         self._decoded(request, context)
         slots: Slots = self.state.slots
-        if not slots.take():
+        # at the limit, wait as REST's admission does (GDN_ADMISSION_WAIT_MS), never past the
+        # call's deadline; then RESOURCE_EXHAUSTED
+        wait_s = self.state.settings.admission_wait_ms / 1000.0
+        remaining = context.time_remaining()
+        if remaining is not None:
+            wait_s = max(0.0, min(wait_s, remaining))
+        if not slots.take_within(wait_s):
             reason = f"{slots.limit} requests in flight, the limit"
             retry_ms = 1000 * self.state.settings.retry_after_s
             code = grpc.StatusCode.RESOURCE_EXHAUSTED
@@ -206,8 +214,8 @@ class GrpcServer:
         settings: ServiceSettings = state.settings
         self.state = state
         # the grasp requests admitted at once, and room for health checks, GetModel and the
-        # RPCs that are answered RESOURCE_EXHAUSTED at once
-        workers = settings.max_concurrency + 4
+        # RPCs waiting for a slot (GDN_ADMISSION_WAIT_MS) before RESOURCE_EXHAUSTED
+        workers = settings.max_concurrency + 4 + ADMISSION_WAITERS
         self.server = grpc.server(
             ThreadPoolExecutor(max_workers=workers, thread_name_prefix="gdn-grpc"),
             options=[

@@ -290,7 +290,9 @@ def ready_server(start_server):
     return serve
 
 
-# Per view of the table-small dataset: few grasps of each source (`gdn data evaluator`).
+# Per view of the table-small dataset: few grasps of each source (`gdn data evaluator`), on its
+# first TINY_EVALUATOR_OBJECTS objects (the manifest's order: both splits among them).
+TINY_EVALUATOR_OBJECTS = 12
 TINY_EVALUATOR_DATA = dict(
     table_views=1, floating_views=1, guided=8, diverse=4, stored=8, perturbed=4
 )
@@ -305,8 +307,9 @@ def evaluator_data(table_small_dataset, tmp_path_factory) -> Path:
         data=str(table_small_dataset), model=str(SHIPPED_MODEL), **TINY_EVALUATOR_DATA
     )
     out = tmp_path_factory.mktemp("evaluator-data")
-    # 12 of its 22 objects (the test split first in the manifest's order: both splits present)
-    return generate_evaluator_data(cfg, out, "all", workers=2, max_objects=12, progress=False)
+    return generate_evaluator_data(
+        cfg, out, "all", workers=2, max_objects=TINY_EVALUATOR_OBJECTS, progress=False
+    )
 
 
 @pytest.fixture(scope="session")

@@ -331,6 +331,10 @@ def train(cfg: Config, device_name: str = "auto", progress: bool = True) -> Path
     if run.world > 1:
         import torch.distributed as dist
 
+        # every rank past its last step (rank 0 may still be writing the checkpoint) before the
+        # group goes: a rank that tore gloo down while another still held its pair aborted
+        # ("terminate called without an active exception", seen once under load in CI)
+        dist.barrier()
         dist.destroy_process_group()
     return run.out
 

@@ -123,7 +123,9 @@ def test_labels_agree_with_resimulation(evaluator_data, table_small_dataset):
 def test_a_rerun_resumes_and_a_new_config_is_refused(evaluator_data):
     before = {p.name: p.stat().st_mtime_ns for p in (evaluator_data / "objects").glob("*.npz")}
     cfg = EvaluatorDataConfig(**json.loads((evaluator_data / "config.json").read_text()))
-    generate_evaluator_data(cfg, evaluator_data, "all", workers=1, progress=False)
+    generate_evaluator_data(
+        cfg, evaluator_data, "all", workers=1, max_objects=len(before), progress=False
+    )
     after = {p.name: p.stat().st_mtime_ns for p in (evaluator_data / "objects").glob("*.npz")}
     assert after == before
     with pytest.raises(ValueError, match="another configuration"):

@@ -46,6 +46,23 @@ def _decode_b64(text: str, field: str = "points_b64") -> np.ndarray:
     return np.frombuffer(raw, dtype="<f4").reshape(-1, 3).astype(np.float64)
 
 
+def _check_finite_and_near(points: np.ndarray, field: str, settings: ServiceSettings) -> None:
+    """InputError naming `field` when a point (n, 3) is NaN or infinite, or lies beyond the
+    settings' max_coordinate (a cloud in millimetres, most often)."""
+    bad = ~np.isfinite(points).all(axis=1)
+    if bad.any():
+        first = int(np.argmax(bad))
+        raise InputError(field, f"{int(bad.sum())} points are NaN or infinite (first: {first})")
+    far = np.abs(points).max(axis=1) > settings.max_coordinate
+    if far.any():
+        first = int(np.argmax(far))
+        raise InputError(
+            field,
+            f"{int(far.sum())} points have a coordinate beyond ±{settings.max_coordinate:g} m "
+            f"(first: {first}, {points[first].tolist()}); units are metres",
+        )
+
+
 def check_points(
     points: np.ndarray, field: str, settings: ServiceSettings, min_points: int | None = None
 ) -> np.ndarray:
@@ -59,18 +76,7 @@ def check_points(
         raise InputError(field, f"{n} points, fewer than the minimum {fewest}")
     if n > settings.max_points:
         raise InputError(field, f"{n} points, more than the maximum {settings.max_points}")
-    bad = ~np.isfinite(points).all(axis=1)
-    if bad.any():
-        first = int(np.argmax(bad))
-        raise InputError(field, f"{int(bad.sum())} points are NaN or infinite (first: {first})")
-    far = np.abs(points).max(axis=1) > settings.max_coordinate
-    if far.any():
-        first = int(np.argmax(far))
-        raise InputError(
-            field,
-            f"{int(far.sum())} points have a coordinate beyond ±{settings.max_coordinate:g} m "
-            f"(first: {first}, {points[first].tolist()}); units are metres",
-        )
+    _check_finite_and_near(points, field, settings)
     centred = points - points.mean(axis=0)
     # singular values of the centred cloud: a line has one non-zero, a point none
     s = np.linalg.svd(centred[:: max(1, n // 4096)], compute_uv=False)
@@ -209,18 +215,7 @@ def check_scene_points(points: np.ndarray, field: str, settings: ServiceSettings
         raise InputError(
             field, f"{n} points, more than the maximum {settings.max_scene_points} scene points"
         )
-    bad = ~np.isfinite(points).all(axis=1)
-    if bad.any():
-        first = int(np.argmax(bad))
-        raise InputError(field, f"{int(bad.sum())} points are NaN or infinite (first: {first})")
-    far = np.abs(points).max(axis=1) > settings.max_coordinate
-    if far.any():
-        first = int(np.argmax(far))
-        raise InputError(
-            field,
-            f"{int(far.sum())} points have a coordinate beyond ±{settings.max_coordinate:g} m "
-            f"(first: {first}, {points[first].tolist()}); units are metres",
-        )
+    _check_finite_and_near(points, field, settings)
     return points
 
 

@@ -36,6 +36,7 @@ from outcomes import (
 from report import GRACE_S, LITTLE_MARGIN, RECOVERY_TARGET_S, checks
 
 from gdn_service.local import LocalServer
+from gdn_service.settings import ServiceSettings
 from gdn_train.bench import _SERVER_ENV as BENCH_SERVER_ENV
 from gdn_train.bench import machine
 
@@ -157,7 +158,13 @@ def run_steady(
 
 
 def run_overload(
-    server: LocalServer, plan: Plan, capacity: float, slots: int, steady: dict, rss: RssSampler
+    server: LocalServer,
+    plan: Plan,
+    capacity: float,
+    slots: int,
+    steady: dict,
+    rss: RssSampler,
+    admission_wait_ms: float = 0.0,
 ) -> dict[str, Any]:
     offered = OVERLOAD_FACTOR * capacity
     # each user's period: twice what an admitted request takes at saturation (Little's law with
@@ -191,8 +198,11 @@ def run_overload(
         "admitted": latency_ms(records),
         "shed_latency": latency_ms(records, SHED),
         # Little's law: mean latency = requests in the service / throughput; admission keeps
-        # at most `slots` in, queueing lets them pile up
-        "admitted_mean_bound_ms": 1000.0 * LITTLE_MARGIN * slots / max(ok_rps, 1e-9),
+        # at most `slots` in, queueing lets them pile up; before a slot, a request may wait up
+        # to the admission's bounded wait (GDN_ADMISSION_WAIT_MS), holding none
+        "admitted_mean_bound_ms": 1000.0 * LITTLE_MARGIN * slots / max(ok_rps, 1e-9)
+        + admission_wait_ms,
+        "admission_wait_ms": admission_wait_ms,
         # an admitted request shares the machine with at most slots − 1 others
         "admitted_p95_bound_ms": slots * steady["p50_ms"],
         "admitted_p95_over_steady_p50": latency_ms(records).get("p95_ms", math.nan)
@@ -310,7 +320,8 @@ def run(
         capacity = measure_capacity(server, plan, min(max_concurrency, STEADY_USERS))
         c = capacity["requests_per_s"]
         steady = run_steady(server, plan, c, min(max_concurrency, STEADY_USERS), rss)
-        overload = run_overload(server, plan, c, slots, steady, rss)
+        wait_ms = float(ServiceSettings().admission_wait_ms)  # the server's (env leaves it)
+        overload = run_overload(server, plan, c, slots, steady, rss, wait_ms)
         recovery, sigterm = run_recovery_and_sigterm(
             server, plan, steady, overload["ended_at"], rss, time_scale
         )
@@ -332,6 +343,7 @@ def run(
             "workers": WORKERS,
             "env": env,
             "slots": slots,
+            "admission_wait_ms": wait_ms,
             "start_to_ready_s": server.ready_s,
             "idle_rss": idle,
         },

@@ -45,7 +45,7 @@ def checks(r: dict[str, Any]) -> dict[str, dict[str, Any]]:
         "overload_admitted_queue_bounded": (
             ov["admitted"].get("mean_ms", math.inf) <= ov["admitted_mean_bound_ms"],
             f"mean {ov['admitted'].get('mean_ms', math.nan):.0f} ms ≤ {LITTLE_MARGIN} × slots "
-            f"/ served rate {ov['admitted_mean_bound_ms']:.0f} ms",
+            f"/ served rate + admission wait {ov['admitted_mean_bound_ms']:.0f} ms",
         ),
         "overload_memory_bounded": (
             ov["rss"]["per_worker_mb"] <= RSS_LIMIT_MB,

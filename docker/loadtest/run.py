@@ -14,10 +14,11 @@ c. overload: 3 C offered by many users on a fixed schedule, each with a period a
    an admitted request takes at saturation (so the offered rate holds: open loop in effect) ⇒
    shedding with 503 + Retry-After and no other error; admitted requests' p95 ≤ S × the steady
    p50 (S = workers × GDN_MAX_CONCURRENCY: one shares the machine with at most S − 1 others) and
-   their mean ≤ 1.25 × S / served rate (Little's law: at most S in the service; without admission
-   both grow with the backlog); each worker's peak RSS (sampled from /proc) ≤ 300 MB. Then the
-   steady load again: recovery is the time from the end of the overload until the median latency
-   of 5 consecutive 200s is within 20 % of the steady p50 (target ≤ 5 s).
+   their mean ≤ 1.25 × S / served rate + the admission's bounded wait (Little's law: at most S
+   in the service, each request waiting at most GDN_ADMISSION_WAIT_MS for a slot; without
+   admission both grow with the backlog); each worker's peak RSS (sampled from /proc) ≤ 300 MB.
+   Then the steady load again: recovery is the time from the end of the overload until the
+   median latency of 5 consecutive 200s is within 20 % of the steady p50 (target ≤ 5 s).
 d. SIGTERM while that load runs, with requests in flight ⇒ they complete with 200, the server
    exits 0 within its graceful period (30 s), no client sees a reset (a connection refused after
    the listener closed is expected: nothing was sent; a reset loses a request).

@@ -165,7 +165,12 @@ def test_overload_admitted_latency_and_memory_bounded(short_run):
     # without admission control the admitted requests queue: their latency grows with the
     # backlog, past what sharing the machine with at most slots − 1 others explains
     assert overload["admitted"]["p95_ms"] <= slots * steady["p50_ms"]
-    assert overload["admitted"]["mean_ms"] <= 1.25 * 1000.0 * slots / overload["ok_rps"]
+    # (Little's law bounds the time in a slot; before one, a request waits at most the
+    # admission's bounded wait)
+    wait_ms = result["server"]["admission_wait_ms"]
+    assert wait_ms == ServiceSettings().admission_wait_ms > 0
+    little = 1.25 * 1000.0 * slots / overload["ok_rps"]
+    assert overload["admitted"]["mean_ms"] <= little + wait_ms
     assert overload["rss"]["samples"] >= 10
     assert overload["rss"]["per_worker_mb"] <= 300.0
 

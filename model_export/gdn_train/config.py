@@ -73,6 +73,10 @@ class TrainConfig:
     # More training data: every object of these datasets trains too (their own split is
     # ignored); none may share an object with `data` (`gdn data generate --preset extra`).
     extra_data: tuple[str, ...] = ()
+    # Which of the extra datasets' objects train: None, all of them (the `extra` preset's
+    # objects are all new to the model); "train", only their training split, so that a preset
+    # whose test split is a held-out set (novel-table, novel-table-extra) keeps it held out.
+    extra_data_split: str | None = None
     out: str = "artifacts/runs/gdn"
     seed: int = 0
     steps: int = 20000
@@ -98,6 +102,10 @@ class TrainConfig:
     floating_share: float | None = None
 
     def __post_init__(self) -> None:
+        if self.extra_data_split not in (None, "train"):
+            raise ValueError(
+                f'train.extra_data_split must be "train" or absent, got {self.extra_data_split!r}'
+            )
         if self.floating_share is not None and not 0.0 <= self.floating_share <= 1.0:
             raise ValueError(f"train.floating_share must lie in [0, 1], got {self.floating_share}")
         if self.lr_decay_start is not None and not 0 <= self.lr_decay_start < self.steps:

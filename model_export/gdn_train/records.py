@@ -23,10 +23,12 @@ def _object_identity(entry: dict[str, Any]) -> tuple:
     return (entry["category"], entry.get("seed"), entry.get("source"), entry.get("scale", 1.0))
 
 
-def extra_training_records(data: Path, extra: list[Path]) -> list[ObjectRecord]:
-    """Every finished object of the `extra` datasets, checked to share no object (by identity,
-    and no id) with `data` or with each other: a test object of `data` must never train, and
-    the training caches key objects by id."""
+def extra_training_records(
+    data: Path, extra: list[Path], split: str | None = None
+) -> list[ObjectRecord]:
+    """Every finished object of the `extra` datasets (only their `split` where one is named),
+    checked to share no object (by identity, and no id) with `data` or with each other: a test
+    object of `data` must never train, and the training caches key objects by id."""
 
     def entries(root: Path) -> dict[str, dict[str, Any]]:
         manifest = json.loads((root / "manifest.json").read_text())
@@ -48,7 +50,7 @@ def extra_training_records(data: Path, extra: list[Path]) -> list[ObjectRecord]:
             )
         seen_ids |= set(found)
         seen |= {_object_identity(o) for o in found.values()}
-        records += load_records(root)
+        records += load_records(root, split=split)
     return records
 
 

@@ -361,7 +361,9 @@ def _setup(cfg: Config, device_name: str) -> _Run:
     train_records = load_records(Path(tc.data), split="train")
     if tc.extra_data:
         dataset["extra"] = [dataset_record(Path(root)) for root in tc.extra_data]
-        train_records += extra_training_records(Path(tc.data), [Path(r) for r in tc.extra_data])
+        train_records += extra_training_records(
+            Path(tc.data), [Path(r) for r in tc.extra_data], tc.extra_data_split
+        )
     if not train_records:
         raise ValueError(f"{tc.data} has no training objects")
     sampler = GraspBatchSampler(

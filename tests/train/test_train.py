@@ -458,6 +458,29 @@ def test_extra_data_trains_on_every_object_and_refuses_shared_ones(
         extra_training_records(main, [leaky])
 
 
+@pytest.mark.slow  # the --small dataset
+def test_extra_data_split_keeps_the_extra_datasets_test_objects_out(small_dataset, tmp_path):
+    """train.extra_data_split = "train": an extra dataset whose test split is a held-out set
+    (novel-table) gives training only its training objects; without it every object trains."""
+    manifest = json.loads((small_dataset / "manifest.json").read_text())
+    objects = manifest["objects"]
+    moved = [o["object_id"] for o in objects if o["split"] == "train"][:2] + [
+        o["object_id"] for o in objects if o["split"] == "test"
+    ][:2]
+    main = _split_dataset(
+        small_dataset,
+        tmp_path / "main",
+        [o["object_id"] for o in objects if o["object_id"] not in moved],
+    )
+    extra = _split_dataset(small_dataset, tmp_path / "extra", moved)
+    assert sorted(r.object_id for r in extra_training_records(main, [extra])) == sorted(moved)
+    kept = extra_training_records(main, [extra], split="train")
+    assert sorted(r.object_id for r in kept) == sorted(moved[:2])
+    assert all(r.split == "train" for r in kept)
+    with pytest.raises(ValueError, match="extra_data_split"):
+        TrainConfig(extra_data_split="test")
+
+
 @pytest.mark.slow  # trains on the --small dataset
 def test_a_run_can_start_from_an_exported_model_folder(
     small_dataset, tmp_path, tiny_runs, exported_models, tiny_config

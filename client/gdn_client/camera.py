@@ -111,8 +111,15 @@ def observe_body(
 ) -> Observation:
     """Render `camera` (as `render_camera`) and back-project the pixels of `body` alone to
     camera-frame points: the segmented cloud a perception stack would send the service."""
-    rgb, depth, seg = render_camera(client, camera, hardware)
-    body_depth = np.where(seg == body, depth, 0.0)
+    return body_observation(*render_camera(client, camera, hardware), camera, body)
+
+
+def body_observation(
+    rgb: np.ndarray, depth: np.ndarray, segmentation: np.ndarray, camera: CameraConfig, body: int
+) -> Observation:
+    """The `Observation` of `body` in a rendered image (as `render_camera` returns it): its
+    pixels back-projected to camera-frame points, row-major."""
+    body_depth = np.where(segmentation == body, depth, 0.0)
     points = depth_to_points(body_depth, camera.intrinsics).astype(np.float64)
     return Observation(
         points_camera=points,
@@ -120,5 +127,5 @@ def observe_body(
         intrinsics=camera.intrinsics,
         rgb=rgb,
         depth=depth,
-        segmentation=seg,
+        segmentation=segmentation,
     )

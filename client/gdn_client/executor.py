@@ -4,7 +4,9 @@
 `GraspPlan` (`gdn_client.planning`), cosine time-scaled, at 240 Hz: move to pre-grasp, approach,
 close the fingers (position control to 0 under the URDF's 20 N and 0.2 m/s), lift, carry over
 the tray, open, and let the object settle. The outcome (`gdn_client.outcomes`) is read from the
-simulation: where the object ended, whether the fingers hold it.
+simulation: where the object ended, whether the fingers hold it. With `place=False` (the clutter
+pick, `gdn_client.clutter`) the execution ends at the top of the lift: SUCCESS is the object
+held there.
 
 `pick` goes down a ranked list, skipping (without moving) the grasps that plan to NO_IK or
 ARM_COLLISION, and executes the first feasible one. Like the paper's robot it makes one physical
@@ -111,9 +113,12 @@ def execute_plan(
     params: ExecutorParams | None = None,
     record_every: int = 0,
     camera: CameraConfig = OVERVIEW_CAMERA,
+    place: bool = True,
 ) -> PickResult:
     """Execute a plan from the scene's settled state (see the module docstring); with
-    record_every > 0, render `camera` every that many steps into the result's frames."""
+    record_every > 0, render `camera` every that many steps into the result's frames. With
+    place=False it stops at the top of the lift, holding the object: SUCCESS when it is still
+    in the hand (drift within slip_distance, a finger touching it), else SLIPPED."""
     params = params if params is not None else ExecutorParams()
     scene.reset()
     scene.start_recording(camera, record_every)
@@ -147,6 +152,10 @@ def execute_plan(
     if not _follow(scene, plan.lift, params.lift_time, params, held):
         details["stage"] = "lift"
         return result(Outcome.SLIPPED)
+    if not place:
+        details["stage"] = "lift"
+        details["object_lowest_z"] = float(scene.object_points_base()[:, 2].min())
+        return result(Outcome.SUCCESS if _touching_fingers(scene) else Outcome.SLIPPED)
     if not _follow(scene, plan.carry, _duration(plan.carry, params), params, held):
         details["stage"] = "carry"
         return result(Outcome.SLIPPED)
@@ -181,10 +190,12 @@ def pick(
     T_base_hand: np.ndarray,
     max_attempts: int | None = None,
     params: ExecutorParams | None = None,
+    place: bool = True,
 ) -> PickReport:
     """Go down the ranked grasps T_base_hand (k, 4, 4), best first, looking at most at
     max_attempts of them: skip those that plan to NO_IK or ARM_COLLISION, execute the first
-    feasible one and stop there, whatever its outcome (one physical attempt per pick)."""
+    feasible one and stop there, whatever its outcome (one physical attempt per pick); `place`
+    as `execute_plan`'s."""
     T = np.asarray(T_base_hand, dtype=np.float64)
     if T.ndim != 3 or T.shape[1:] != (4, 4):
         raise ValueError(f"T_base_hand must have shape (k, 4, 4), got {T.shape}")
@@ -196,7 +207,7 @@ def pick(
         if isinstance(plan, PickResult):
             attempts.append(Attempt(index, plan))
             continue
-        result = execute_plan(scene, plan, params)
+        result = execute_plan(scene, plan, params, place=place)
         attempts.append(Attempt(index, result))
         return PickReport(attempts, index, result.outcome)
     return PickReport(attempts, None, None)

@@ -3,7 +3,9 @@
 Outcomes of one grasp (`PickResult.outcome`)::
 
     SUCCESS        the object ends in the tray: its centre of mass over the tray's footprint and
-                   its lowest point below the rim (both from the simulation, at rest)
+                   its lowest point below the rim (both from the simulation, at rest); an
+                   execution that does not place (`place=False`, the clutter pick) succeeds
+                   when the object is still held at the top of the lift
     NO_IK          no IK solution for some planned pose (details["stage"] says which)
     ARM_COLLISION  a planned configuration collides (details: stage, body, link, depth)
     MISSED         the fingers closed on nothing (gap < 1 mm) or touch it with one finger only

@@ -84,12 +84,10 @@ def local_service(model_dir: Path | None = None, timeout: float = 60.0) -> Itera
         yield server.url
 
 
-def run_try(
-    client: GraspClient, scene: PickScene, seed: int, cfg: PickConfig, png: Path
-) -> dict[str, Any]:
-    """One try: observe the scene as it is, request grasps, execute down the ranked list."""
-    obs = scene.observe()
-    options = dict(
+def request_options(cfg: Any, seed: int) -> dict[str, Any]:
+    """The request's options of a try (a `PickConfig`'s, or a `ClutterConfig`'s: the same
+    fields): grasps, ranked list, seed, sampler, guidance, and the table at its known height."""
+    return dict(
         num_grasps=cfg.num_grasps,
         top_k=cfg.top_k,
         seed=seed,
@@ -97,6 +95,14 @@ def run_try(
         guidance={"enabled": cfg.guidance},
         table={"height": TABLE_TOP_Z, "guide": cfg.table_guidance},
     )
+
+
+def run_try(
+    client: GraspClient, scene: PickScene, seed: int, cfg: PickConfig, png: Path
+) -> dict[str, Any]:
+    """One try: observe the scene as it is, request grasps, execute down the ranked list."""
+    obs = scene.observe()
+    options = request_options(cfg, seed)
     t0 = time.perf_counter()
     if cfg.input == "depth":
         # the service back-projects the object's pixels: the same cloud as obs.points_camera

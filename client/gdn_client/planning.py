@@ -14,9 +14,11 @@ pre-grasp configuration is nearer home is planned first, the other if that fails
    the next; no solution: NO_IK;
 3. collision checks at the approach's configurations, fingers open: a robot link (its base
    aside, which is bolted to the table) penetrating the table, the tray or the object by more
-   than `penetration_tol` (the floating-hand test's 1 mm): ARM_COLLISION. The home → pre-grasp
-   move is a straight joint-space path checked every 0.1 rad of its largest joint, or failing
-   that one through the pre-grasp raised 20 cm (there is no motion planner beyond that);
+   than `penetration_tol` (the floating-hand test's 1 mm), or in a clutter scene any other
+   object (`PickScene.obstacles`, checked along the lift and the carry too): ARM_COLLISION.
+   The home → pre-grasp move is a straight joint-space path checked every 0.1 rad of its
+   largest joint, or failing that one through the pre-grasp raised 20 cm (there is no motion
+   planner beyond that);
 4. IK of a straight lift of `lift_height` (50 cm; truncated where the arm runs out of reach, and
    NO_IK under `min_lift_height`), then of the grasp centre over the tray's centre (the grasp's
    orientation turned about the vertical with the base joint, lower if needed as long as the
@@ -74,12 +76,13 @@ def _collision(
     scene: PickScene, q: np.ndarray, with_object: bool, params: ExecutorParams
 ) -> dict[str, Any] | None:
     """The deepest penetration (> tolerance) of the robot, fingers open, at q (7,) into the
-    table, the tray and (if with_object) the object, or None."""
+    table, the tray, the scene's other obstacles (a clutter scene's other objects) and (if
+    with_object) the object, or None."""
     import pybullet as p
 
     panda = scene.panda
     panda.set_arm(q)
-    bodies = {"table": scene.table, "tray": scene.tray}
+    bodies = {"table": scene.table, "tray": scene.tray, **scene.obstacles}
     if with_object:
         bodies["object"] = scene.object
     worst: dict[str, Any] | None = None

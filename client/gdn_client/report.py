@@ -6,6 +6,10 @@ its pick's (`PickReport.pick_outcome`): the executed grasp's outcome, or when no
 was feasible the commoner planning failure (no_ik, arm_collision), or `no_grasp` when the service
 returned no grasp at all; the trial's is its last try's. `attempts` counts the grasps the robot
 looked at down the ranked lists: the skipped ones and the ones it executed.
+
+`gdn pick --clutter` (`gdn_client.clutter`) has its own summary and table: per scene, per object
+(picked, lifted along with a picked one, lost off the table, or left) and per try (its cause,
+`CLUTTER_CAUSES`); the clearance rate (objects cleared / objects) and success per execution.
 """
 
 from __future__ import annotations
@@ -114,3 +118,103 @@ def print_report(report: dict[str, Any], out: str) -> None:
             f" the executor failed {floating['executor_failed']}"
             f" ({floating['executor_failure_rate']:.1%}): {causes or 'none'}"
         )
+
+
+# -- gdn pick --clutter --------------------------------------------------------------------------
+
+WRONG_OBJECT = "wrong_object"  # the fingers closed on another object than the target
+# Every way a clutter try can fail, in the order of the pipeline (no not_in_box: it does not
+# place), then success.
+CLUTTER_CAUSES = (
+    NO_GRASP,
+    *(o.value for o in SKIPPED),
+    Outcome.MISSED.value,
+    WRONG_OBJECT,
+    Outcome.SLIPPED.value,
+)
+OBJECT_STATUSES = ("picked", "lifted_along", "lost", "left")
+
+
+def summarise_clutter(scenes: list[dict[str, Any]]) -> dict[str, Any]:
+    """Report fields of the clutter scenes (each as `gdn_client.clutter.run_scene` returns it):
+    the clearance rate (objects cleared, picked or lifted along with a picked one, over objects),
+    success per execution and per try, objects by status, failures by cause over the tries
+    (every cause, zeros included), tries that disturbed a neighbour, stops by reason."""
+    objects = [o for s in scenes for o in s["objects"]]
+    tries = [t for s in scenes for t in s["tries"]]
+    executions = sum(s["executions"] for s in scenes)
+    successes = sum(t["success"] for t in tries)
+    cleared = sum(s["cleared"] for s in scenes)
+    stops: dict[str, int] = {}
+    for s in scenes:
+        stops[s["stop"]] = stops.get(s["stop"], 0) + 1
+    return {
+        "n_scenes": len(scenes),
+        "n_objects": len(objects),
+        "cleared": cleared,
+        "clearance_rate": cleared / len(objects) if objects else 0.0,
+        "scenes_cleared": sum(s["cleared"] == s["n_objects"] for s in scenes),
+        "executions": executions,
+        "successes": successes,
+        "success_per_execution": successes / executions if executions else 0.0,
+        "tries": len(tries),
+        "success_per_try": successes / len(tries) if tries else 0.0,
+        "first_try_pick_rate": (
+            sum(o["picked_on_try"] == 1 for o in objects) / len(objects) if objects else 0.0
+        ),
+        "objects_by_status": {k: sum(o["status"] == k for o in objects) for k in OBJECT_STATUSES},
+        "failures": {c: sum(t["outcome"] == c for t in tries) for c in CLUTTER_CAUSES},
+        "tries_disturbing": sum(bool(t["disturbed"]) for t in tries),
+        "skipped_grasps": {r.value: sum(t["skipped"][r.value] for t in tries) for r in SKIPPED},
+        "stops": stops,
+        "mean_latency_ms": float(np.mean([t["latency_ms"] for t in tries])) if tries else 0.0,
+    }
+
+
+def print_clutter_report(report: dict[str, Any], out: str) -> None:
+    """Print the objects of every clutter scene as a table (its tries' outcomes in order), then
+    the clearance rate, success per execution and failures by cause."""
+    from rich.console import Console
+    from rich.table import Table
+
+    table = Table(
+        title=f"gdn pick --clutter: {report['n_scenes']} scenes, {report['n_objects']} objects"
+    )
+    for col in ("scene", "object", "tries", "status", "disturbed others"):
+        table.add_column(col)
+    for s in report["scenes"]:
+        disturbed: dict[str, int] = {}
+        for t in s["tries"]:
+            disturbed[t["object_id"]] = disturbed.get(t["object_id"], 0) + len(t["disturbed"])
+        for o in s["objects"]:
+            status = o["status"]
+            colour = "green" if status in ("picked", "lifted_along") else "red"
+            table.add_row(
+                str(s["seed"]), o["object_id"], " → ".join(o["outcomes"]) or "-",
+                f"[{colour}]{status}[/{colour}]", str(disturbed.get(o["object_id"], 0)),
+            )  # fmt: skip
+        table.add_section()
+    console = Console()
+    console.print(table)
+    statuses = "  ".join(f"{k} {n}" for k, n in report["objects_by_status"].items())
+    console.print(
+        f"clearance rate {report['clearance_rate']:.1%} ({report['cleared']} of "
+        f"{report['n_objects']} objects; {report['scenes_cleared']} of {report['n_scenes']} "
+        "scenes cleared)"
+    )
+    console.print(
+        f"success per execution {report['success_per_execution']:.1%} ({report['successes']} "
+        f"of {report['executions']}), per try {report['success_per_try']:.1%} "
+        f"({report['tries']} tries)"
+    )
+    console.print(
+        f"first-try picks {report['first_try_pick_rate']:.1%}  mean latency "
+        f"{report['mean_latency_ms']:.0f} ms  PNGs in {out}"
+    )
+    console.print(f"objects: {statuses}")
+    failures = "  ".join(f"{cause} {n}" for cause, n in report["failures"].items())
+    console.print(f"failures by cause (every try): {failures}")
+    stops = "  ".join(f"{k} {n}" for k, n in report["stops"].items())
+    console.print(
+        f"tries that disturbed a neighbour {report['tries_disturbing']}  scenes stopped: {stops}"
+    )

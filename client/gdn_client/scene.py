@@ -69,6 +69,7 @@ _REST_CHECK_EVERY = 12
 # Rolling and spinning friction of the table (m): without them a rounded object lying on its
 # side (a shampoo bottle, a cap on its crown) rocks on its contact points for ever.
 _TABLE_ROLLING_FRICTION = 0.002
+_OBJECT_COLOUR = (0.15, 0.45, 0.85, 1.0)
 
 # The object's six axis-aligned orientations: which of its axes points up.
 _FACE_UP = (
@@ -79,6 +80,27 @@ _FACE_UP = (
     np.array([[0.0, 0.0, 1.0], [0.0, 1.0, 0.0], [-1.0, 0.0, 0.0]]),
     np.array([[0.0, 0.0, -1.0], [0.0, 1.0, 0.0], [1.0, 0.0, 0.0]]),
 )
+
+
+def drop_orientation_draws(rng: np.random.Generator, upright: bool) -> tuple[int, float]:
+    """The first draws of a drop: which of the six faces is up (0 when upright) and the yaw."""
+    face = 0 if upright else int(rng.integers(len(_FACE_UP)))
+    return face, float(rng.uniform(0.0, 2.0 * np.pi))
+
+
+def drop_orientation(rng: np.random.Generator, face: int, yaw: float, upright: bool) -> np.ndarray:
+    """(3, 3) the orientation an object is dropped in: face `face` up, turned by yaw and, unless
+    upright, tilted by 10° about a random horizontal axis (drawn from rng): the tilt topples the
+    orientations that balance on an edge or a narrow end (a hammer on its head, scissors on a
+    blade) and would stand only because the drop is perfect."""
+    from scipy.spatial.transform import Rotation
+
+    R = Rotation.from_euler("z", yaw).as_matrix() @ _FACE_UP[face]
+    if not upright:
+        heading = rng.uniform(0.0, 2.0 * np.pi)
+        axis = np.array([np.cos(heading), np.sin(heading), 0.0])
+        R = Rotation.from_rotvec(_DROP_TILT * axis).as_matrix() @ R
+    return R
 
 
 class PickScene:
@@ -227,15 +249,26 @@ class PickScene:
         )
 
     def _load_object(self) -> None:
+        self.object, self._T_object_com = self._create_body(self.object_spec, self.object_mesh)
+
+    def _create_body(
+        self,
+        spec: ObjectSpec,
+        mesh: trimesh.Trimesh,
+        colour: tuple[float, float, float, float] = _OBJECT_COLOUR,
+        position: tuple[float, float, float] = (0.0, 0.0, 0.0),
+    ) -> tuple[int, np.ndarray]:
+        """A PyBullet body of the catalogue object (its convex pieces, the protocol's mass,
+        inertia and friction) at `position`; (body id, (4, 4) its centre-of-mass frame in the
+        mesh frame)."""
         import pybullet as p
 
         cid = self.client
         pp = self.params
         assert self._tmp is not None
-        mesh = self.object_mesh
-        folder = Path(self._tmp.name)
+        folder = Path(tempfile.mkdtemp(prefix=f"{spec.object_id}_", dir=self._tmp.name))
         # One OBJ object per convex piece: PyBullet makes a compound of their hulls.
-        parts = load_convex_parts(self.object_spec)
+        parts = load_convex_parts(spec)
         (folder / "parts.obj").write_text(parts_to_obj(parts))
         (folder / "visual.obj").write_text(trimesh.exchange.obj.export_obj(mesh))
         shape = p.createCollisionShape(
@@ -244,45 +277,37 @@ class PickScene:
         visual = p.createVisualShape(
             p.GEOM_MESH,
             fileName=str(folder / "visual.obj"),
-            rgbaColor=[0.15, 0.45, 0.85, 1.0],
+            rgbaColor=list(colour),
             physicsClientId=cid,
         )
         mass = object_mass(mesh, pp)
-        self._T_object_com, principal = object_inertial(mesh, mass)
-        axes = self._T_object_com[:3, :3]
-        self.object = p.createMultiBody(
+        T_object_com, principal = object_inertial(mesh, mass)
+        axes = T_object_com[:3, :3]
+        body = p.createMultiBody(
             baseMass=mass,
             baseCollisionShapeIndex=shape,
             baseVisualShapeIndex=visual,
-            baseInertialFramePosition=self._T_object_com[:3, 3].tolist(),
+            basePosition=list(position),
+            baseInertialFramePosition=T_object_com[:3, 3].tolist(),
             baseInertialFrameOrientation=matrices_to_quaternions(axes[None])[0],
             physicsClientId=cid,
         )
         p.changeDynamics(
-            self.object,
+            body,
             -1,
             lateralFriction=pp.friction,
             localInertiaDiagonal=np.maximum(principal, 1e-9).tolist(),
             physicsClientId=cid,
         )
+        return body, T_object_com
 
     def _drop_object(self, rng: np.random.Generator) -> None:
         """Drop the object onto the table and let it come to rest, then slide it (at rest, same
         orientation) to the drawn spot and let it settle again: a toppling object may have
         rolled or slid away."""
-        from scipy.spatial.transform import Rotation
-
-        face = 0 if self.upright else int(rng.integers(len(_FACE_UP)))
-        yaw = rng.uniform(0.0, 2.0 * np.pi)
+        face, yaw = drop_orientation_draws(rng, self.upright)
         xy = np.array([rng.uniform(*_OBJECT_X), rng.uniform(*_OBJECT_Y)])
-        R = Rotation.from_euler("z", yaw).as_matrix() @ _FACE_UP[face]
-        if not self.upright:
-            # A tilt about a random horizontal axis topples the orientations that balance on an
-            # edge or a narrow end (a hammer on its head, scissors on a blade) and would stand
-            # only because the drop is perfect.
-            heading = rng.uniform(0.0, 2.0 * np.pi)
-            axis = np.array([np.cos(heading), np.sin(heading), 0.0])
-            R = Rotation.from_rotvec(_DROP_TILT * axis).as_matrix() @ R
+        R = drop_orientation(rng, face, yaw, self.upright)
         T = np.eye(4)
         T[:3, :3] = R
         lowest = (np.asarray(self.object_mesh.vertices) @ R.T)[:, 2].min()
@@ -294,9 +319,21 @@ class PickScene:
         self.set_object_pose(T)
         self.settle_steps += self.settle(_RESETTLE_TIME)
 
+    def _settling_bodies(self) -> list[int]:
+        """The bodies `settle` waits for: the object."""
+        return [self.object]
+
+    @property
+    def obstacles(self) -> dict[str, int]:
+        """Name → body id of the movable bodies besides the object that the arm must not hit
+        (planning checks them as it does the table and the tray): none here; in a clutter scene
+        (`gdn_client.clutter_scene`) the other objects."""
+        return {}
+
     def settle(self, max_time: float) -> int:
-        """Step until the object is at rest (slower than 5 mm/s and 0.05 rad/s at 5 checks
-        0.05 s apart) or `max_time` s have passed; returns the steps taken."""
+        """Step until the object (every `_settling_bodies`) is at rest (slower than 5 mm/s and
+        0.05 rad/s at 5 checks 0.05 s apart) or `max_time` s have passed; returns the steps
+        taken."""
         import pybullet as p
 
         at_rest = 0
@@ -304,8 +341,12 @@ class PickScene:
         while steps < self.params.steps(max_time) and at_rest < _REST_CHECKS:
             self.step(_REST_CHECK_EVERY)
             steps += _REST_CHECK_EVERY
-            linear, angular = p.getBaseVelocity(self.object, physicsClientId=self.client)
-            slow = np.linalg.norm(linear) < _REST_SPEED and np.linalg.norm(angular) < _REST_SPIN
+            slow = True
+            for body in self._settling_bodies():
+                linear, angular = p.getBaseVelocity(body, physicsClientId=self.client)
+                slow &= (
+                    np.linalg.norm(linear) < _REST_SPEED and np.linalg.norm(angular) < _REST_SPIN
+                )
             at_rest = at_rest + 1 if slow else 0
         return steps
 

@@ -1,8 +1,16 @@
-"""The report of `gdn pick`: failures by cause, skipped grasps, mean attempts, the table."""
+"""The report of `gdn pick`: failures by cause, skipped grasps, mean attempts, the table; and
+`--clutter`'s: clearance rate, success per execution, objects by status."""
 
 from __future__ import annotations
 
-from gdn_client.report import FAILURE_CAUSES, print_report, summarise
+from gdn_client.report import (
+    CLUTTER_CAUSES,
+    FAILURE_CAUSES,
+    print_clutter_report,
+    print_report,
+    summarise,
+    summarise_clutter,
+)
 
 
 def _trial(
@@ -93,3 +101,60 @@ def test_printed_report_shows_trials_causes_and_rates(capsys, monkeypatch):
     assert "success rate 40.0% within 1 tries, 40.0% on the first" in text
     assert "mean attempts 2.00" in text
     assert "no_grasp 1  no_ik 1  arm_collision 0  missed 0  slipped 1  not_in_box 0" in text
+
+
+def _clutter_scene(seed: int, tries: list[tuple[str, str, bool]], statuses: dict[str, str]):
+    """A clutter scene: tries (object id, outcome, executed) and each object's final status."""
+    records = [
+        {"object_id": o, "outcome": c, "success": c == "success", "executed": e,
+         "disturbed": ["x"] if c == "missed" else [], "latency_ms": 100.0,
+         "skipped": {"no_ik": int(c == "no_ik"), "arm_collision": 0}}
+        for o, c, e in tries
+    ]  # fmt: skip
+    objects = []
+    for object_id, status in statuses.items():
+        outcomes = [t["outcome"] for t in records if t["object_id"] == object_id]
+        picked_on = len(outcomes) if status == "picked" else None
+        objects.append({"object_id": object_id, "status": status, "tries": len(outcomes),
+                        "outcomes": outcomes, "picked_on_try": picked_on})  # fmt: skip
+    cleared = sum(s in ("picked", "lifted_along") for s in statuses.values())
+    return {"seed": seed, "objects": objects, "tries": records, "n_objects": len(objects),
+            "executions": sum(e for *_, e in tries), "cleared": cleared,
+            "stop": "clear" if cleared == len(objects) else "no_target"}  # fmt: skip
+
+
+CLUTTER = [
+    _clutter_scene(
+        0,
+        [("mug_1", "success", True), ("cup_2", "missed", True), ("cup_2", "success", True)],
+        {"mug_1": "picked", "cup_2": "picked", "pen_3": "lifted_along"},
+    ),
+    _clutter_scene(
+        1,
+        [("bowl_4", "no_ik", False), ("book_5", "slipped", True), ("bowl_4", "wrong_object", True)],
+        {"bowl_4": "left", "book_5": "lost"},
+    ),
+]
+
+
+def test_clutter_summary_clearance_success_per_execution_and_causes(capsys, monkeypatch):
+    summary = summarise_clutter(CLUTTER)
+    assert summary["n_objects"] == 5 and summary["cleared"] == 3
+    assert summary["clearance_rate"] == 0.6 and summary["scenes_cleared"] == 1
+    assert summary["executions"] == 5 and summary["successes"] == 2
+    assert summary["success_per_execution"] == 0.4 and summary["success_per_try"] == 2 / 6
+    assert summary["first_try_pick_rate"] == 0.2  # mug_1 only
+    assert summary["objects_by_status"] == {"picked": 2, "lifted_along": 1, "lost": 1, "left": 1}
+    assert summary["failures"] == {"no_grasp": 0, "no_ik": 1, "arm_collision": 0, "missed": 1,
+                                   "wrong_object": 1, "slipped": 1}  # fmt: skip
+    assert tuple(summary["failures"]) == CLUTTER_CAUSES
+    assert summary["tries_disturbing"] == 1 and summary["stops"] == {"clear": 1, "no_target": 1}
+    assert summary["skipped_grasps"] == {"no_ik": 1, "arm_collision": 0}
+    monkeypatch.setenv("COLUMNS", "200")
+    print_clutter_report({"scenes": CLUTTER, **summary}, "artifacts/pick_clutter")
+    text = capsys.readouterr().out
+    assert "missed → success" in text and "lifted_along" in text and "bowl_4" in text
+    assert "clearance rate 60.0% (3 of 5 objects; 1 of 2 scenes cleared)" in text
+    assert "success per execution 40.0% (2 of 5), per try 33.3% (6 tries)" in text
+    assert "wrong_object 1  slipped 1" in text
+    assert summarise_clutter([])["clearance_rate"] == 0.0

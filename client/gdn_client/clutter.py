@@ -187,6 +187,11 @@ def _moved(scene: ClutterScene, i: int, com: np.ndarray, quat: np.ndarray) -> bo
     return bool(np.linalg.norm(scene.com(i) - com) > DISTURBED_SHIFT or turn > DISTURBED_TURN)
 
 
+def image_observation(scene: ClutterScene, image: tuple[np.ndarray, np.ndarray, np.ndarray]) -> Any:
+    """The target's `Observation` in the round's image (for its picture)."""
+    return body_observation(*image, scene.camera, scene.object)
+
+
 def run_try(
     client: GraspClient,
     scene: ClutterScene,
@@ -266,11 +271,6 @@ def run_try(
         "png": str(png) if executed is not None and cfg.png else None,
         "grasp": None if executed is None else result.poses[executed].tolist(),
     }
-
-
-def image_observation(scene: ClutterScene, image: tuple[np.ndarray, np.ndarray, np.ndarray]) -> Any:
-    """The target's `Observation` in the round's image (for its picture)."""
-    return body_observation(*image, scene.camera, scene.object)
 
 
 def run_scene(

@@ -221,7 +221,7 @@ def test_gdn_pick_clutter_command_over_grpc_with_depth(server, tmp_path):
     result = subprocess.run(
         [sys.executable, "-m", "gdn_cli.main", "pick", "--clutter", "--url", server.grpc_url,
          "--input", "depth", "--scenes", "1", "--objects-min", "3", "--objects-max", "3",
-         "--seed", "1", "--out", str(tmp_path), "--json", str(out)],
+         "--out", str(tmp_path), "--json", str(out)],
         capture_output=True, text=True, timeout=300,
     )  # fmt: skip
     assert result.returncode == 0, result.stderr[-2000:]
@@ -230,7 +230,7 @@ def test_gdn_pick_clutter_command_over_grpc_with_depth(server, tmp_path):
     saved = json.loads(out.read_text())
     assert saved["config"]["input"] == "depth" and saved["url"].startswith("grpc://")
     (scene,) = saved["scenes"]
-    assert scene["seed"] == 1 and scene["n_objects"] == 3
+    assert scene["seed"] == 0 and scene["n_objects"] == 3
     assert all(t["input"] == "depth" and t["target_points"] > 0 for t in scene["tries"])
     for o in scene["objects"]:
         assert o["object_id"] in result.stdout

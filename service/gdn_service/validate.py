@@ -252,9 +252,15 @@ def check_workspace(request: GraspRequest) -> tuple[np.ndarray, np.ndarray] | No
 
 
 def _points_array(points: list[list[float]], field: str) -> np.ndarray:
-    if not all(len(p) == 3 for p in points):
+    # NumPy checks the rows' lengths (a ragged list does not convert): one pass in C instead of
+    # one Python call per point, which cost ~0.1 s on a depth image's 280 000 scene points
+    try:
+        array = np.asarray(points, dtype=np.float64)
+    except ValueError:
+        array = None
+    if array is None or (array.size and (array.ndim != 2 or array.shape[1] != 3)):
         raise InputError(field, "every point must be [x, y, z]")
-    return np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    return array.reshape(-1, 3)
 
 
 def check_table(

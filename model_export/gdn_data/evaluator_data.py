@@ -25,6 +25,7 @@ finished ones. Each object has its own seed, so shards do not depend on the work
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import multiprocessing as mp
 import os
@@ -122,7 +123,7 @@ def object_rows(entry: dict[str, Any], cfg: EvaluatorDataConfig) -> dict[str, np
     zeros when floating), per grasp `view`, `T_model_hand`, `success`, `source`, `kept`."""
     from gdn_data.generate import object_seed
     from gdn_inference import filters
-    from gdn_inference.sampling import GuidanceSettings, SamplerSettings, sample_grasps
+    from gdn_inference.sampling import sample_grasps, service_guidance, service_sampler
     from gdn_sim import objects, physics
 
     root = Path(cfg.data)
@@ -143,10 +144,9 @@ def object_rows(entry: dict[str, Any], cfg: EvaluatorDataConfig) -> dict[str, np
         )
     usable = rest_labels.any(axis=1)[view_rest]
     model = _model(cfg.model)
-    guided = SamplerSettings(
-        "ddim", eta=1.0, temperature=0.5, guidance=GuidanceSettings(inner_steps=2, extra_steps=3)
-    )
-    diverse = SamplerSettings("ddim", eta=1.0, temperature=1.0)
+    # the service's sampler as it ships; the same at temperature 1, unguided
+    guided = service_sampler(model.kind, guidance=service_guidance())
+    diverse = dataclasses.replace(guided, temperature=1.0, guidance=None)
     table_world = TablePlane.horizontal(0.0)
     out: dict[str, list] = {
         k: [] for k in ("points", "table", "rest", "view", "T", "success", "source", "kept")

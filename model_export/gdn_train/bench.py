@@ -26,7 +26,9 @@ import numpy as np
 from gdn_inference.sampling import (
     SERVICE_DDIM_ETA,
     SERVICE_DDIM_TEMPERATURE,
-    GuidanceSettings,
+    SERVICE_GUIDANCE_EXTRA_STEPS,
+    SERVICE_GUIDANCE_INNER_STEPS,
+    service_guidance,
     service_sampler,
 )
 from gdn_service.local import LocalServer
@@ -34,7 +36,11 @@ from gdn_service.local import LocalServer
 BENCH_REQUEST = {
     "num_grasps": 100,
     "sampler": {"method": "ddim", "steps": 10},
-    "guidance": {"enabled": True, "steps_at_zero": 3, "inner_steps": 2},
+    "guidance": {
+        "enabled": True,
+        "steps_at_zero": SERVICE_GUIDANCE_EXTRA_STEPS,
+        "inner_steps": SERVICE_GUIDANCE_INNER_STEPS,
+    },
     "table": {"filter": True},
 }
 
@@ -192,7 +198,7 @@ def run_bench(
     cloud = preprocess_points(points, reference.cfg.model.num_points)
     cloud_model, _ = points_camera_to_model(cloud, T_world_camera)
     # the service's default sampler (the requests above leave it out) and guidance (K=3, M=2)
-    settings = service_sampler("gdn", guidance=GuidanceSettings(inner_steps=2, extra_steps=3))
+    settings = service_sampler("gdn", guidance=service_guidance())
     ref = []
     for k in range(max(3, n // 10)):
         t0 = time.perf_counter()
@@ -229,8 +235,9 @@ def benchmarks_markdown(r: dict[str, Any]) -> str:
     rss = ", ".join(f"{m:.0f} MB" for m in r["rss_mb_2_workers"])
     rows = [
         (
-            f"DDIM(10) η={SERVICE_DDIM_ETA:g} α={SERVICE_DDIM_TEMPERATURE:g} + guidance K=3 M=2"
-            " + table, 100 grasps: p50",
+            f"DDIM(10) η={SERVICE_DDIM_ETA:g} α={SERVICE_DDIM_TEMPERATURE:g} + guidance"
+            f" K={SERVICE_GUIDANCE_EXTRA_STEPS} M={SERVICE_GUIDANCE_INNER_STEPS} + table,"
+            " 100 grasps: p50",
             f"{g['p50']:.0f} ms",
             "≤ 50 ms",
         ),

@@ -85,7 +85,12 @@ def paper_methods(
     GDN-Euclidean and the CVAE (when given); and the service's sampler, DDIM(10) with η = 1 at
     α = 0.5 (`gdn_inference.sampling.service_sampler`), alone and guided, and guided at α = 1.
     `full=False` keeps one guidance row per kind."""
-    from gdn_inference.sampling import GuidanceSettings, SamplerSettings, service_sampler
+    from gdn_inference.sampling import (
+        GuidanceSettings,
+        SamplerSettings,
+        service_guidance,
+        service_sampler,
+    )
 
     service = service_sampler("gdn")
     rows = [Method(GROUND_TRUTH)]
@@ -101,14 +106,15 @@ def paper_methods(
             "ddpm", temperature=0.75, guidance=GuidanceSettings(inner_steps=m, extra_steps=k)
         )
         rows.append(Method(f"GDN DDPM α=0.75 + guidance K={k} M={m}", str(gdn), guided))
-    k3m2 = GuidanceSettings(inner_steps=2, extra_steps=3)
+    k3m2 = service_guidance()  # the paper's K = 3, M = 2: the service's guidance
     rows.append(
-        Method("GDN DDIM(10) + guidance K=3 M=2", str(gdn), SamplerSettings("ddim", guidance=k3m2))
+        Method(
+            f"GDN DDIM(10) + {_guidance(k3m2)}", str(gdn), SamplerSettings("ddim", guidance=k3m2)
+        )
     )
     for alpha in (service.temperature, 1.0):
         settings = dataclasses.replace(service, temperature=alpha, guidance=k3m2)
-        name = f"GDN DDIM(10) {_noise(settings)} + guidance K=3 M=2"
-        rows.append(Method(name, str(gdn), settings))
+        rows.append(Method(_guided_ddim_name(settings), str(gdn), settings))
     if euclidean is not None:
         rows.append(
             Method(
@@ -177,6 +183,15 @@ def _noise(settings: Any) -> str:
     return f"η={settings.eta:g} α={settings.temperature:g}"
 
 
+def _guidance(g: Any) -> str:
+    return f"guidance K={g.extra_steps} M={g.inner_steps}"
+
+
+def _guided_ddim_name(settings: Any) -> str:
+    """e.g. "GDN DDIM(10) η=1 α=0.5 + guidance K=3 M=2" (a guided DDIM(10) row's name)."""
+    return f"GDN DDIM(10) {_noise(settings)} + {_guidance(settings.guidance)}"
+
+
 def ddim_grid_methods(gdn: Path, grid: str) -> tuple[Method, ...]:
     """Ground truth and guided DDIM(10) over one of `DDIM_GRIDS`."""
     from gdn_inference.sampling import GuidanceSettings, SamplerSettings
@@ -185,8 +200,7 @@ def ddim_grid_methods(gdn: Path, grid: str) -> tuple[Method, ...]:
     for eta, alpha, k, m in DDIM_GRIDS[grid]:
         guidance = GuidanceSettings(inner_steps=m, extra_steps=k)
         settings = SamplerSettings("ddim", eta=eta, temperature=alpha, guidance=guidance)
-        name = f"GDN DDIM(10) {_noise(settings)} + guidance K={k} M={m}"
-        rows.append(Method(name, str(gdn), settings))
+        rows.append(Method(_guided_ddim_name(settings), str(gdn), settings))
     return tuple(rows)
 
 

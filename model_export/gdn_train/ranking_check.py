@@ -1,11 +1,11 @@
 """`gdn rank-check`: does each factor of the service's ranking score earn its place?
 
 On training-split views (the test split is `gdn eval`'s: the ranking is tuned here, judged there),
-the shipped sampler (DDIM(10) + guidance K=3 M=2, through `gdn_inference.sampling`) draws grasps,
-the dataset's physics test labels them, and the service's collision filter keeps those clear of
-the cloud. Over the kept grasps of each view, the ranked list's top-1 and top-10 success is
-reported for the full score, for the score without each factor, and for a random order, against
-the mean success of the kept grasps.
+deterministic DDIM(10) (η = 0, not the service's η = 1) with the service's guidance (K=3 M=2,
+`gdn_inference.sampling.service_guidance`) draws grasps, the dataset's physics test labels them,
+and the service's collision filter keeps those clear of the cloud. Over the kept grasps of each
+view, the ranked list's top-1 and top-10 success is reported for the full score, for the score
+without each factor, and for a random order, against the mean success of the kept grasps.
 """
 
 from __future__ import annotations
@@ -36,7 +36,7 @@ def labelled_views(cfg: RankCheckConfig, progress: bool = True) -> list[dict[str
     from gdn_data.loader import shard_paths
     from gdn_inference import filters
     from gdn_inference.model import GraspModel
-    from gdn_inference.sampling import GuidanceSettings, SamplerSettings, sample_grasps
+    from gdn_inference.sampling import SamplerSettings, sample_grasps, service_guidance
     from gdn_sim import objects, physics
     from gdn_train.evaluate import view_for_evaluation
 
@@ -44,7 +44,7 @@ def labelled_views(cfg: RankCheckConfig, progress: bool = True) -> list[dict[str
     manifest = json.loads((root / "manifest.json").read_text())
     protocol = physics.ProtocolParams(**manifest["config"]["protocol"])
     model = GraspModel(cfg.model, threads=1)
-    settings = SamplerSettings("ddim", guidance=GuidanceSettings(inner_steps=2, extra_steps=3))
+    settings = SamplerSettings("ddim", guidance=service_guidance())
     rng = np.random.default_rng(cfg.seed)
     finished = {path.stem for path in shard_paths(root)}
     entries = [

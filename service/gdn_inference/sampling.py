@@ -35,6 +35,11 @@ SERVICE_DDIM_TEMPERATURE = 0.5
 SERVICE_DDPM_TEMPERATURE = 0.75
 # DDIM's denoising steps unless a request asks for others (the paper's DDIM(10)).
 DEFAULT_DDIM_STEPS = 10
+# The service's collision guidance unless a request sets its own (`service_guidance`; the
+# request's defaults, `gdn_service.schemas.GuidanceOptions`, are these): the paper's K = 3 extra
+# steps at i = 0 and M = 2 inner steps per denoising step.
+SERVICE_GUIDANCE_EXTRA_STEPS = 3  # K
+SERVICE_GUIDANCE_INNER_STEPS = 2  # M
 
 
 @dataclass(frozen=True)
@@ -98,6 +103,17 @@ def service_sampler(
         eta=eta,
         temperature=temperature,
         guidance=guidance,
+    )
+
+
+def service_guidance(table_margin: float = TABLE_MARGIN) -> GuidanceSettings:
+    """The service's guidance for a request that leaves its options out: K = 3, M = 2, the step
+    bounds of `gdn_core.guidance`, no margin, and (where a table is given and guided) the table's
+    term at `table_margin`, the request's `table.margin` (default `TABLE_MARGIN`)."""
+    return GuidanceSettings(
+        inner_steps=SERVICE_GUIDANCE_INNER_STEPS,
+        extra_steps=SERVICE_GUIDANCE_EXTRA_STEPS,
+        table_margin=table_margin,
     )
 
 

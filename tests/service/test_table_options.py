@@ -131,3 +131,17 @@ def test_the_guidance_keeps_the_filters_clearance(pipeline, view):
         assert clears_plane(poses, TablePlane.horizontal(height), 0.02).all()
     guided = sampler_settings(_request(view, margin=0.02), "gdn").guidance
     assert guided is not None and guided.table_margin == 0.02
+
+
+def test_a_request_left_to_its_defaults_samples_with_the_services_defaults():
+    """The request's defaults are `gdn_inference.sampling`'s (one definition): the service's
+    sampler and guidance, the table's term at the request's table.margin."""
+    from gdn_inference.sampling import service_guidance, service_sampler
+
+    points = [[0.0, 0.0, 0.5]] * 64
+    default = sampler_settings(GraspRequest(points=points), "gdn")
+    assert default == service_sampler("gdn", guidance=service_guidance())
+    assert (default.eta, default.temperature, default.num_inference_steps) == (1.0, 0.5, 10)
+    assert (default.guidance.extra_steps, default.guidance.inner_steps) == (3, 2)
+    margin = sampler_settings(GraspRequest(points=points, table={"margin": 0.02}), "gdn")
+    assert margin.guidance == service_guidance(table_margin=0.02)

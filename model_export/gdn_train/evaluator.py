@@ -31,6 +31,7 @@ from torch import Tensor, nn
 from tqdm import tqdm
 
 from gdn_core import hand_crop
+from gdn_core.logistic import sigmoid
 from gdn_core.model_metadata import EVALUATOR_KEY
 from gdn_core.table import TablePlane, cloud_with_table
 
@@ -203,10 +204,6 @@ def train_network(
             count += len(b)
         history.append(total / count)
     return net.eval(), history
-
-
-def sigmoid(x: np.ndarray) -> np.ndarray:
-    return 0.5 * (1.0 + np.tanh(0.5 * np.asarray(x, dtype=np.float64)))
 
 
 def fit_platt(logits: np.ndarray, labels: np.ndarray) -> tuple[float, float]:

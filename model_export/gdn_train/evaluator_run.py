@@ -21,6 +21,7 @@ from typing import Any
 import numpy as np
 
 from gdn_core import hand_crop
+from gdn_core.logistic import sigmoid
 from gdn_core.model_metadata import EVALUATOR_FILE, metadata_digest
 from gdn_train.evaluator import (
     GRAPH_INPUTS,
@@ -32,7 +33,6 @@ from gdn_train.evaluator import (
     fit_platt,
     predict_logits,
     ranking_metrics,
-    sigmoid,
     train_network,
 )
 

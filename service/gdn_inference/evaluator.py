@@ -19,6 +19,7 @@ from typing import Any
 import numpy as np
 
 from gdn_core import hand_crop
+from gdn_core.logistic import sigmoid
 from gdn_core.model_metadata import (
     EVALUATOR_FILE,
     EVALUATOR_KEY,
@@ -98,8 +99,7 @@ class GraspEvaluator:
     ) -> np.ndarray:
         """Calibrated P(success) (n,) of grasps (n, 4, 4) of one cloud (P, 3), z_p (1, D), the
         table plane in the model frame (or None)."""
-        x = self.a * self.logits(T_model_hand, points_model, z_p, table) + self.b
-        return 0.5 * (1.0 + np.tanh(0.5 * x))
+        return sigmoid(self.a * self.logits(T_model_hand, points_model, z_p, table) + self.b)
 
 
 def load_evaluator(

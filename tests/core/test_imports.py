@@ -19,6 +19,7 @@ CORE_MODULES = [
     "gdn_core.model_metadata",
     "gdn_core.camera",
     "gdn_core.depth_codec",
+    "gdn_core.logistic",
     "gdn_inference.model",
     "gdn_inference.sampling",
     "gdn_inference.select",

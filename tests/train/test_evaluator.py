@@ -4,11 +4,11 @@ evaluator trained on on-generator data, exported, and ranking in the service's p
 import numpy as np
 import pytest
 
+from gdn_core.logistic import sigmoid
 from gdn_train.evaluator import (
     average_precision,
     expected_calibration_error,
     fit_platt,
-    sigmoid,
 )
 
 pytestmark = pytest.mark.torch

@@ -345,29 +345,12 @@ def export_evaluator(
     """net → ONNX at path (dynamic grasp count; z_p one cloud's (1, D)), with `record` (the
     evaluator's metadata: design, inputs, crop, calibration, generator digest, figures) under
     EVALUATOR_KEY in its metadata_props."""
-    import onnx
+    from gdn_train.export import write_onnx
 
     wrapper = {"latent": _LatentGraph, "crop": _CropGraph, "both": _BothGraph}[cfg.design](net)
     args = example_graph_inputs(cfg.design, net.point_dim, cfg.crop_points)
     dim = torch.export.Dim("grasps", min=1, max=100_000)
     names = GRAPH_INPUTS[cfg.design]
     dynamic = tuple(None if k == "z_p" else {0: dim} for k in names)
-    with torch.no_grad():
-        program = torch.onnx.export(
-            wrapper.eval(),
-            args,
-            input_names=names,
-            output_names=["logit"],
-            dynamic_shapes=dynamic,
-            opset_version=18,
-            dynamo=True,
-            verbose=False,
-        )
-    program.save(str(path))
-    proto = onnx.load(str(path))
-    entry = proto.metadata_props.add()
-    entry.key, entry.value = EVALUATOR_KEY, json.dumps(record, sort_keys=True)
-    onnx.save_model(proto, str(path), save_as_external_data=False)
-    stray = path.with_suffix(path.suffix + ".data")
-    if stray.exists():
-        stray.unlink()
+    metadata = {EVALUATOR_KEY: json.dumps(record, sort_keys=True)}
+    write_onnx(wrapper.eval(), args, names, ["logit"], dynamic, Path(path), metadata)

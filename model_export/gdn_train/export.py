@@ -126,8 +126,49 @@ class _EncoderGraph(nn.Module):
         return self.encoder(points, centroids1, neighbours1, centroids2, neighbours2)
 
 
+def write_onnx(
+    module: nn.Module,
+    args: tuple,
+    input_names: list[str],
+    output_names: list[str],
+    dynamic_shapes: tuple,
+    path: Path,
+    metadata: dict[str, str],
+) -> None:
+    """module → one self-contained ONNX file at path (the dynamo exporter, opset OPSET, no
+    gradients), with `metadata` (key → text) in its metadata_props: what the service reads."""
+    import onnx
+
+    with torch.no_grad():
+        program = torch.onnx.export(
+            module,
+            args,
+            input_names=input_names,
+            output_names=output_names,
+            dynamic_shapes=dynamic_shapes,
+            opset_version=OPSET,
+            dynamo=True,
+            verbose=False,
+        )
+    program.save(str(path))
+    proto = onnx.load(str(path))
+    for key, value in metadata.items():
+        entry = proto.metadata_props.add()
+        entry.key, entry.value = key, value
+    # one file per graph: the exporter may have written the weights beside it
+    onnx.save_model(proto, str(path), save_as_external_data=False)
+    stray = path.with_suffix(path.suffix + ".data")
+    if stray.exists():
+        stray.unlink()
+
+
 def _export_graph(
-    module: nn.Module, args: tuple, names: dict[str, Any], path: Path, shared_context: bool
+    module: nn.Module,
+    args: tuple,
+    names: dict[str, Any],
+    path: Path,
+    shared_context: bool,
+    metadata_text: str,
 ) -> None:
     """Export with a dynamic first axis: on every input (the encoder's batch of clouds), or only
     on the first (the generator's grasps; its context inputs keep their static 1)."""
@@ -136,17 +177,15 @@ def _export_graph(
     dynamic = tuple(
         {0: dim} if k == 0 or not shared_context else None for k in range(len(names["inputs"]))
     )
-    program = torch.onnx.export(
+    write_onnx(
         module,
         args,
-        input_names=names["inputs"],
-        output_names=names["outputs"],
-        dynamic_shapes=dynamic,
-        opset_version=OPSET,
-        dynamo=True,
-        verbose=False,
+        names["inputs"],
+        names["outputs"],
+        dynamic,
+        path,
+        {METADATA_KEY: metadata_text},
     )
-    program.save(str(path))
 
 
 def export_model(run_dir: Path, out_dir: Path) -> dict[str, Any]:
@@ -154,8 +193,6 @@ def export_model(run_dir: Path, out_dir: Path) -> dict[str, Any]:
 
     The dataset record (hash included) is the one the run computed when it started training.
     """
-    import onnx
-
     cfg, model, ckpt = load_trained(run_dir)
     metadata = build_metadata(cfg, ckpt, ckpt["dataset"])
     text = metadata_to_json(metadata)
@@ -166,31 +203,22 @@ def export_model(run_dir: Path, out_dir: Path) -> dict[str, Any]:
     generator: nn.Module = (
         CVAEDecoder(model.generator) if cfg.model.kind == "cvae" else model.generator
     ).eval()
-    with torch.no_grad():
-        _export_graph(
-            _EncoderGraph(model).eval(),
-            inputs["encoder"],
-            specs["encoder"],
-            out_dir / specs["encoder"]["file"],
-            shared_context=False,
-        )
-        _export_graph(
-            generator,
-            inputs["generator"],
-            specs["generator"],
-            out_dir / specs["generator"]["file"],
-            shared_context=True,
-        )
-    for graph in ("encoder", "generator"):
-        path = out_dir / specs[graph]["file"]
-        proto = onnx.load(str(path))
-        # one self-contained file per graph (the exporter may write weights beside it)
-        entry = proto.metadata_props.add()
-        entry.key, entry.value = METADATA_KEY, text
-        onnx.save_model(proto, str(path), save_as_external_data=False)
-        stray = path.with_suffix(path.suffix + ".data")
-        if stray.exists():
-            stray.unlink()
+    _export_graph(
+        _EncoderGraph(model).eval(),
+        inputs["encoder"],
+        specs["encoder"],
+        out_dir / specs["encoder"]["file"],
+        shared_context=False,
+        metadata_text=text,
+    )
+    _export_graph(
+        generator,
+        inputs["generator"],
+        specs["generator"],
+        out_dir / specs["generator"]["file"],
+        shared_context=True,
+        metadata_text=text,
+    )
     (out_dir / "metadata.json").write_text(json.dumps(metadata, indent=1, sort_keys=True))
     # the same weights for the torch-eager reference of `gdn bench` (not read by the service)
     write_torch_state(model, cfg.to_dict(), out_dir)

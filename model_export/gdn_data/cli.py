@@ -8,6 +8,23 @@ import typer
 
 app = typer.Typer(help="The grasp dataset: generate, stats, show.", no_args_is_help=True)
 
+# `--backend` of the commands that run per-object jobs (`gdn_data.jobs`)
+BACKEND_HELP = (
+    "local (worker processes) | ray (Ray tasks: the cluster RAY_ADDRESS names, else a"
+    " local Ray; the `ray` extra). The same shards either way."
+)
+
+
+def _backend_option() -> str:
+    return typer.Option("local", help=BACKEND_HELP)
+
+
+def _check_backend(backend: str) -> None:
+    from gdn_data.jobs import BACKENDS
+
+    if backend not in BACKENDS:
+        raise typer.BadParameter(f"one of {BACKENDS}, got {backend!r}", param_hint="--backend")
+
 
 def _root(out: Path | None, preset: str) -> Path:
     from gdn_data.generate import DEFAULT_ROOT
@@ -31,11 +48,7 @@ def generate(
     ),
     out: Path | None = typer.Option(None, help="Dataset folder (default artifacts/data/<preset>)."),
     workers: int = typer.Option(0, help="Worker processes (0: one per core)."),
-    backend: str = typer.Option(
-        "local",
-        help="local (worker processes) | ray (Ray tasks: the cluster RAY_ADDRESS names, else a"
-        " local Ray; the `ray` extra). The same shards either way.",
-    ),
+    backend: str = _backend_option(),
     max_objects: int | None = typer.Option(
         None,
         min=1,
@@ -46,7 +59,7 @@ def generate(
     """Generate the dataset, or resume an interrupted run (finished objects are skipped)."""
     import time
 
-    from gdn_data.generate import BACKENDS, PRESETS, generate_dataset
+    from gdn_data.generate import PRESETS, generate_dataset
     from gdn_data.stats import dataset_stats, format_stats
 
     if preset not in PRESETS:
@@ -62,8 +75,7 @@ def generate(
         preset = smaller[preset]
     root = _root(out, preset)
     t0 = time.perf_counter()
-    if backend not in BACKENDS:
-        raise typer.BadParameter(f"one of {BACKENDS}, got {backend!r}", param_hint="--backend")
+    _check_backend(backend)
     generate_dataset(PRESETS[preset], root, workers or None, max_objects, backend)
     typer.echo(f"dataset in {root} ({time.perf_counter() - t0:.0f} s this run)")
     typer.echo(format_stats(dataset_stats(root)))
@@ -128,6 +140,7 @@ def evaluator(
     out: Path = typer.Option(Path("artifacts/data/evaluator"), help="Output folder."),
     split: str = typer.Option("all", help="train | test | all: the dataset objects used."),
     workers: int = typer.Option(0, help="Worker processes (0: one per core)."),
+    backend: str = _backend_option(),
     max_objects: int | None = typer.Option(None, min=1, help="Only the first N objects."),
     guided: int = typer.Option(48, help="Service-sampler grasps per view."),
     diverse: int = typer.Option(16, help="Unguided temperature-1 grasps per view."),
@@ -147,6 +160,7 @@ def evaluator(
 
     if split not in ("train", "test", "all"):
         raise typer.BadParameter(f"train, test or all, got {split!r}", param_hint="--split")
+    _check_backend(backend)
     cfg = EvaluatorDataConfig(
         data=str(data),
         model=str(model),
@@ -157,7 +171,7 @@ def evaluator(
     )
     t0 = time.perf_counter()
     try:
-        generate_evaluator_data(cfg, out, split, workers or None, max_objects)
+        generate_evaluator_data(cfg, out, split, workers or None, max_objects, backend=backend)
     except ValueError as bad:
         raise typer.BadParameter(str(bad), param_hint="--out") from None
     typer.echo(f"evaluator data in {out} ({time.perf_counter() - t0:.0f} s this run)")

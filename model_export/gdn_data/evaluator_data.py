@@ -20,14 +20,14 @@ not stored: the service adds them from the plane). `kept` is the service's verdi
 (table filter and collision filter), so a ranking is judged on what it would rank.
 
 Shards are per object (`<out>/objects/<object_id>.npz`), written atomically; a rerun skips the
-finished ones. Each object has its own seed, so shards do not depend on the worker count.
+finished ones. Each object has its own seed, so shards do not depend on the worker count, nor on
+the backend (`gdn_data.jobs`: local worker processes, or Ray tasks with `--backend ray`).
 """
 
 from __future__ import annotations
 
 import dataclasses
 import json
-import multiprocessing as mp
 import os
 from collections import Counter
 from dataclasses import asdict, dataclass
@@ -35,11 +35,11 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from tqdm import tqdm
 
 from gdn_core import frames, so3
 from gdn_core.gripper import GRASP_CENTRE_Z
 from gdn_core.table import TABLE_MARGIN, TablePlane, clears_plane
+from gdn_data.jobs import check_backend, run_jobs
 
 SOURCES = ("guided", "diverse", "stored", "perturbed")
 
@@ -241,9 +241,15 @@ def generate_evaluator_data(
     workers: int | None = None,
     max_objects: int | None = None,
     progress: bool = True,
+    backend: str = "local",
 ) -> Path:
     """Build (or resume) the shards of the `split` objects ("train", "test", "all") of
-    cfg.data under out; `out/config.json` pins the configuration (a rerun with another fails)."""
+    cfg.data under out; `out/config.json` pins the configuration (a rerun with another fails).
+
+    backend: "local" (worker processes) or "ray" (`gdn_data.jobs.run_jobs`: the same jobs as
+    Ray tasks); each object has its own seed, so both write the same shards. On a Ray cluster
+    cfg.data, cfg.model and out must be folders every node can reach."""
+    check_backend(backend)
     out = Path(out)
     (out / "objects").mkdir(parents=True, exist_ok=True)
     config_path = out / "config.json"
@@ -259,22 +265,11 @@ def generate_evaluator_data(
         o for o in manifest["objects"] if split in (o["split"], "all") and o["object_id"] in done
     ][:max_objects]
     todo = [e for e in entries if not _shard_path(out, e["object_id"]).exists()]
-    jobs = [(e, cfg, out) for e in todo]
+    # absolute paths: a Ray worker need not start in this folder (what they read is the same)
+    where = dataclasses.replace(cfg, data=str(root.resolve()), model=str(Path(cfg.model).resolve()))
+    jobs = [(e, where, out.resolve()) for e in todo]
     desc = f"evaluator data ({len(entries) - len(todo)} of {len(entries)} objects done before)"
-    workers = workers or os.cpu_count() or 1
-    if workers == 1:
-        for job in tqdm(jobs, desc=desc, unit="obj", disable=not progress):
-            _worker(job)
-    else:
-        with mp.get_context("spawn").Pool(workers) as pool:
-            for _ in tqdm(
-                pool.imap_unordered(_worker, jobs),
-                total=len(jobs),
-                desc=desc,
-                unit="obj",
-                disable=not progress,
-            ):
-                pass
+    run_jobs(_worker, jobs, workers, desc, backend, progress)
     return out
 
 

@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import hashlib
 import json
-import multiprocessing as mp
 import os
 import time
 from collections import Counter
@@ -21,11 +20,11 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
-from tqdm import tqdm
 
 from gdn_core import gripper
 from gdn_core.pointcloud import preprocess_points
 from gdn_data.candidates import CandidateParams, sample_antipodal_candidates
+from gdn_data.jobs import check_backend, run_jobs
 from gdn_data.loader import shard_paths
 from gdn_data.table_scenes import TableSceneParams, build_table_scenes
 from gdn_sim import objects, physics, views
@@ -326,9 +325,6 @@ def generation_order(manifest: dict) -> list[str]:
     return [object_id for *_, object_id in sorted(keyed)]
 
 
-BACKENDS = ("local", "ray")
-
-
 def generate_dataset(
     config: DatasetConfig,
     root: Path,
@@ -348,8 +344,7 @@ def generate_dataset(
     """
     if max_objects is not None and max_objects < 1:
         raise ValueError(f"max_objects must be at least 1, got {max_objects}")
-    if backend not in BACKENDS:
-        raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
+    check_backend(backend)
     specs = config.catalogue()
     manifest = write_manifest(config, root, specs)
     out_dir = root / "objects"
@@ -359,50 +354,10 @@ def generate_dataset(
     by_id = {s.object_id: s for s in specs}
     order = generation_order(manifest)[:max_objects]
     todo = [by_id[i] for i in order if not (out_dir / f"{i}.npz").exists()]
-    workers = workers or os.cpu_count() or 1
     desc = f"objects ({len(order) - len(todo)} of {len(order)} done before)"
     jobs = [(s, config, out_dir.resolve()) for s in todo]
-    if backend == "ray":
-        _run_on_ray(jobs, workers, desc)
-    elif workers == 1:
-        for job in tqdm(jobs, desc=desc, unit="obj"):
-            _worker(job)
-    else:
-        with mp.get_context("spawn").Pool(workers) as pool:
-            for _ in tqdm(
-                pool.imap_unordered(_worker, jobs), total=len(jobs), desc=desc, unit="obj"
-            ):
-                pass
+    run_jobs(_worker, jobs, workers, desc, backend)
     return root
-
-
-def _run_on_ray(jobs: list[tuple], workers: int, desc: str) -> None:
-    """The per-object jobs as Ray tasks (one CPU each), with a progress bar as they finish.
-    Without RAY_ADDRESS a local Ray of `workers` CPUs runs them."""
-    try:
-        import ray
-    except ImportError as missing:
-        raise RuntimeError("--backend ray needs Ray: pip install 'gdn-grasp[ray]'") from missing
-    address = os.environ.get("RAY_ADDRESS")
-    started = not ray.is_initialized()
-    if started:
-        ray.init(
-            address=address,
-            num_cpus=None if address else workers,
-            include_dashboard=False,
-            log_to_driver=False,
-        )
-    try:
-        task = ray.remote(num_cpus=1)(_worker)
-        pending = [task.remote(job) for job in jobs]
-        with tqdm(total=len(pending), desc=desc, unit="obj") as bar:
-            while pending:
-                done, pending = ray.wait(pending, num_returns=1)
-                ray.get(done)  # a failed object raises here
-                bar.update(len(done))
-    finally:
-        if started:
-            ray.shutdown()
 
 
 def dataset_hash(root: Path) -> str:

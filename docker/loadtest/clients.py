@@ -23,13 +23,12 @@ import argparse
 import json
 import os
 import tempfile
-import threading
-import time
+from contextlib import nullcontext
 from pathlib import Path
 
 from gdn_service.local import LocalServer
 from gdn_service.settings import DEFAULT_MODEL_DIR
-from gdn_train.bench import BENCH_REQUEST, _throughput, bench_view
+from gdn_train.bench import BENCH_REQUEST, _throughput, bench_view, closed_loop
 
 THREAD_VARIABLES = (
     "OMP_NUM_THREADS",
@@ -45,8 +44,9 @@ BUSY = {"rest": "503", "grpc": "RESOURCE_EXHAUSTED"}
 
 
 def grpc_throughput(target: str, body: dict, clients: int, seconds: float) -> dict:
-    """`_throughput` over gRPC: `clients` closed loops calling GenerateGrasps on `target`
-    (host:port) until `seconds` pass; status codes by name ("OK", "RESOURCE_EXHAUSTED", …)."""
+    """`_throughput` over gRPC (`gdn_train.bench.closed_loop`): `clients` closed loops calling
+    GenerateGrasps on `target` (host:port) until `seconds` pass; status codes by name ("OK",
+    "RESOURCE_EXHAUSTED", …)."""
     import grpc
 
     from gdn_service import grpc_convert
@@ -54,38 +54,19 @@ def grpc_throughput(target: str, body: dict, clients: int, seconds: float) -> di
     from gdn_service.schemas import GraspRequest
 
     message = grpc_convert.request_message(GraspRequest(**body))
-    ok, errors, codes = [0], [0], {}
-    stop = time.perf_counter() + seconds
-    lock = threading.Lock()
 
-    def loop(k: int) -> None:
-        i = 0
-        while time.perf_counter() < stop:
-            request = type(message)()
-            request.CopyFrom(message)
-            request.seed = 1000 * k + i
-            i += 1
-            with grpc.insecure_channel(target) as channel:  # a channel per request
-                try:
-                    pb_grpc.GraspServiceStub(channel).GenerateGrasps(
-                        request, timeout=GRPC_TIMEOUT_S
-                    )
-                    code = "OK"
-                except grpc.RpcError as e:
-                    code = e.code().name
-            with lock:
-                codes[code] = codes.get(code, 0) + 1
-                (ok if code == "OK" else errors)[0] += 1
+    def send(seed: int) -> str:
+        request = type(message)()
+        request.CopyFrom(message)
+        request.seed = seed
+        with grpc.insecure_channel(target) as channel:  # a channel per request
+            try:
+                pb_grpc.GraspServiceStub(channel).GenerateGrasps(request, timeout=GRPC_TIMEOUT_S)
+                return "OK"
+            except grpc.RpcError as e:
+                return e.code().name
 
-    t0 = time.perf_counter()
-    threads = [threading.Thread(target=loop, args=(k,)) for k in range(clients)]
-    for t in threads:
-        t.start()
-    for t in threads:
-        t.join()
-    wall = time.perf_counter() - t0
-    return {"requests_per_s": ok[0] / wall, "ok": ok[0], "errors": errors[0],
-            "status_codes": codes, "clients": clients, "seconds": wall}  # fmt: skip
+    return closed_loop(lambda: nullcontext(send), clients, seconds, ok_code="OK")
 
 
 def measure(

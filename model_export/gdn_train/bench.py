@@ -17,6 +17,8 @@ import os
 import platform
 import threading
 import time
+from collections.abc import Callable, Iterator
+from contextlib import AbstractContextManager, contextmanager
 from pathlib import Path
 from typing import Any
 
@@ -112,24 +114,29 @@ def _summary(ms: np.ndarray) -> dict[str, float]:
     return {**q, "mean": float(ms.mean()), "n": len(ms)}
 
 
-def _throughput(url: str, body: dict, clients: int, seconds: float) -> dict[str, Any]:
+def closed_loop(
+    connect: Callable[[], AbstractContextManager[Callable[[int], Any]]],
+    clients: int,
+    seconds: float,
+    ok_code: Any,
+) -> dict[str, Any]:
+    """`clients` closed-loop clients (threads), each sending one request after another until
+    `seconds` pass: `connect()` opens a client's sender, `send(seed)` makes one request (seeds
+    1000 · client + i) and returns its status code (`ok_code` is a success). Requests/s of the
+    successes, their count, the others', and the count of each status code (by its str)."""
     ok, errors, codes = [0], [0], {}
     stop = time.perf_counter() + seconds
     lock = threading.Lock()
 
     def loop(k: int) -> None:
-        # A connection per request: the kernel hands each new connection to whichever worker
-        # accepts first, and a kept-alive one stays there, so 4 kept-alive clients could all
-        # share one of the 2 workers (LOADTEST.md, "Found and fixed"; session 7's first bench:
-        # 7.9 req/s, about one worker's 1 / p50).
-        with httpx.Client(base_url=url, timeout=60, headers={"Connection": "close"}) as client:
+        with connect() as send:
             i = 0
             while time.perf_counter() < stop:
-                r = client.post("/v1/grasps", json={**body, "seed": 1000 * k + i})
+                code = send(1000 * k + i)
                 i += 1
                 with lock:
-                    codes[r.status_code] = codes.get(r.status_code, 0) + 1
-                    (ok if r.status_code == 200 else errors)[0] += 1
+                    codes[code] = codes.get(code, 0) + 1
+                    (ok if code == ok_code else errors)[0] += 1
 
     t0 = time.perf_counter()
     threads = [threading.Thread(target=loop, args=(k,)) for k in range(clients)]
@@ -141,6 +148,21 @@ def _throughput(url: str, body: dict, clients: int, seconds: float) -> dict[str,
     return {"requests_per_s": ok[0] / wall, "ok": ok[0], "errors": errors[0],
             "status_codes": {str(k): v for k, v in codes.items()}, "clients": clients,
             "seconds": wall}  # fmt: skip
+
+
+def _throughput(url: str, body: dict, clients: int, seconds: float) -> dict[str, Any]:
+    """`closed_loop` over REST: POST /v1/grasps with `body` to `url`, status codes as numbers."""
+
+    @contextmanager
+    def connect() -> Iterator[Callable[[int], int]]:
+        # A connection per request: the kernel hands each new connection to whichever worker
+        # accepts first, and a kept-alive one stays there, so 4 kept-alive clients could all
+        # share one of the 2 workers (LOADTEST.md, "Found and fixed"; session 7's first bench:
+        # 7.9 req/s, about one worker's 1 / p50).
+        with httpx.Client(base_url=url, timeout=60, headers={"Connection": "close"}) as client:
+            yield lambda seed: client.post("/v1/grasps", json={**body, "seed": seed}).status_code
+
+    return closed_loop(connect, clients, seconds, ok_code=200)
 
 
 def run_bench(

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import typer
 
@@ -15,7 +16,7 @@ BACKEND_HELP = (
 )
 
 
-def _backend_option() -> str:
+def _backend_option() -> Any:
     return typer.Option("local", help=BACKEND_HELP)
 
 

@@ -53,3 +53,21 @@ def test_a_missing_extra_is_named(capsys):
         missing.load("nothing")
     assert stopped.value.exit_code == 2
     assert "needs the 'train' extra" in capsys.readouterr().err
+
+
+def test_data_generate_and_evaluator_share_the_backend_option():
+    """`gdn data evaluator --backend` is `gdn data generate`'s: the same choices and help, and
+    an unknown backend refused before any work."""
+    from gdn_data.cli import app as data_app
+
+    group = typer.main.get_command(data_app)
+    options = {
+        name: next(p for p in group.commands[name].params if p.name == "backend")
+        for name in ("generate", "evaluator")
+    }
+    assert all(p.opts == ["--backend"] for p in options.values())
+    assert options["generate"].help == options["evaluator"].help
+    assert options["generate"].default == options["evaluator"].default == "local"
+    for name in ("generate", "evaluator"):
+        result = CliRunner().invoke(data_app, [name, "--backend", "dask"])
+        assert result.exit_code == 2 and "--backend" in result.output

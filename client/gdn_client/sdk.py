@@ -266,9 +266,14 @@ def _grpc_channel(url: str, aio: bool = False) -> Any:
     secure = parts.scheme.lower() == "grpcs"
     target = parts.netloc or parts.path
     module = grpc.aio if aio else grpc
+    # a connection of this client's own: gRPC shares one TCP connection between every channel of
+    # a process to the same target (its global subchannel pool), so all the clients of a process
+    # would reach one of the server's workers (they share the port through SO_REUSEPORT, which
+    # spreads connections, not calls) and meet its concurrency limit while the others idle
+    options = [("grpc.use_local_subchannel_pool", 1)]
     if secure:
-        return module.secure_channel(target, grpc.ssl_channel_credentials())
-    return module.insecure_channel(target)
+        return module.secure_channel(target, grpc.ssl_channel_credentials(), options=options)
+    return module.insecure_channel(target, options=options)
 
 
 def _grpc_error(exc: Any) -> GraspServiceError:

@@ -40,6 +40,7 @@ THREAD_VARIABLES = (
 
 
 GRPC_TIMEOUT_S = 60.0
+LOCAL_POOL = [("grpc.use_local_subchannel_pool", 1)]
 BUSY = {"rest": "503", "grpc": "RESOURCE_EXHAUSTED"}
 
 
@@ -59,7 +60,9 @@ def grpc_throughput(target: str, body: dict, clients: int, seconds: float) -> di
         request = type(message)()
         request.CopyFrom(message)
         request.seed = seed
-        with grpc.insecure_channel(target) as channel:  # a channel per request
+        # a channel and a connection per request (REST's new connection): without a local
+        # subchannel pool every channel of the process shares one connection, to one worker
+        with grpc.insecure_channel(target, options=LOCAL_POOL) as channel:
             try:
                 pb_grpc.GraspServiceStub(channel).GenerateGrasps(request, timeout=GRPC_TIMEOUT_S)
                 return "OK"

@@ -181,7 +181,11 @@ class GrpcGraspUser(_Paced, User):
             recorder.in_flight += 1
         start = time.monotonic()
         code, details, trailing, size = "OK", "", {}, 0
-        with grpc.insecure_channel(self.host) as channel:  # a channel per request
+        # a channel and a connection per request (REST's new connection): without a local
+        # subchannel pool every user's channel shares one connection, to one worker
+        with grpc.insecure_channel(
+            self.host, options=[("grpc.use_local_subchannel_pool", 1)]
+        ) as channel:
             try:
                 answer = pb_grpc.GraspServiceStub(channel).GenerateGrasps(
                     message, timeout=READ_TIMEOUT_S

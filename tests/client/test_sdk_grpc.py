@@ -5,6 +5,7 @@ RESOURCE_EXHAUSTED honouring retry-after-ms."""
 from __future__ import annotations
 
 import asyncio
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -130,3 +131,31 @@ def _outside(depth, mask, K) -> np.ndarray:
     from gdn_core.camera import depth_to_points
 
     return depth_to_points(np.where(mask, 0.0, depth).astype(np.float64), K)
+
+
+def _established(port: int) -> int:
+    """Established TCP connections (IPv4 and IPv6) whose local port is `port` (the server's
+    side of its clients' connections), from /proc/net/tcp*."""
+    count = 0
+    for table in ("/proc/net/tcp", "/proc/net/tcp6"):
+        path = Path(table)
+        if not path.exists():
+            continue
+        rows = path.read_text().splitlines()[1:]
+        for row in rows:
+            local, state = row.split()[1], row.split()[3]
+            count += state == "01" and int(local.rsplit(":", 1)[1], 16) == port
+    return count
+
+
+@pytest.mark.skipif(not Path("/proc/net/tcp").exists(), reason="needs Linux's /proc/net/tcp")
+def test_each_grpc_client_has_its_own_connection(server, mug_view):
+    """Two clients of one process, two connections: gRPC's global subchannel pool would share
+    one between them, and with several workers on the port (SO_REUSEPORT spreads connections,
+    not calls) every client of the process would reach the same worker."""
+    points, T = mug_view
+    before = _established(server.grpc_port)
+    with GraspClient(server.grpc_url) as a, GraspClient(server.grpc_url) as b:
+        a.grasps(points, T, num_grasps=10, top_k=1, seed=0)
+        b.grasps(points, T, num_grasps=10, top_k=1, seed=0)
+        assert _established(server.grpc_port) - before == 2

@@ -1,8 +1,17 @@
 openapi: 3.1.0
 info:
   title: GDN grasp service
-  description: 6-DoF Franka Panda grasps from one partial point cloud (Grasp Diffusion
-    Network). Poses are T_base_hand of pybullet_data's panda.urdf `panda_hand` link.
+  description: '6-DoF Franka Panda grasps from one partial point cloud (Grasp Diffusion
+    Network). Poses are T_base_hand of pybullet_data''s panda.urdf `panda_hand` link.
+
+
+    The request schema states every limit the service enforces that a JSON Schema
+    can express: point counts, coordinate bounds, max_grasps, which fields exclude
+    each other, camera_pose''s last row. Those limits are settings (GDN_MAX_POINTS,
+    GDN_MAX_COORDINATE, …): a server''s own /openapi.json states its values, openapi.yaml
+    the defaults, and GET /v1/model reports them (limits). The rest (finite, non-degenerate
+    clouds, a rigid camera_pose rotation, top_k ≤ num_grasps, the model''s sampler
+    steps, depth images, table geometry) the service checks: a 422 naming the field.'
   version: 1.0.0
 paths:
   /v1/grasps:
@@ -133,10 +142,12 @@ components:
           items:
             type: number
           type: array
+          maxItems: 3
+          minItems: 3
           title: Direction
-          description: '[x, y, z] in the base frame (normalised by the service): the
-            approach (hand +z) the grasps should have, e.g. [0, 0, -1] for top-down
-            grasps.'
+          description: '[x, y, z] in the base frame (normalised by the service; not
+            the zero vector): the approach (hand +z) the grasps should have, e.g.
+            [0, 0, -1] for top-down grasps.'
         max_angle_deg:
           type: number
           maximum: 180.0
@@ -408,23 +419,83 @@ components:
       - rank
       title: Grasp
     GraspRequest:
+      oneOf:
+      - properties:
+          points:
+            type: array
+        required:
+        - points
+      - properties:
+          points_b64:
+            type: string
+        required:
+        - points_b64
+      - properties:
+          depth:
+            type: object
+        required:
+        - depth
+      not:
+        anyOf:
+        - allOf:
+          - properties:
+              scene_points:
+                type: array
+            required:
+            - scene_points
+          - properties:
+              scene_points_b64:
+                type: string
+            required:
+            - scene_points_b64
+        - allOf:
+          - properties:
+              depth:
+                properties:
+                  scene:
+                    const: true
+                type: object
+                required:
+                - scene
+            required:
+            - depth
+          - anyOf:
+            - properties:
+                scene_points:
+                  type: array
+              required:
+              - scene_points
+            - properties:
+                scene_points_b64:
+                  type: string
+              required:
+              - scene_points_b64
       properties:
         points:
           anyOf:
           - items:
               items:
                 type: number
+                minimum: -100.0
+                maximum: 100.0
               type: array
               maxItems: 3
               minItems: 3
             type: array
+            minItems: 64
+            maxItems: 200000
           - type: 'null'
           title: Points
-          description: Camera-frame points [[x, y, z], …] in metres (64 to 200 000);
-            exactly one of points, points_b64 (the fast path) and depth.
+          description: 'Camera-frame points [[x, y, z], …] in metres (min_points to
+            max_points, each coordinate within ±max_coordinate: 64 to 200 000 and
+            ±100 m by default); exactly one of points, points_b64 (the fast path)
+            and depth.'
         points_b64:
           anyOf:
           - type: string
+            pattern: ^(?:[A-Za-z0-9+/]{16})*$
+            minLength: 1024
+            maxLength: 3200000
           - type: 'null'
           title: Points B64
           description: 'Instead of points, and the fast path: base64 of little-endian
@@ -442,10 +513,14 @@ components:
           - items:
               items:
                 type: number
+                minimum: -100.0
+                maximum: 100.0
               type: array
               maxItems: 3
               minItems: 3
             type: array
+            minItems: 1
+            maxItems: 500000
           - type: 'null'
           title: Scene Points
           description: 'Camera-frame points of the object''s surroundings (the other
@@ -458,40 +533,79 @@ components:
         scene_points_b64:
           anyOf:
           - type: string
+            pattern: ^(?:[A-Za-z0-9+/]{16})*$
+            minLength: 16
+            maxLength: 8000000
           - type: 'null'
           title: Scene Points B64
           description: 'Instead of scene_points: base64 of little-endian float32,
             n × 3 row-major.'
         camera_pose:
           anyOf:
-          - items:
-              items:
-                type: number
+          - prefixItems:
+            - prefixItems:
+              - type: number
+              - type: number
+              - type: number
+              - type: number
+                minimum: -100.0
+                maximum: 100.0
               type: array
               maxItems: 4
               minItems: 4
+            - prefixItems:
+              - type: number
+              - type: number
+              - type: number
+              - type: number
+                minimum: -100.0
+                maximum: 100.0
+              type: array
+              maxItems: 4
+              minItems: 4
+            - prefixItems:
+              - type: number
+              - type: number
+              - type: number
+              - type: number
+                minimum: -100.0
+                maximum: 100.0
+              type: array
+              maxItems: 4
+              minItems: 4
+            - const:
+              - 0
+              - 0
+              - 0
+              - 1
             type: array
             maxItems: 4
             minItems: 4
           - type: 'null'
           title: Camera Pose
           description: 'T_base_camera, 4 × 4 row-major rigid transform; default identity
-            (the points are then already in the base frame). The base frame''s +z
-            points up: the model sees the cloud from the camera rolled upright about
-            its optical axis (any roll gives the same grasps), and the table filter
-            measures heights along +z.'
+            (the points are then already in the base frame). The last row is [0, 0,
+            0, 1] and the translation within ±max_coordinate; that the rotation is
+            orthonormal with det +1 (within pose_tolerance) a JSON Schema cannot state:
+            the service checks it (422 camera_pose). The base frame''s +z points up:
+            the model sees the cloud from the camera rolled upright about its optical
+            axis (any roll gives the same grasps), and the table filter measures heights
+            along +z.'
         num_grasps:
           type: integer
           minimum: 1.0
           title: Num Grasps
-          description: 'Candidates sampled (max: the service''s).'
+          description: Candidates sampled (at most the service's max_grasps).
           default: 100
+          maximum: 1000
         top_k:
           type: integer
           minimum: 1.0
           title: Top K
-          description: How many ranked grasps to return (≤ num_grasps).
+          description: 'How many ranked grasps to return (≤ num_grasps: the service''s
+            check, which a JSON Schema cannot state).'
           default: 10
+          maximum: 1000
         sampler:
           $ref: '#/components/schemas/SamplerOptions'
         guidance:
@@ -542,8 +656,10 @@ components:
           minimum: 0.0
           title: Min Grasps
           description: 'When fewer grasps survive, sample num_grasps more (up to the
-            service''s max_sample_rounds rounds in all); 0: one round. At most top_k.'
+            service''s max_sample_rounds rounds in all); 0: one round. At most top_k
+            (the service''s check).'
           default: 0
+          maximum: 1000
       additionalProperties: false
       type: object
       title: GraspRequest
@@ -749,6 +865,70 @@ components:
       description: The sampler the request ran, with the service's defaults filled
         in.
     TableOptions:
+      not:
+        anyOf:
+        - allOf:
+          - properties:
+              height:
+                type: number
+            required:
+            - height
+          - properties:
+              plane:
+                type: object
+            required:
+            - plane
+        - allOf:
+          - properties:
+              height:
+                type: number
+            required:
+            - height
+          - properties:
+              estimate:
+                const: true
+            required:
+            - estimate
+        - allOf:
+          - properties:
+              plane:
+                type: object
+            required:
+            - plane
+          - properties:
+              estimate:
+                const: true
+            required:
+            - estimate
+        - allOf:
+          - properties:
+              points:
+                type: array
+            required:
+            - points
+          - properties:
+              points_b64:
+                type: string
+            required:
+            - points_b64
+      if:
+        anyOf:
+        - properties:
+            points:
+              type: array
+          required:
+          - points
+        - properties:
+            points_b64:
+              type: string
+          required:
+          - points_b64
+      then:
+        properties:
+          estimate:
+            const: true
+        required:
+        - estimate
       properties:
         filter:
           type: boolean
@@ -765,10 +945,13 @@ components:
         height:
           anyOf:
           - type: number
+            minimum: -100.0
+            maximum: 100.0
           - type: 'null'
           title: Height
-          description: 'z of a horizontal table plane in the base frame (m); null:
-            the lowest base-frame z of the points (the object rests on the table).'
+          description: 'z of a horizontal table plane in the base frame (m), within
+            ±max_coordinate; null: the lowest base-frame z of the points (the object
+            rests on the table).'
         plane:
           anyOf:
           - $ref: '#/components/schemas/TablePlaneOptions'
@@ -781,24 +964,31 @@ components:
           description: 'Instead of height: fit the plane (RANSAC) to `table.points`
             (or `table.points_b64`), points of the table seen by the camera, or without
             them to the request''s scene points (`scene_points`, `depth.scene`); 422
-            when they hold none.'
+            when they hold none (a geometric check, not the schema''s).'
           default: false
         points:
           anyOf:
           - items:
               items:
                 type: number
+                minimum: -100.0
+                maximum: 100.0
               type: array
               maxItems: 3
               minItems: 3
             type: array
+            minItems: 30
+            maxItems: 200000
           - type: 'null'
           title: Points
-          description: Camera-frame points of the table for `estimate` (30 to 200
-            000).
+          description: Camera-frame points of the table for `estimate` (30 to max_points,
+            each coordinate within ±max_coordinate).
         points_b64:
           anyOf:
           - type: string
+            pattern: ^(?:[A-Za-z0-9+/]{16})*$
+            minLength: 480
+            maxLength: 3200000
           - type: 'null'
           title: Points B64
           description: 'Instead of table.points: base64 of little-endian float32,
@@ -820,13 +1010,19 @@ components:
           items:
             type: number
           type: array
+          maxItems: 3
+          minItems: 3
           title: Normal
-          description: Unit normal [x, y, z] of the table plane in the base frame,
-            pointing up (within 30° of +z).
+          description: 'Unit normal [x, y, z] of the table plane in the base frame,
+            pointing up (within 30° of +z). Unit length and the tilt are the service''s
+            checks (a JSON Schema cannot state them): 422 table.plane.normal.'
         offset:
           type: number
           title: Offset
-          description: 'The plane is {x : normal · x = offset} in the base frame (m).'
+          description: 'The plane is {x : normal · x = offset} in the base frame (m),
+            within ±max_coordinate.'
+          minimum: -100.0
+          maximum: 100.0
       additionalProperties: false
       type: object
       required:
@@ -868,14 +1064,19 @@ components:
           items:
             type: number
           type: array
+          maxItems: 3
+          minItems: 3
           title: Min
           description: '[x, y, z] lower corner of the box, base frame (m).'
         max:
           items:
             type: number
           type: array
+          maxItems: 3
+          minItems: 3
           title: Max
-          description: '[x, y, z] upper corner of the box, base frame (m).'
+          description: '[x, y, z] upper corner of the box, base frame (m); ≥ min on
+            every axis.'
       additionalProperties: false
       type: object
       required:

@@ -17,6 +17,7 @@ from starlette.exceptions import HTTPException
 
 from gdn_service.admission import Admission, Slots
 from gdn_service.body_limit import BodySizeLimit
+from gdn_service.contract import with_limits
 from gdn_service.metrics import ServiceMetrics
 from gdn_service.pipeline import GraspPipeline
 from gdn_service.routes import error_response, post_grasps, router, v1, validation_details
@@ -92,7 +93,14 @@ def create_app(settings: ServiceSettings | None = None, serve_grpc: bool = False
         title="GDN grasp service",
         version=API_VERSION,
         description="6-DoF Franka Panda grasps from one partial point cloud (Grasp Diffusion "
-        "Network). Poses are T_base_hand of pybullet_data's panda.urdf `panda_hand` link.",
+        "Network). Poses are T_base_hand of pybullet_data's panda.urdf `panda_hand` link.\n\n"
+        "The request schema states every limit the service enforces that a JSON Schema can "
+        "express: point counts, coordinate bounds, max_grasps, which fields exclude each other, "
+        "camera_pose's last row. Those limits are settings (GDN_MAX_POINTS, GDN_MAX_COORDINATE, "
+        "…): a server's own /openapi.json states its values, openapi.yaml the defaults, and "
+        "GET /v1/model reports them (limits). The rest (finite, non-degenerate clouds, a rigid "
+        "camera_pose rotation, top_k ≤ num_grasps, the model's sampler steps, depth images, "
+        "table geometry) the service checks: a 422 naming the field.",
         lifespan=lifespan,
     )
     app.state.settings = settings
@@ -104,6 +112,15 @@ def create_app(settings: ServiceSettings | None = None, serve_grpc: bool = False
     app.state.slots = Slots(settings.max_concurrency, app.state.metrics)
     app.include_router(v1)
     app.include_router(router)
+    fastapi_openapi = app.openapi
+
+    def openapi() -> dict[str, Any]:
+        # FastAPI's schema with this app's limits (openapi.yaml: the default settings')
+        if app.openapi_schema is None:
+            app.openapi_schema = with_limits(fastapi_openapi(), settings)
+        return app.openapi_schema
+
+    app.openapi = openapi  # type: ignore[method-assign]
     # Inside the body limit (a body over it is a 413, not a 503, even when busy), outside the
     # routing, which reads the body.
     app.add_middleware(

@@ -41,12 +41,58 @@ def _array(items: dict[str, Any], n: int) -> dict[str, Any]:
     return {"type": "array", "items": items, "minItems": n, "maxItems": n}
 
 
-# The shapes are documented by the schema but checked by gdn_service.validate, whose errors say
-# more than pydantic's would (the shape that came, which point is bad).
-Matrix4 = Annotated[list[list[float]], WithJsonSchema(_array(_array({"type": "number"}, 4), 4))]
-Points = Annotated[
-    list[list[float]], WithJsonSchema({"type": "array", "items": _array({"type": "number"}, 3)})
+def _tuple(*items: dict[str, Any]) -> dict[str, Any]:
+    return {
+        "type": "array",
+        "prefixItems": list(items),
+        "minItems": len(items),
+        "maxItems": len(items),
+    }
+
+
+_NUMBER = {"type": "number"}
+
+# The shapes and limits are stated by the schema but checked by gdn_service.validate, whose
+# errors say more than pydantic's would (the shape that came, which point is bad). The limits
+# that are settings (point counts, the coordinate bound, max_grasps) are written into the schema
+# by gdn_service.contract, from the served settings.
+Matrix4 = Annotated[list[list[float]], WithJsonSchema(_array(_array(_NUMBER, 4), 4))]
+# A rigid transform's last row is [0, 0, 0, 1]; that its rotation is orthonormal with det +1
+# a JSON Schema cannot say (the field's description does).
+Pose = Annotated[
+    list[list[float]],
+    WithJsonSchema(
+        _tuple(
+            *[_tuple(_NUMBER, _NUMBER, _NUMBER, {"type": "number"}) for _ in range(3)],
+            {"const": [0, 0, 0, 1]},
+        )
+    ),
 ]
+Points = Annotated[
+    list[list[float]], WithJsonSchema({"type": "array", "items": _array(_NUMBER, 3)})
+]
+# n float32 triples: 16 base64 characters each (12 bytes), never padded (the counts: contract)
+PointsB64 = Annotated[
+    str, WithJsonSchema({"type": "string", "pattern": "^(?:[A-Za-z0-9+/]{16})*$"})
+]
+Vector3 = Annotated[list[float], WithJsonSchema(_array(_NUMBER, 3))]
+
+
+def _given(name: str, schema: dict[str, Any]) -> dict[str, Any]:
+    """JSON Schema: field `name` is there and not null (`schema` is its non-null type)."""
+    return {"required": [name], "properties": {name: schema}}
+
+
+def _not_both(*conditions: dict[str, Any]) -> dict[str, Any]:
+    return {"allOf": list(conditions)}
+
+
+_ARRAY, _STRING, _OBJECT, _TRUE = (
+    {"type": "array"},
+    {"type": "string"},
+    {"type": "object"},
+    {"const": True},
+)
 
 
 class _Strict(BaseModel):
@@ -124,18 +170,35 @@ class GuidanceOptions(_Options):
 
 
 class TablePlaneOptions(_Options):
-    normal: list[float] = Field(
+    normal: Vector3 = Field(
         description="Unit normal [x, y, z] of the table plane in the base frame, pointing up "
-        "(within 30° of +z)."
+        "(within 30° of +z). Unit length and the tilt are the service's checks (a JSON Schema "
+        "cannot state them): 422 table.plane.normal."
     )
     offset: float = Field(
-        description="The plane is {x : normal · x = offset} in the base frame (m)."
+        description="The plane is {x : normal · x = offset} in the base frame (m), within "
+        "±max_coordinate."
     )
 
 
 class TableOptions(_Options):
     # Where the table is: at most one of height, plane and estimate (gdn_service.validate);
     # none of them: the lowest base-frame z of the points (the object rests on the table).
+    # Stated in the schema too: table points only with estimate, one of points and points_b64.
+    model_config = ConfigDict(
+        json_schema_extra={
+            "not": {
+                "anyOf": [
+                    _not_both(_given("height", _NUMBER), _given("plane", _OBJECT)),
+                    _not_both(_given("height", _NUMBER), _given("estimate", _TRUE)),
+                    _not_both(_given("plane", _OBJECT), _given("estimate", _TRUE)),
+                    _not_both(_given("points", _ARRAY), _given("points_b64", _STRING)),
+                ]
+            },
+            "if": {"anyOf": [_given("points", _ARRAY), _given("points_b64", _STRING)]},
+            "then": _given("estimate", _TRUE),
+        }
+    )
     filter: bool = Field(True, description="Reject grasps whose gripper reaches the table.")
     guide: bool = Field(
         True,
@@ -144,8 +207,9 @@ class TableOptions(_Options):
     )
     height: float | None = Field(
         None,
-        description="z of a horizontal table plane in the base frame (m); null: the lowest "
-        "base-frame z of the points (the object rests on the table).",
+        description="z of a horizontal table plane in the base frame (m), within "
+        "±max_coordinate; null: the lowest base-frame z of the points (the object rests on the "
+        "table).",
     )
     plane: TablePlaneOptions | None = Field(
         None, description="Instead of height: a table plane of any tilt (within 30° of level)."
@@ -154,12 +218,15 @@ class TableOptions(_Options):
         False,
         description="Instead of height: fit the plane (RANSAC) to `table.points` (or "
         "`table.points_b64`), points of the table seen by the camera, or without them to the "
-        "request's scene points (`scene_points`, `depth.scene`); 422 when they hold none.",
+        "request's scene points (`scene_points`, `depth.scene`); 422 when they hold none (a "
+        "geometric check, not the schema's).",
     )
     points: Points | None = Field(
-        None, description="Camera-frame points of the table for `estimate` (30 to 200 000)."
+        None,
+        description="Camera-frame points of the table for `estimate` (30 to max_points, each "
+        "coordinate within ±max_coordinate).",
     )
-    points_b64: str | None = Field(
+    points_b64: PointsB64 | None = Field(
         None, description="Instead of table.points: base64 of little-endian float32, n × 3."
     )
     margin: float = Field(
@@ -229,9 +296,10 @@ class DepthInput(_Options):
 
 
 class ApproachConstraint(_Options):
-    direction: list[float] = Field(
-        description="[x, y, z] in the base frame (normalised by the service): the approach "
-        "(hand +z) the grasps should have, e.g. [0, 0, -1] for top-down grasps."
+    direction: Vector3 = Field(
+        description="[x, y, z] in the base frame (normalised by the service; not the zero "
+        "vector): the approach (hand +z) the grasps should have, e.g. [0, 0, -1] for top-down "
+        "grasps."
     )
     max_angle_deg: float = Field(
         gt=0.0, le=180.0, description="Largest angle between a grasp's approach and direction."
@@ -239,17 +307,48 @@ class ApproachConstraint(_Options):
 
 
 class Workspace(_Options):
-    min: list[float] = Field(description="[x, y, z] lower corner of the box, base frame (m).")
-    max: list[float] = Field(description="[x, y, z] upper corner of the box, base frame (m).")
+    min: Vector3 = Field(description="[x, y, z] lower corner of the box, base frame (m).")
+    max: Vector3 = Field(
+        description="[x, y, z] upper corner of the box, base frame (m); ≥ min on every axis."
+    )
 
 
 class GraspRequest(_Strict):
+    # The limits that are settings the schema states as the served settings' (openapi.yaml:
+    # the defaults; the app's description says so). What it cannot state gdn_service.validate
+    # checks (422 naming the field). Stated here too: exactly one cloud; scene points in one
+    # form, and not with depth.scene.
+    model_config = ConfigDict(
+        json_schema_extra={
+            "oneOf": [
+                _given("points", _ARRAY),
+                _given("points_b64", _STRING),
+                _given("depth", _OBJECT),
+            ],
+            "not": {
+                "anyOf": [
+                    _not_both(_given("scene_points", _ARRAY), _given("scene_points_b64", _STRING)),
+                    _not_both(
+                        _given("depth", {"type": "object", **_given("scene", _TRUE)}),
+                        {
+                            "anyOf": [
+                                _given("scene_points", _ARRAY),
+                                _given("scene_points_b64", _STRING),
+                            ]
+                        },
+                    ),
+                ]
+            },
+        }
+    )
+
     points: Points | None = Field(
         None,
-        description="Camera-frame points [[x, y, z], …] in metres (64 to 200 000); exactly one "
-        "of points, points_b64 (the fast path) and depth.",
+        description="Camera-frame points [[x, y, z], …] in metres (min_points to max_points, "
+        "each coordinate within ±max_coordinate: 64 to 200 000 and ±100 m by default); exactly "
+        "one of points, points_b64 (the fast path) and depth.",
     )
-    points_b64: str | None = Field(
+    points_b64: PointsB64 | None = Field(
         None,
         description="Instead of points, and the fast path: base64 of little-endian float32, "
         "n × 3 row-major (a quarter of the bytes of `points`, no per-number JSON parse).",
@@ -268,19 +367,29 @@ class GraspRequest(_Strict):
         "The model sees the object's cloud alone. With table.estimate and no table.points, "
         "the table plane is fitted to them.",
     )
-    scene_points_b64: str | None = Field(
+    scene_points_b64: PointsB64 | None = Field(
         None,
         description="Instead of scene_points: base64 of little-endian float32, n × 3 row-major.",
     )
-    camera_pose: Matrix4 | None = Field(
+    camera_pose: Pose | None = Field(
         None,
         description="T_base_camera, 4 × 4 row-major rigid transform; default identity (the "
-        "points are then already in the base frame). The base frame's +z points up: the model "
+        "points are then already in the base frame). The last row is [0, 0, 0, 1] and the "
+        "translation within ±max_coordinate; that the rotation is orthonormal with det +1 "
+        "(within pose_tolerance) a JSON Schema cannot state: the service checks it (422 "
+        "camera_pose). The base frame's +z points up: the model "
         "sees the cloud from the camera rolled upright about its optical axis (any roll gives "
         "the same grasps), and the table filter measures heights along +z.",
     )
-    num_grasps: Int = Field(100, ge=1, description="Candidates sampled (max: the service's).")
-    top_k: Int = Field(10, ge=1, description="How many ranked grasps to return (≤ num_grasps).")
+    num_grasps: Int = Field(
+        100, ge=1, description="Candidates sampled (at most the service's max_grasps)."
+    )
+    top_k: Int = Field(
+        10,
+        ge=1,
+        description="How many ranked grasps to return (≤ num_grasps: the service's check, "
+        "which a JSON Schema cannot state).",
+    )
     # Checks across fields (one cloud, top_k ≤ num_grasps) are gdn_service.validate's, so the
     # error names the field.
     sampler: SamplerOptions = Field(default_factory=SamplerOptions)
@@ -315,7 +424,7 @@ class GraspRequest(_Strict):
         0,
         ge=0,
         description="When fewer grasps survive, sample num_grasps more (up to the service's "
-        "max_sample_rounds rounds in all); 0: one round. At most top_k.",
+        "max_sample_rounds rounds in all); 0: one round. At most top_k (the service's check).",
     )
 
 

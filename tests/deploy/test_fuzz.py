@@ -5,23 +5,32 @@ violated in turn, wrong methods) and its fuzzing phase, valid and invalid inputs
 answer may be a 5xx, every status must be one the spec declares, every body, Content-Type and
 header must match it, and a request the spec calls invalid must get a 4xx. A random cloud is
 almost never a grasp-able one, so a second run sends the fuzzed options with a real cloud, which
-drives them through the whole pipeline. Deterministic (derandomized); bounded by max_examples.
+drives them through the whole pipeline; there a request the spec calls valid must be accepted
+(positive_data_acceptance), once the rules a JSON Schema cannot state are met (`_meet_the_rules
+_no_schema_states`). Deterministic (derandomized); bounded by max_examples.
+
+The schema fuzzed is the app's own with the fuzz server's settings: openapi.yaml's but for the
+limit the server overrides (max_grasps), which a test checks against the served /openapi.json.
 """
 
 from __future__ import annotations
 
+import base64
 import collections
+import copy
 from pathlib import Path
 
 import httpx
 import numpy as np
 import pytest
 import schemathesis
+import yaml
 from hypothesis import HealthCheck, settings
 from schemathesis.checks import not_a_server_error
 from schemathesis.specs.openapi.checks import (
     content_type_conformance,
     negative_data_rejection,
+    positive_data_acceptance,
     response_headers_conformance,
     response_schema_conformance,
     status_code_conformance,
@@ -48,10 +57,21 @@ FUZZ_SETTINGS = settings(
 pytestmark = pytest.mark.slow  # schemathesis against a served tiny export
 
 
+def _fuzzed_openapi() -> dict:
+    """The app's schema with the fuzz server's limits (GDN_MAX_GRASPS), as it serves it."""
+    from gdn_service.main import create_app
+    from gdn_service.settings import ServiceSettings
+
+    return create_app(ServiceSettings(max_grasps=MAX_GRASPS)).openapi()
+
+
+FUZZED_OPENAPI = _fuzzed_openapi()
+
+
 def _schema(mode: str) -> schemathesis.openapi.OpenApiSchema:
     # an explicit config: nothing is read from a schemathesis.toml lying around
     config = schemathesis.Config.from_dict({"generation": {"mode": mode}})
-    return schemathesis.openapi.from_path(OPENAPI, config=config)
+    return schemathesis.openapi.from_dict(copy.deepcopy(FUZZED_OPENAPI), config=config)
 
 
 every_input = _schema("all")
@@ -75,6 +95,70 @@ def cloud() -> list[list[float]]:
     return np.column_stack([face, 0.6 + 2.0 * face[:, 0] ** 2]).tolist()
 
 
+@pytest.fixture(scope="module")
+def served_model(server) -> dict:
+    return httpx.get(server.url + "/v1/model", timeout=10).json()
+
+
+def _b64(points: np.ndarray) -> str:
+    return base64.b64encode(np.asarray(points, dtype="<f4").tobytes()).decode()
+
+
+# 64 points of a level table 5 cm below the cloud's nearest points (camera frame = base frame's
+# axes: the test's camera_pose rotation is the identity)
+TABLE = np.column_stack([np.mgrid[-0.2:0.2:8j, -0.2:0.2:8j].reshape(2, -1).T, np.full(64, 0.55)])
+
+
+def _meet_the_rules_no_schema_states(body: dict, cloud: list, model: dict) -> None:
+    """Replace what a schema-valid body may get wrong only where openapi.yaml cannot say it
+    (each rule is stated in the field's description and checked by gdn_service.validate)."""
+    # the cloud: a real one instead (a random one is valid but never grasp-able; a random
+    # points_b64's floats or depth image's bytes are NaN, far or no image: values inside base64)
+    body.pop("points_b64", None)
+    body.pop("depth", None)
+    body["points"] = cloud
+    if body.get("scene_points_b64") is not None:  # its float32 values: inside base64 too
+        body["scene_points_b64"] = _b64(np.asarray(cloud) + np.array([0.0, 0.0, 0.1]))
+    # camera_pose: the rotation must be rigid (the schema states the last row and the
+    # translation's bounds): the identity, with the generated translation
+    if body.get("camera_pose") is not None:
+        pose = np.eye(4)
+        pose[:3, 3] = [row[3] for row in body["camera_pose"][:3]]
+        body["camera_pose"] = pose.tolist()
+    # top_k ≤ num_grasps and min_grasps ≤ top_k, across fields; the default num_grasps (100)
+    # is over this server's max_grasps
+    body.setdefault("num_grasps", MAX_GRASPS)
+    body["top_k"] = min(body.get("top_k", 10), body["num_grasps"])
+    body["min_grasps"] = min(body.get("min_grasps", 0), body["top_k"])
+    # the served model's sampler: DDIM steps ≤ its N, DDPM exactly N
+    n = model["metadata"]["diffusion"]["num_steps"]
+    sampler = body.get("sampler") or {}
+    if sampler.get("steps") is not None:
+        ddpm = sampler.get("method") == "ddpm"
+        sampler["steps"] = n if ddpm else min(sampler["steps"], n)
+    if body.get("ranking") == "evaluator" and model["metadata"].get("evaluator") is None:
+        body["ranking"] = "heuristic"
+    # the table: a plane's normal must be a unit vector within 30° of +z; an estimate needs
+    # points on a plane (geometry)
+    table = body.get("table") or {}
+    if table.get("plane") is not None:
+        table["plane"]["normal"] = [0.0, 0.0, 1.0]
+    if table.get("estimate"):
+        if table.get("points_b64") is not None:
+            table["points_b64"] = _b64(TABLE)
+        else:
+            table["points"] = TABLE.tolist()
+    # the approach constraint's direction must not be the zero vector
+    constraint = body.get("approach_constraint")
+    if constraint is not None and not np.linalg.norm(constraint["direction"]) > 1e-9:
+        constraint["direction"] = [0.0, 0.0, -1.0]
+    # the workspace's max ≥ min on each axis
+    box = body.get("workspace")
+    if box is not None:
+        low, high = np.minimum(box["min"], box["max"]), np.maximum(box["min"], box["max"])
+        box["min"], box["max"] = low.tolist(), high.tolist()
+
+
 def _record(case, response, label: str) -> None:
     meta = case.meta
     key = (meta.phase.name.value, meta.generation.mode.value, response.status_code)
@@ -91,14 +175,25 @@ def test_every_operation_conforms_to_the_spec(case, server):
 
 
 @valid_input.parametrize()
-@settings(FUZZ_SETTINGS, max_examples=100)
-def test_fuzzed_options_on_a_real_cloud(case, server, cloud):
+@settings(FUZZ_SETTINGS, max_examples=50)  # each case runs the pipeline
+def test_fuzzed_options_on_a_real_cloud(case, server, cloud, served_model):
     if isinstance(case.body, dict):
-        case.body.pop("points_b64", None)
-        case.body["points"] = cloud
-        case.body.setdefault("num_grasps", MAX_GRASPS)  # the default, 100, is over the limit
-    response = case.call_and_validate(base_url=server.url, checks=CHECKS, timeout=60)
+        _meet_the_rules_no_schema_states(case.body, cloud, served_model)
+    response = case.call_and_validate(
+        base_url=server.url, checks=[*CHECKS, positive_data_acceptance], timeout=60
+    )
     _record(case, response, "cloud")
+
+
+def test_the_fuzzed_schema_is_openapi_yaml_with_the_servers_limits(server):
+    served = httpx.get(server.url + "/openapi.json", timeout=10).json()
+    assert served == FUZZED_OPENAPI
+    committed = yaml.safe_load(OPENAPI.read_text())
+    request = committed["components"]["schemas"]["GraspRequest"]["properties"]
+    for name in ("num_grasps", "top_k", "min_grasps"):
+        assert request[name]["maximum"] == 1000  # the default max_grasps
+        request[name]["maximum"] = MAX_GRASPS
+    assert committed == FUZZED_OPENAPI
 
 
 def test_every_operation_was_fuzzed_and_the_server_lives(server):
@@ -111,6 +206,10 @@ def test_every_operation_was_fuzzed_and_the_server_lives(server):
     paths = {op.split()[-1] for op in CASES}
     assert paths == {"/v1/grasps", "/v1/model", "/healthz", "/readyz", "/metrics"}
     cloud_runs = [c for op, c in CASES.items() if op.startswith("cloud POST")]
-    # the options did reach the pipeline: some real-cloud requests were answered with grasps
-    assert cloud_runs and sum(n for (_, _, status), n in cloud_runs[0].items() if status == 200)
+    # the options did reach the pipeline: most valid real-cloud requests were answered (200)
+    assert cloud_runs
+    positive = {k: n for k, n in cloud_runs[0].items() if k[1] == "positive"}
+    answered = sum(n for (_, _, status), n in positive.items() if status == 200)
+    print(f"  positive real-cloud cases answered 200: {answered} of {sum(positive.values())}")
+    assert answered >= 0.5 * sum(positive.values())
     assert httpx.get(server.url + "/healthz", timeout=5).status_code == 200

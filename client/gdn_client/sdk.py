@@ -19,10 +19,14 @@ exceptions::
     with GraspClient("grpc://127.0.0.1:50051") as client:
         result = client.grasps(points, T_base_camera=np.eye(4), num_grasps=100, top_k=5, seed=0)
 
-A depth image, its intrinsics and the object's mask go as they are (the service back-projects
-them; `depth.scene=True` also sends the pixels outside the mask as the scene)::
+A depth image (H, W) in metres, its intrinsics (`gdn_core.camera.Intrinsics` or a dict of fx,
+fy, cx, cy, width, height) and the object's mask (H, W) bool go as they are (the service
+back-projects them; `scene=True` also sends the pixels outside the mask as the scene)::
 
-    result = client.grasps_from_depth(depth_m, intrinsics, mask, T_base_camera, top_k=5)
+    with GraspClient("http://127.0.0.1:8000") as client:
+        result = client.grasps_from_depth(depth_m, intrinsics, mask, T_base_camera, top_k=5)
+
+(tests/client/test_sdk_examples.py runs these examples against a real server.)
 
 Request and response models are the service's own (`gdn_service.schemas`; over gRPC converted
 by `gdn_service.grpc_convert`), so the SDK cannot drift from the API. Clouds above

@@ -1,0 +1,72 @@
+"""The SDK's docstring examples (gdn_client.sdk), run as written against a real server over REST
+and gRPC: only the server's address is replaced, and the depth example gets a rendered view of
+the committed mug for the names it uses (depth_m, intrinsics, mask, T_base_camera)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from gdn_client import sdk
+from gdn_core.camera import Intrinsics, points_to_pixels
+from gdn_service.local import LocalServer
+
+
+def _examples(doc: str) -> list[str]:
+    """The indented blocks that follow a line ending in '::', dedented."""
+    blocks, lines = [], doc.splitlines()
+    for i, line in enumerate(lines):
+        if not line.rstrip().endswith("::"):
+            continue
+        block = []
+        for following in lines[i + 1 :]:
+            if following.strip() and not following.startswith("    "):
+                break
+            block.append(following[4:])
+        blocks.append("\n".join(block).strip("\n"))
+    return blocks
+
+
+@pytest.fixture(scope="module")
+def server(shipped_model):
+    with LocalServer(shipped_model, grpc=True, capture=True) as srv:
+        srv.wait_listening()
+        srv.wait_ready()
+        yield srv
+
+
+@pytest.fixture(scope="module")
+def depth_names(mug_view):
+    """The depth example's names: the mug's points z-buffered into a 640 × 480 image."""
+    points, T = mug_view
+    K = Intrinsics.from_fov(40.0, 640, 480)
+    uv = np.rint(points_to_pixels(points, K)).astype(int)
+    depth = np.full((K.height, K.width), np.inf)
+    np.minimum.at(depth, (uv[:, 1], uv[:, 0]), points[:, 2])
+    mask = np.isfinite(depth)
+    depth[~mask] = 1.5
+    return {"depth_m": depth, "intrinsics": K, "mask": mask, "T_base_camera": T}
+
+
+def test_the_docstring_has_the_three_examples():
+    blocks = _examples(sdk.__doc__)
+    assert len(blocks) == 3
+    assert "http://127.0.0.1:8000" in blocks[0] and "grpc://127.0.0.1:50051" in blocks[1]
+    assert "grasps_from_depth" in blocks[2]
+
+
+def test_the_docstring_examples_run(server, depth_names):
+    namespace: dict = {}
+    for block in _examples(sdk.__doc__):
+        code = block.replace("http://127.0.0.1:8000", server.url)
+        code = code.replace("grpc://127.0.0.1:50051", server.grpc_url)
+        if "grasps_from_depth" in code:
+            namespace.update(depth_names)
+        exec(compile(code, "gdn_client.sdk docstring", "exec"), namespace)
+        result = namespace["result"]
+        k = len(result.poses)
+        assert result.poses.shape == (k, 4, 4) and result.scores.shape == (k,)
+        assert result.response.counts.returned == k <= 5
+        assert np.all(np.diff(result.scores) <= 0)  # best first
+    # the depth example's mug is a real view: it gets grasps
+    assert len(namespace["result"].poses) >= 1

@@ -186,6 +186,12 @@ components:
         returned:
           type: integer
           title: Returned
+        refined:
+          type: integer
+          title: Refined
+          description: Ranked grasps (past the table, collision and scene filters)
+            that refine_steps moved; 0 without refinement.
+          default: 0
       type: object
       required:
       - sampled
@@ -518,6 +524,19 @@ components:
           description: Drop ranked grasps scoring below this (counts.rejected_score
             says how many).
           default: 0.0
+        refine_steps:
+          type: integer
+          minimum: 0.0
+          title: Refine Steps
+          description: 'Refine the ranked grasps by this many steps of ascent on the
+            learned evaluator''s log P(success) (central differences; at most 5 mm
+            and 3° a step, a step taken only when it raises the score and the moved
+            grasp passes the table, collision, scene, approach and workspace filters),
+            then rank them again (counts.refined: how many moved; timings_ms.refine).
+            0: off. At most the service''s max_refine_steps; needs the evaluator''s
+            ranking. On held-out objects it raised the evaluator''s scores, not the
+            physics success, and added ~100 ms a step (MODEL.md, ''Refinement'').'
+          default: 0
         seed:
           anyOf:
           - type: integer
@@ -853,6 +872,11 @@ components:
         total:
           type: number
           title: Total
+        refine:
+          type: number
+          title: Refine
+          description: Refinement (refine_steps); 0 without.
+          default: 0.0
       type: object
       required:
       - preprocess

@@ -101,6 +101,19 @@ class GraspEvaluator:
         x = self.a * self.logits(T_model_hand, points_model, z_p, table) + self.b
         return 0.5 * (1.0 + np.tanh(0.5 * x))
 
+    def log_probability(
+        self,
+        T_model_hand: np.ndarray,
+        points_model: np.ndarray,
+        z_p: np.ndarray,
+        table: TablePlane | None = None,
+    ) -> np.ndarray:
+        """log P(success) (n,) of grasps (n, 4, 4), as `probability`'s arguments: log σ(x) =
+        −log(1 + e⁻ˣ), without rounding to 0 or −∞ where P is near 1 or 0 (the refinement's
+        objective, `gdn_inference.select`)."""
+        x = self.a * self.logits(T_model_hand, points_model, z_p, table) + self.b
+        return -np.logaddexp(0.0, -x)
+
 
 def load_evaluator(
     model_dir: Path | str,

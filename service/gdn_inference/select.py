@@ -5,6 +5,13 @@ it in the API's types); `gdn eval` and `gdn rank-check` call its `filter_and_ran
 samples, so the evaluation measures the ranking that ships. The ranking is the model folder's
 learned evaluator (`gdn_inference.evaluator`: calibrated P(success)) when it has one, else the
 hand-tuned score (`gdn_inference.ranking`); a request may ask for either.
+
+With `refine` (a request's `refine_steps`), the ranked grasps then take a few steps of ascent on
+the evaluator's log P(success) (`gdn_core.pose_refine`: central differences, one evaluator call
+per step, at most 5 mm and 3° a step, a step taken only when it raises the score and its pose
+passes the same table, collision and scene filters); the moved grasps are filtered again, scored
+again and ranked again with the others (a moved grasp whose fresh score is below its unrefined
+one, or that fails a filter, goes back to its unrefined pose: no score goes down).
 """
 
 from __future__ import annotations
@@ -15,7 +22,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from gdn_core import frames, guidance
+from gdn_core import frames, guidance, pose_refine
 from gdn_core.pointcloud import remove_statistical_outliers
 from gdn_core.table import SCENE_TABLE_BAND, TABLE_MARGIN, TablePlane
 from gdn_inference import filters, ranking
@@ -59,6 +66,7 @@ class Selection:
     ranking: str = "heuristic"
     rejected_scene: int = 0  # clear of the object's cloud, colliding with the scene
     seconds: dict[str, float] = field(default_factory=dict)
+    refined: int = 0  # ranked grasps the refinement moved (T_base_hand holds the moved poses)
 
 
 def filter_and_rank(
@@ -111,6 +119,8 @@ def select_grasps(
     min_score: float = 0.0,
     between_stages: Callable[[str], None] | None = None,
     scene_camera: np.ndarray | None = None,
+    refine: pose_refine.RefineSettings | None = None,
+    refine_within: Callable[[np.ndarray], np.ndarray] | None = None,
 ) -> Selection:
     """Sample, filter and rank grasps for one camera-frame cloud (P, 3) seen from T_base_camera
     (4, 4); table None: no table filter. ranking_by: "evaluator" | "heuristic" | None (the
@@ -123,7 +133,12 @@ def select_grasps(
     table's, which the plane handles exactly, and are left out; the rest, in the model frame
     (`guidance.IndexedCloud`), join the guidance's cost and reject the grasps clear of the
     object's cloud that collide with them (`Selection.rejected_scene`). The object's cloud alone
-    is what the model encodes and the ranking reads."""
+    is what the model encodes and the ranking reads.
+
+    refine: with steps > 0, the ranked grasps are refined by ascent on the evaluator's
+    log-probability (the module's doc; needs the evaluator's ranking), before min_score drops
+    the low scores. refine_within: the caller's own constraints a refinement step must keep,
+    base-frame poses (m, 4, 4) → (m,) bool (the service's approach cone and workspace)."""
     if ranking_by is None:
         ranking_by = "evaluator" if model.evaluator is not None else "heuristic"
     if ranking_by not in RANKINGS:
@@ -131,6 +146,9 @@ def select_grasps(
     if ranking_by == "evaluator" and model.evaluator is None:
         raise ValueError(f"{model.model_dir} holds no evaluator to rank with")
     evaluator = model.evaluator if ranking_by == "evaluator" else None
+    refining = refine is not None and refine.steps > 0
+    if refining and evaluator is None:
+        raise ValueError("refinement ascends the learned evaluator's log-probability: rank by it")
     t_start = time.perf_counter()
     # 1. frames: outliers off the camera's cloud, then the model frame (as in training)
     if remove_outliers and len(points_camera) > OUTLIER_NEIGHBOURS:
@@ -188,9 +206,35 @@ def select_grasps(
     if scene is not None and len(order):
         clear = filters.clear_of_cloud(T_model_hand[order], scene)
         order, scores, rejected_scene = order[clear], scores[clear], int((~clear).sum())
+    refined, refine_s = 0, 0.0
+    if refining and len(order):
+        t_refine = time.perf_counter()
+
+        def feasible(T: np.ndarray) -> np.ndarray:
+            """The filters the grasps passed, on model-frame poses (m, 4, 4) → (m,) bool."""
+            ok = filters.clear_of_cloud(T, prepared)
+            if plane is not None or refine_within is not None:
+                T_base = T_base_model @ T
+                if plane is not None:
+                    ok &= filters.above_table(T_base, plane, table.margin)
+                if refine_within is not None:
+                    ok &= np.asarray(refine_within(T_base), dtype=bool)
+            if scene is not None:
+                ok &= filters.clear_of_cloud(T, scene)
+            return ok
+
+        T_model_hand, order, scores, refined = _refine_ranked(
+            T_model_hand, order, scores, refine, evaluator, points_model, z_p, plane_model, feasible
+        )
+        T_base_hand = T_base_model @ T_model_hand
+        refine_s = time.perf_counter() - t_refine
     confident = scores >= min_score
     t_end = time.perf_counter()
-    seconds.update(preprocess=t_pre - t_start, filter=t_end - t_sampled, total=t_end - t_start)
+    seconds.update(
+        preprocess=t_pre - t_start, filter=t_end - t_sampled - refine_s, total=t_end - t_start
+    )
+    if refining:
+        seconds["refine"] = refine_s
     return Selection(
         T_base_hand=T_base_hand,
         order=order[confident],
@@ -201,7 +245,48 @@ def select_grasps(
         ranking=ranking_by,
         seconds=seconds,
         rejected_scene=rejected_scene,
+        refined=refined,
     )
+
+
+def _refine_ranked(
+    T_model_hand: np.ndarray,
+    order: np.ndarray,
+    scores: np.ndarray,
+    settings: pose_refine.RefineSettings,
+    evaluator: GraspEvaluator,
+    points_model: np.ndarray,
+    z_p: np.ndarray,
+    plane_model: TablePlane | None,
+    feasible: Callable[[np.ndarray], np.ndarray],
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
+    """The ranked grasps `order` (k,) of T_model_hand (n, 4, 4), scored `scores` (k,), refined
+    on the evaluator's log P(success); each moved grasp through `feasible` (the filters) and the
+    evaluator's score again, back to its unrefined pose where either is worse; ranked again.
+    Returns (T_model_hand (n, 4, 4) with the moved poses, order (k,), scores (k,) descending,
+    how many moved)."""
+
+    def objective(T: np.ndarray) -> np.ndarray:
+        return evaluator.log_probability(T, points_model, z_p, plane_model)
+
+    unrefined = T_model_hand[order]
+    result = pose_refine.refine_poses(unrefined, objective, settings, feasible)
+    poses, moved, fresh = result.T, result.moved.copy(), scores.copy()
+    if moved.any():
+        idx = np.flatnonzero(moved)
+        again = feasible(poses[idx])
+        p = evaluator.probability(poses[idx], points_model, z_p, plane_model)
+        better = again & (p >= scores[idx])
+        poses[idx[~better]] = unrefined[idx[~better]]
+        moved[idx[~better]] = False
+        fresh[idx[better]] = p[better]
+    out = T_model_hand.copy()
+    out[order] = poses
+    # best first; ties keep sampling order, as filter_and_rank's
+    by_index = np.argsort(order, kind="stable")
+    order, fresh = order[by_index], fresh[by_index]
+    rank = np.argsort(-fresh, kind="stable")
+    return out, order[rank], fresh[rank], int(moved.sum())
 
 
 def _scene_cloud(

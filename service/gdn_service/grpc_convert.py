@@ -157,7 +157,7 @@ def request_message(request: GraspRequest) -> pb.GraspRequest:
         message.camera_pose.extend(_flat(request.camera_pose))
     scalars = ("num_grasps", "top_k", "seed", "ranking")
     _set(message, {k: getattr(request, k) for k in scalars})
-    for name in ("min_score", "min_grasps"):
+    for name in ("min_score", "min_grasps", "refine_steps"):
         if name in request.model_fields_set:
             setattr(message, name, getattr(request, name))
     if request.depth is not None:

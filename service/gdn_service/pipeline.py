@@ -9,6 +9,7 @@ import hashlib
 import math
 import time
 from collections.abc import Callable
+from functools import partial
 from pathlib import Path
 
 import numpy as np
@@ -16,6 +17,7 @@ import numpy as np
 from gdn_core import gripper
 from gdn_core.finger_contacts import FingerContacts, finger_contacts
 from gdn_core.frames import transform_points
+from gdn_core.pose_refine import RefineSettings
 from gdn_core.so3 import rotmat_to_quat
 from gdn_inference.model import GraspModel
 from gdn_inference.sampling import (
@@ -154,10 +156,16 @@ class GraspPipeline:
             else None
         )
         direction, box = check_approach(request), check_workspace(request)
+        refine = RefineSettings(steps=request.refine_steps) if request.refine_steps else None
+        # a refinement step must keep the grasp in the approach cone and the workspace
+        within = None
+        if refine is not None and (direction is not None or box is not None):
+            within = partial(_within_constraints, direction=direction, box=box, request=request)
         rng = np.random.default_rng(request.seed)
         rounds = self.settings.max_sample_rounds if request.min_grasps > 0 else 1
         kept_poses, kept_scores = [], []
         counts = dict.fromkeys(_REJECTIONS, 0)
+        refined = 0
         seconds: dict[str, float] = {}
         ranking, done = None, 0
         while done < rounds:
@@ -175,8 +183,11 @@ class GraspPipeline:
                 min_score=request.min_score,
                 between_stages=between_stages,
                 scene_camera=checked.scene_camera,
+                refine=refine,
+                refine_within=within,
             )
             ranking = found.ranking
+            refined += found.refined
             for name, value in found.seconds.items():
                 seconds[name] = seconds.get(name, 0.0) + value
             T = found.T_base_hand[found.order]
@@ -202,7 +213,9 @@ class GraspPipeline:
         ms, s = 1000.0, seconds
         return GraspResponse(
             grasps=grasps,
-            counts=Counts(sampled=sampled, **counts, rounds=done, returned=len(grasps)),
+            counts=Counts(
+                sampled=sampled, **counts, rounds=done, returned=len(grasps), refined=refined
+            ),
             ranking=ranking,
             sampler=self._sampler_used(sampler),
             model=self.model_info,
@@ -213,6 +226,7 @@ class GraspPipeline:
                 denoise=ms * s["denoise"],
                 guidance=ms * s["guidance"],
                 filter=ms * s["filter"],
+                refine=ms * s.get("refine", 0.0),
                 total=ms * (time.perf_counter() - t_start),
             ),
             reason=_reason(len(grasps), request.min_grasps, sampled, done, counts),
@@ -244,6 +258,16 @@ def _within_cone(T: np.ndarray, direction: np.ndarray | None, request: GraspRequ
     cos = T[:, :3, 2] @ direction
     limit = math.cos(math.radians(request.approach_constraint.max_angle_deg))
     return cos >= limit - 1e-12
+
+
+def _within_constraints(
+    T: np.ndarray,
+    direction: np.ndarray | None,
+    box: tuple[np.ndarray, np.ndarray] | None,
+    request: GraspRequest,
+) -> np.ndarray:
+    """(n,) bool: within the approach cone and the workspace box (base-frame poses (n, 4, 4))."""
+    return _within_cone(T, direction, request) & _inside_box(T, box)
 
 
 def _inside_box(T: np.ndarray, box: tuple[np.ndarray, np.ndarray] | None) -> np.ndarray:

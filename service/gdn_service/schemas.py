@@ -276,6 +276,17 @@ class GraspRequest(_Strict):
         le=1.0,
         description="Drop ranked grasps scoring below this (counts.rejected_score says how many).",
     )
+    refine_steps: Int = Field(
+        0,
+        ge=0,
+        description="Refine the ranked grasps by this many steps of ascent on the learned "
+        "evaluator's log P(success) (central differences; at most 5 mm and 3° a step, a step "
+        "taken only when it raises the score and the moved grasp passes the table, collision, "
+        "scene, approach and workspace filters), then rank them again (counts.refined: how many "
+        "moved; timings_ms.refine). 0: off. At most the service's max_refine_steps; needs the "
+        "evaluator's ranking. On held-out objects it raised the evaluator's scores, not the "
+        "physics success, and added ~100 ms a step (MODEL.md, 'Refinement').",
+    )
     seed: Annotated[int, Field(ge=0, lt=2**63), BeforeValidator(_whole_number)] | None = Field(
         None, description="Same request + seed + model ⇒ the same grasps."
     )
@@ -343,6 +354,11 @@ class Counts(BaseModel):
     )
     rounds: int = Field(description="Sampling rounds run (more than 1 with min_grasps).")
     returned: int
+    refined: int = Field(
+        0,
+        description="Ranked grasps (past the table, collision and scene filters) that "
+        "refine_steps moved; 0 without refinement.",
+    )
 
 
 class SamplerUsed(BaseModel):
@@ -367,6 +383,7 @@ class Timings(BaseModel):
     guidance: float
     filter: float
     total: float
+    refine: float = Field(0.0, description="Refinement (refine_steps); 0 without.")
 
 
 class GraspResponse(BaseModel):

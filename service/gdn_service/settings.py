@@ -62,6 +62,13 @@ class ServiceSettings(BaseSettings):
         le=10,
         description="Sampling rounds of a request with min_grasps (num_grasps each) at most.",
     )
+    max_refine_steps: int = Field(
+        5,
+        ge=0,
+        le=50,
+        description="Largest refine_steps a request may ask (each step adds an evaluator call on "
+        "13 × the ranked grasps); 0: refinement refused.",
+    )
     max_body_bytes: int = Field(32 * 1024 * 1024, ge=1024, description="Larger bodies get 413.")
     max_concurrency: int = Field(
         2,

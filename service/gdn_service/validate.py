@@ -158,6 +158,7 @@ def check_request(
         )
     if request.ranking == "evaluator" and not has_evaluator:
         raise InputError("ranking", "the served model has no learned evaluator: use 'heuristic'")
+    check_refine(request, settings, has_evaluator)
     if request.min_grasps > request.top_k:
         raise InputError(
             "min_grasps", f"{request.min_grasps} exceeds top_k ({request.top_k}), the most returned"
@@ -202,6 +203,28 @@ def check_request(
         ),
         scene_camera=scene,
     )
+
+
+def check_refine(request: GraspRequest, settings: ServiceSettings, has_evaluator: bool) -> None:
+    """refine_steps within the settings' max_refine_steps, and something to refine with: the
+    model's learned evaluator, ranking by it."""
+    steps = request.refine_steps
+    if steps == 0:
+        return
+    if steps > settings.max_refine_steps:
+        raise InputError("refine_steps", f"{steps} exceeds the maximum {settings.max_refine_steps}")
+    if not has_evaluator:
+        raise InputError(
+            "refine_steps",
+            "the served model has no learned evaluator, whose log-probability refinement "
+            "ascends: use 0",
+        )
+    if request.ranking == "heuristic":
+        raise InputError(
+            "refine_steps",
+            "refinement ascends the learned evaluator's log-probability: rank by the evaluator "
+            "(ranking 'evaluator' or unset), or use 0",
+        )
 
 
 def check_scene_points(points: np.ndarray, field: str, settings: ServiceSettings) -> np.ndarray:

@@ -80,6 +80,7 @@ def test_grasps_are_rigid_sorted_and_counted(server, view):
         "denoise",
         "guidance",
         "filter",
+        "refine",
         "total",
     }
 

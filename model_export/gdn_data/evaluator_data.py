@@ -13,8 +13,9 @@ table`: floating views and views of the object resting on the table), one shard 
 3. "perturbed": stored successes moved 1–3 cm or turned 10–30° about the grasp centre (or both):
    hard negatives that look like good grasps, relabelled by physics (some still hold).
 
-A label is the dataset's: the floating-hand physics test holds the object, and, on the table, the
-open gripper clears the table plane. Grasps and the cloud are stored in the model frame, as the
+A label is the dataset's (`physics_labels`, which `gdn rank-check --refine` labels its grasps
+with too): the floating-hand physics test holds the object, and, on the table, the open gripper
+clears the table plane. Grasps and the cloud are stored in the model frame, as the
 service sees them (the view's preprocessed object points; a table-aware model's table points are
 not stored: the service adds them from the plane). `kept` is the service's verdict before ranking
 (table filter and collision filter), so a ranking is judged on what it would rank.
@@ -90,6 +91,25 @@ def perturb_poses(
     return out
 
 
+def physics_labels(
+    sim: Any,
+    T_obj_hand: np.ndarray,
+    T_world_hand: np.ndarray,
+    on_table: bool,
+    seed: int,
+    first_index: int = 0,
+) -> np.ndarray:
+    """Success labels (n,) bool of grasps, the object's pose in `sim` (a loaded
+    `gdn_sim.physics.GraspPhysics`): the floating-hand physics test holds the object (the grasps
+    in the object frame, T_obj_hand (n, 4, 4)) and, on the table (the world's plane z = 0), the
+    open gripper clears it (the grasps in the world frame, T_world_hand (n, 4, 4)). Grasp i draws
+    its shake from (seed, first_index + i)."""
+    ok = sim.evaluate(T_obj_hand, seed=seed, first_index=first_index)
+    if on_table:
+        ok &= clears_plane(T_world_hand, TablePlane.horizontal(0.0), 0.0)
+    return ok
+
+
 def _choose_views(view_rest: np.ndarray, usable: np.ndarray, cfg: EvaluatorDataConfig, rng):
     """Floating views and table views (round-robin over the rests) among the usable ones."""
     floating = np.flatnonzero((view_rest == 0) & usable)
@@ -147,7 +167,7 @@ def object_rows(entry: dict[str, Any], cfg: EvaluatorDataConfig) -> dict[str, np
         "ddim", eta=1.0, temperature=0.5, guidance=GuidanceSettings(inner_steps=2, extra_steps=3)
     )
     diverse = SamplerSettings("ddim", eta=1.0, temperature=1.0)
-    table_world = TablePlane.horizontal(0.0)
+    table_world = TablePlane.horizontal(0.0)  # physics_labels' table
     out: dict[str, list] = {
         k: [] for k in ("points", "table", "rest", "view", "T", "success", "source", "kept")
     }
@@ -185,9 +205,10 @@ def object_rows(entry: dict[str, Any], cfg: EvaluatorDataConfig) -> dict[str, np
                 T_model_obj @ stored[base], rng, cfg.perturb_translation, cfg.perturb_rotation_deg
             )
             simulated = np.concatenate([T_guided, T_diverse, T_perturbed])
-            ok = sim.evaluate(T_obj_model @ simulated, seed=int(rng.integers(2**31)))
-            if r > 0:
-                ok &= clears_plane(T_world_model @ simulated, table_world, 0.0)
+            seed = int(rng.integers(2**31))
+            ok = physics_labels(
+                sim, T_obj_model @ simulated, T_world_model @ simulated, r > 0, seed
+            )
             n_g, n_d = len(T_guided), len(T_diverse)
             T_all = np.concatenate([T_guided, T_diverse, T_stored, T_perturbed])
             success = np.r_[ok[: n_g + n_d], labels[pick], ok[n_g + n_d :]]

@@ -149,9 +149,71 @@ def rank_check(
         help="Instead: the model's learned evaluator against the heuristic on these evaluator"
         " data folders' test-split views (gdn data evaluator; repeat for several).",
     ),
+    refine: str = typer.Option(
+        "",
+        help="Instead: refinement (a request's refine_steps) on held-out table scenes, these"
+        " step counts (e.g. 1,3) against none: top-1 / top-10 physics success, the evaluator's"
+        " predictions, the time it adds (MODEL.md, 'Refinement').",
+    ),
+    refine_data: list[Path] = typer.Option(
+        [],
+        help="With --refine: table-scene datasets whose test split is held out (repeat; default"
+        " the table preset's and the novel-family presets').",
+    ),
+    refine_objects: int = typer.Option(
+        30, min=1, help="With --refine: random test-split objects per dataset."
+    ),
+    refine_max_translation: float = typer.Option(
+        0.005, min=1e-4, help="With --refine: the trust region's move of one step (m)."
+    ),
+    refine_max_rotation_deg: float = typer.Option(
+        3.0, min=0.01, help="With --refine: the trust region's turn of one step (degrees)."
+    ),
 ) -> None:
-    """Top-1 / top-10 success of the service's ranking, and of the score without each factor."""
+    """Top-1 / top-10 success of the service's ranking, and of the score without each factor.
+
+    Or (--evaluator-data) the learned evaluator's, or (--refine) what refinement does to it."""
     import json
+
+    if refine:
+        import shlex
+        import sys
+
+        from gdn_train.refine_check import (
+            DEFAULT_SETS,
+            RefineCheckConfig,
+            latency_markdown,
+            paired_markdown,
+            run_refine_check,
+        )
+        from gdn_train.refine_check import markdown as refine_markdown
+
+        try:
+            steps = tuple(sorted({0, *(int(x) for x in refine.split(",") if x.strip())}))
+            cfg = RefineCheckConfig(
+                model=str(model),
+                data=tuple(str(d) for d in refine_data) or DEFAULT_SETS,
+                objects=refine_objects,
+                views=views,
+                grasps=grasps,
+                steps=steps,
+                seed=seed,
+                max_translation=refine_max_translation,
+                max_rotation_deg=refine_max_rotation_deg,
+            )
+        except ValueError as bad:
+            raise typer.BadParameter(str(bad), param_hint="--refine") from None
+        report = run_refine_check(cfg)
+        report = {"command": "gdn " + " ".join(shlex.quote(a) for a in sys.argv[1:]), **report}
+        if json_path is not None:
+            json_path.parent.mkdir(parents=True, exist_ok=True)
+            json_path.write_text(json.dumps(report, indent=1))
+        typer.echo(refine_markdown(report["rows"]))
+        typer.echo(paired_markdown(report["rows"]))
+        if report["latency"] is not None:
+            typer.echo(latency_markdown(report["latency"]))
+        typer.echo(f"{len(report['views'])} views in {report['wall_s']:.0f} s")
+        return
 
     from gdn_train.ranking_check import RankCheckConfig, ablation, labelled_views, markdown
 

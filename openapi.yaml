@@ -651,6 +651,7 @@ components:
             ranking. On held-out objects it raised the evaluator''s scores, not the
             physics success, and added ~100 ms a step (MODEL.md, ''Refinement'').'
           default: 0
+          maximum: 5
         seed:
           anyOf:
           - type: integer

@@ -57,6 +57,7 @@ def with_limits(openapi: dict[str, Any], settings: ServiceSettings) -> dict[str,
     # top_k ≤ num_grasps and min_grasps ≤ top_k: both are at most max_grasps
     for name in ("num_grasps", "top_k", "min_grasps"):
         request[name]["maximum"] = settings.max_grasps
+    request["refine_steps"]["maximum"] = settings.max_refine_steps
     table = schemas["TableOptions"]["properties"]
     _cloud(table["points"], MIN_TABLE_POINTS, settings.max_points, settings)
     _cloud_b64(table["points_b64"], MIN_TABLE_POINTS, settings.max_points)

@@ -63,6 +63,9 @@ class Plan:
 
 FULL = Plan(capacity_s=10.0, ramp=True, steady_s=60.0, overload_s=30.0, recovery_s=15.0)
 SHORT = Plan(capacity_s=6.0, ramp=False, steady_s=10.0, overload_s=10.0, recovery_s=8.0)
+# CI's second protocol: every scenario and check of SHORT over shorter windows (the admission and
+# the pipeline are the ones SHORT's REST run already held to its windows)
+SMOKE = Plan(capacity_s=3.0, ramp=False, steady_s=5.0, overload_s=6.0, recovery_s=8.0)
 
 
 PROTOCOL = ["rest"]  # run() sets it: which user class every scenario runs
@@ -334,7 +337,7 @@ def run(
         "note": note,
         "protocol": protocol,
         "time_scale": time_scale,
-        "mode": "short" if plan == SHORT else "full",
+        "mode": {SHORT: "short", SMOKE: "smoke"}.get(plan, "full"),
         "plan": asdict(plan),
         "loadavg_start": load_start,
         "loadavg_end": os.getloadavg(),

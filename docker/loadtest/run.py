@@ -40,7 +40,7 @@ from __future__ import annotations
 
 # phases first: it imports locust, which monkey-patches the standard library (gevent) on import,
 # before anything imports ssl (report imports outcomes, which imports requests)
-from phases import FULL, REPO, SHORT, run  # isort: split
+from phases import FULL, REPO, SHORT, SMOKE, run  # isort: split
 
 import argparse
 import json
@@ -57,6 +57,9 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--out", type=Path, default=REPO / "artifacts" / "loadtest")
     parser.add_argument("--short", action="store_true", help="Every scenario within 60 s.")
+    parser.add_argument(
+        "--smoke", action="store_true", help="Every scenario, shorter windows (~30 s)."
+    )
     parser.add_argument(
         "--max-concurrency",
         type=int,
@@ -87,7 +90,7 @@ def main(argv: list[str] | None = None) -> int:
         result = json.loads(args.from_json.read_text())
         result["checks"] = checks(result)  # judged again: the criteria are report.py's
     else:
-        plan = SHORT if args.short else FULL
+        plan = SMOKE if args.smoke else SHORT if args.short else FULL
         result = run(
             args.out, plan, args.max_concurrency, args.note, args.time_scale, args.protocol
         )

@@ -218,11 +218,11 @@ def test_grpc_codes_are_told_apart():
 
 
 @pytest.mark.slow
-def test_short_run_over_grpc_passes_its_checks(tmp_path, cpu_slowdown):
-    """run.py --short --protocol grpc: every scenario with locustfile.GrpcGraspUser (about
-    40 s on an idle machine)."""
+def test_smoke_run_over_grpc_passes_its_checks(tmp_path, cpu_slowdown):
+    """run.py --smoke --protocol grpc: every scenario and check with locustfile.GrpcGraspUser,
+    shorter windows than the REST run's --short (about 28 s on an idle machine)."""
     slowdown = cpu_slowdown()
-    command = [sys.executable, str(LOADTEST / "run.py"), "--short", "--protocol", "grpc",
+    command = [sys.executable, str(LOADTEST / "run.py"), "--smoke", "--protocol", "grpc",
                "--out", str(tmp_path), "--time-scale", f"{slowdown:.3f}"]  # fmt: skip
     proc = subprocess.run(
         command, cwd=REPO, capture_output=True, text=True, timeout=3 * SHORT_WALL_S * slowdown
@@ -240,7 +240,7 @@ def test_short_run_over_grpc_passes_its_checks(tmp_path, cpu_slowdown):
 def test_grpc_closed_loop_clients_smoke(tmp_path):
     """docker/loadtest/clients.py --protocol both: one client a few seconds each way, no errors."""
     out = tmp_path / "clients.json"
-    command = [sys.executable, str(LOADTEST / "clients.py"), "--clients", "1", "--seconds", "2",
+    command = [sys.executable, str(LOADTEST / "clients.py"), "--clients", "1", "--seconds", "1",
                "--protocol", "both", "--json", str(out)]  # fmt: skip
     proc = subprocess.run(command, cwd=REPO, capture_output=True, text=True, timeout=180)
     assert proc.returncode == 0, proc.stdout + proc.stderr

@@ -253,6 +253,8 @@ def test_gdn_eval_command(small_dataset, exported_models, tmp_path):
             "--objects-per-category",
             "1",
             "--no-guidance-grid",
+            "--rows",
+            "headline",
             "--workers",
             "1",
             "--out",

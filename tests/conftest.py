@@ -100,6 +100,26 @@ def shipped_model() -> Path:
     return SHIPPED_MODEL
 
 
+def _zbuffer(points_camera: np.ndarray, K: Any, background: float) -> tuple[np.ndarray, np.ndarray]:
+    """(depth (H, W) float64 metres, mask (H, W) bool): camera-frame points (n, 3) z-buffered
+    into the pixels they project to (intrinsics K), `background` metres elsewhere."""
+    from gdn_core.camera import points_to_pixels
+
+    uv = np.rint(points_to_pixels(points_camera, K)).astype(int)
+    depth = np.full((K.height, K.width), np.inf)
+    np.minimum.at(depth, (uv[:, 1], uv[:, 0]), points_camera[:, 2])
+    mask = np.isfinite(depth)
+    depth[~mask] = background
+    return depth, mask
+
+
+@pytest.fixture(scope="session")
+def zbuffer():
+    """`zbuffer(points_camera, K, background)` → (depth, mask): a cloud as a depth image and
+    its mask (the depth-input tests' rendering of the mug's view)."""
+    return _zbuffer
+
+
 @pytest.fixture(scope="session")
 def mug_view() -> tuple[np.ndarray, np.ndarray]:
     """(points_camera (2710, 3) float64, T_base_camera (4, 4)): a partial view of a mug, from

@@ -27,7 +27,6 @@ from gdn_client.clutter_scene import ClutterScene
 from gdn_client.scene import TABLE_TOP_Z
 from gdn_client.sdk import GraspClient, build_depth_request
 from gdn_service.depth import depth_clouds
-from gdn_service.local import LocalServer
 from gdn_service.settings import ServiceSettings
 from gdn_sim.objects import CATEGORIES, default_test_objects
 
@@ -40,14 +39,6 @@ THREE = ClutterConfig(scenes=1, objects_min=3, objects_max=3, png=False)
 def clutter_scene():
     with ClutterScene(scene_objects(THREE, 0), seed=0) as scene:
         yield scene
-
-
-@pytest.fixture(scope="module")
-def server(shipped_model):
-    with LocalServer(shipped_model, grpc=True, capture=True) as srv:
-        srv.wait_listening()
-        srv.wait_ready()
-        yield srv
 
 
 def test_scene_objects_are_distinct_test_objects_of_distinct_categories():
@@ -136,7 +127,7 @@ def test_points_and_depth_requests_send_the_same_target_and_scene(clutter_scene)
     np.testing.assert_allclose(served_scene, scene_points, atol=1e-6)
 
 
-def test_a_small_clutter_scene_through_the_service(server, tmp_path, monkeypatch):
+def test_a_small_clutter_scene_through_the_service(grpc_server, tmp_path, monkeypatch):
     """Three objects picked through a real server; the report's claims checked against what was
     sent and what the simulation showed at the end of each try."""
     sent = []
@@ -157,7 +148,7 @@ def test_a_small_clutter_scene_through_the_service(server, tmp_path, monkeypatch
 
     monkeypatch.setattr(ClutterScene, "rest", rest_spy)
     cfg = replace(THREE, out=str(tmp_path))
-    report = run_clutter(cfg, server.url)
+    report = run_clutter(cfg, grpc_server.url)
 
     (scene,) = report["scenes"]
     n, tries, objects = scene["n_objects"], scene["tries"], scene["objects"]
@@ -216,10 +207,10 @@ def test_a_small_clutter_scene_through_the_service(server, tmp_path, monkeypatch
         assert scene["executions"] == 2 * n
 
 
-def test_gdn_pick_clutter_command_over_grpc_with_depth(server, tmp_path):
+def test_gdn_pick_clutter_command_over_grpc_with_depth(grpc_server, tmp_path):
     out = tmp_path / "clutter.json"
     result = subprocess.run(
-        [sys.executable, "-m", "gdn_cli.main", "pick", "--clutter", "--url", server.grpc_url,
+        [sys.executable, "-m", "gdn_cli.main", "pick", "--clutter", "--url", grpc_server.grpc_url,
          "--input", "depth", "--scenes", "1", "--objects-min", "3", "--objects-max", "3",
          "--out", str(tmp_path), "--json", str(out)],
         capture_output=True, text=True, timeout=300,

@@ -8,8 +8,7 @@ import numpy as np
 import pytest
 
 from gdn_client import sdk
-from gdn_core.camera import Intrinsics, points_to_pixels
-from gdn_service.local import LocalServer
+from gdn_core.camera import Intrinsics
 
 
 def _examples(doc: str) -> list[str]:
@@ -28,23 +27,11 @@ def _examples(doc: str) -> list[str]:
 
 
 @pytest.fixture(scope="module")
-def server(shipped_model):
-    with LocalServer(shipped_model, grpc=True, capture=True) as srv:
-        srv.wait_listening()
-        srv.wait_ready()
-        yield srv
-
-
-@pytest.fixture(scope="module")
-def depth_names(mug_view):
+def depth_names(mug_view, zbuffer):
     """The depth example's names: the mug's points z-buffered into a 640 × 480 image."""
     points, T = mug_view
     K = Intrinsics.from_fov(40.0, 640, 480)
-    uv = np.rint(points_to_pixels(points, K)).astype(int)
-    depth = np.full((K.height, K.width), np.inf)
-    np.minimum.at(depth, (uv[:, 1], uv[:, 0]), points[:, 2])
-    mask = np.isfinite(depth)
-    depth[~mask] = 1.5
+    depth, mask = zbuffer(points, K, 1.5)
     return {"depth_m": depth, "intrinsics": K, "mask": mask, "T_base_camera": T}
 
 
@@ -55,11 +42,11 @@ def test_the_docstring_has_the_three_examples():
     assert "grasps_from_depth" in blocks[2]
 
 
-def test_the_docstring_examples_run(server, depth_names):
+def test_the_docstring_examples_run(grpc_server, depth_names):
     namespace: dict = {}
     for block in _examples(sdk.__doc__):
-        code = block.replace("http://127.0.0.1:8000", server.url)
-        code = code.replace("grpc://127.0.0.1:50051", server.grpc_url)
+        code = block.replace("http://127.0.0.1:8000", grpc_server.url)
+        code = code.replace("grpc://127.0.0.1:50051", grpc_server.grpc_url)
         if "grasps_from_depth" in code:
             namespace.update(depth_names)
         exec(compile(code, "gdn_client.sdk docstring", "exec"), namespace)

@@ -11,20 +11,14 @@ import numpy as np
 import pytest
 
 from gdn_client import AsyncGraspClient, GraspClient, GraspServiceError, RetryPolicy
-from gdn_service.local import LocalServer
 
 
-@pytest.fixture(scope="module")
-def server(shipped_model):
-    with LocalServer(shipped_model, grpc=True, capture=True) as srv:
-        srv.wait_listening()
-        srv.wait_ready()
-        yield srv
-
-
-def test_grpc_and_rest_clients_return_the_same(server, mug_view):
+def test_grpc_and_rest_clients_return_the_same(grpc_server, mug_view):
     points, T = mug_view
-    with GraspClient(server.url) as rest, GraspClient(server.grpc_url, timeout=30) as grpc_:
+    with (
+        GraspClient(grpc_server.url) as rest,
+        GraspClient(grpc_server.grpc_url, timeout=30) as grpc_,
+    ):
         assert grpc_.protocol == "grpc" and grpc_.ready()
         a = rest.grasps(points, T, num_grasps=20, top_k=5, seed=4)
         b = grpc_.grasps(points, T, num_grasps=20, top_k=5, seed=4)
@@ -33,31 +27,31 @@ def test_grpc_and_rest_clients_return_the_same(server, mug_view):
     assert a.response.counts == b.response.counts
 
 
-def test_errors_are_the_same_exception(server, mug_view):
-    with GraspClient(server.grpc_url) as client, pytest.raises(GraspServiceError) as info:
+def test_errors_are_the_same_exception(grpc_server, mug_view):
+    with GraspClient(grpc_server.grpc_url) as client, pytest.raises(GraspServiceError) as info:
         client.grasps(mug_view[0], np.diag([1.0, 2.0, 1.0, 1.0]), seed=0)
     assert info.value.status == 422 and info.value.grpc_code == "INVALID_ARGUMENT"
     assert info.value.error.details[0].field == "camera_pose"
     assert "orthonormal" in str(info.value)
 
 
-def test_async_grpc_client_matches_the_sync_one(server, mug_view):
+def test_async_grpc_client_matches_the_sync_one(grpc_server, mug_view):
     points, T = mug_view
-    with GraspClient(server.grpc_url) as client:
+    with GraspClient(grpc_server.grpc_url) as client:
         sync = client.grasps(points, T, num_grasps=20, seed=9)
 
     async def go():
-        async with AsyncGraspClient(server.grpc_url) as client:
+        async with AsyncGraspClient(grpc_server.grpc_url) as client:
             assert await client.ready()
             return await client.grasps(points, T, num_grasps=20, seed=9)
 
     assert np.array_equal(sync.poses, asyncio.run(go()).poses)
 
 
-def test_large_clouds_travel_packed(server, mug_view):
+def test_large_clouds_travel_packed(grpc_server, mug_view):
     rng = np.random.default_rng(0)
     points = np.repeat(mug_view[0], 6, axis=0) + rng.normal(0, 1e-4, (6 * len(mug_view[0]), 3))
-    with GraspClient(server.grpc_url) as client:
+    with GraspClient(grpc_server.grpc_url) as client:
         assert len(client.grasps(points, mug_view[1], num_grasps=10, seed=0).poses) <= 10
 
 
@@ -84,27 +78,28 @@ def test_unknown_schemes_are_refused():
         GraspClient("ftp://127.0.0.1:1")
 
 
-def _rendered(mug_view):
+def _rendered(mug_view, zbuffer):
     """(depth (H, W) m, mask (H, W), intrinsics, T, the mask's points): the mug's points
     z-buffered into a 320 × 240 image, a wall at 1.5 m behind it."""
-    from gdn_core.camera import Intrinsics, depth_to_points, points_to_pixels
+    from gdn_core.camera import Intrinsics, depth_to_points
 
     points, T = mug_view
     K = Intrinsics.from_fov(40.0, 320, 240)
-    uv = np.rint(points_to_pixels(points, K)).astype(int)
-    depth = np.full((K.height, K.width), np.inf)
-    np.minimum.at(depth, (uv[:, 1], uv[:, 0]), points[:, 2])
-    mask = np.isfinite(depth)
-    depth[~mask] = 1.5
+    depth, mask = zbuffer(points, K, 1.5)
     depth = depth.astype(np.float32)
     sent = depth_to_points(np.where(mask, depth, 0.0).astype(np.float64), K)
     return depth, mask, K, T, sent
 
 
-def test_grasps_from_depth_are_those_of_its_points_over_rest_and_grpc(server, mug_view):
-    depth, mask, K, T, sent = _rendered(mug_view)
+def test_grasps_from_depth_are_those_of_its_points_over_rest_and_grpc(
+    grpc_server, mug_view, zbuffer
+):
+    depth, mask, K, T, sent = _rendered(mug_view, zbuffer)
     options = dict(num_grasps=20, top_k=5, seed=4)
-    with GraspClient(server.url) as rest, GraspClient(server.grpc_url, timeout=30) as grpc_:
+    with (
+        GraspClient(grpc_server.url) as rest,
+        GraspClient(grpc_server.grpc_url, timeout=30) as grpc_,
+    ):
         by_points = rest.grasps(sent, T, **options)
         for client in (rest, grpc_):
             by_depth = client.grasps_from_depth(depth, K, mask, T, **options)
@@ -121,7 +116,7 @@ def test_grasps_from_depth_are_those_of_its_points_over_rest_and_grpc(server, mu
         assert len(png.poses) > 0
 
     async def go():
-        async with AsyncGraspClient(server.grpc_url) as client:
+        async with AsyncGraspClient(grpc_server.grpc_url) as client:
             return await client.grasps_from_depth(depth, K, mask, T, **options)
 
     assert np.array_equal(asyncio.run(go()).poses, by_points.poses)
@@ -149,13 +144,13 @@ def _established(port: int) -> int:
 
 
 @pytest.mark.skipif(not Path("/proc/net/tcp").exists(), reason="needs Linux's /proc/net/tcp")
-def test_each_grpc_client_has_its_own_connection(server, mug_view):
+def test_each_grpc_client_has_its_own_connection(grpc_server, mug_view):
     """Two clients of one process, two connections: gRPC's global subchannel pool would share
     one between them, and with several workers on the port (SO_REUSEPORT spreads connections,
     not calls) every client of the process would reach the same worker."""
     points, T = mug_view
-    before = _established(server.grpc_port)
-    with GraspClient(server.grpc_url) as a, GraspClient(server.grpc_url) as b:
+    before = _established(grpc_server.grpc_port)
+    with GraspClient(grpc_server.grpc_url) as a, GraspClient(grpc_server.grpc_url) as b:
         a.grasps(points, T, num_grasps=10, top_k=1, seed=0)
         b.grasps(points, T, num_grasps=10, top_k=1, seed=0)
-        assert _established(server.grpc_port) - before == 2
+        assert _established(grpc_server.grpc_port) - before == 2

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from gdn_core.camera import Intrinsics, depth_to_points, points_to_pixels
+from gdn_core.camera import Intrinsics, depth_to_points
 from gdn_service.depth import encode_f32_m, encode_mask_png, encode_png16_mm, mask_run_lengths
 from gdn_service.pipeline import GraspPipeline
 from gdn_service.schemas import GraspRequest
@@ -28,15 +28,11 @@ def pipeline():
 
 
 @pytest.fixture(scope="module")
-def rendered(mug_view):
+def rendered(mug_view, zbuffer):
     """(depth (H, W) metres, mask (H, W) bool, T_base_camera): the mug's points z-buffered
     into the pixels they project to, a wall at BACKGROUND elsewhere."""
     points, T = mug_view
-    uv = np.rint(points_to_pixels(points, K)).astype(int)
-    depth = np.full((K.height, K.width), np.inf)
-    np.minimum.at(depth, (uv[:, 1], uv[:, 0]), points[:, 2])
-    mask = np.isfinite(depth)
-    depth[~mask] = BACKGROUND
+    depth, mask = zbuffer(points, K, BACKGROUND)
     return depth, mask, T
 
 

@@ -272,17 +272,13 @@ def test_drains_begin_on_sigterm_before_uvicorns_handler():
     assert threading.current_thread() is threading.main_thread()
 
 
-def test_a_depth_request_with_constraints_gives_rests_grasps(server, mug_view):
-    from gdn_core.camera import Intrinsics, points_to_pixels
+def test_a_depth_request_with_constraints_gives_rests_grasps(server, mug_view, zbuffer):
+    from gdn_core.camera import Intrinsics
     from gdn_service.depth import encode_mask_png, encode_png16_mm, mask_run_lengths
 
     points, T = mug_view
     K = Intrinsics.from_fov(40.0, 320, 240)
-    uv = np.rint(points_to_pixels(points, K)).astype(int)
-    depth = np.full((K.height, K.width), np.inf)
-    np.minimum.at(depth, (uv[:, 1], uv[:, 0]), points[:, 2])
-    mask = np.isfinite(depth)
-    depth[~mask] = 1.5
+    depth, mask = zbuffer(points, K, 1.5)
     intrinsics = {"fx": K.fx, "fy": K.fy, "cx": K.cx, "cy": K.cy, "width": 320, "height": 240}
     for mask_field in (encode_mask_png(mask), mask_run_lengths(mask)):
         d = {"image": encode_png16_mm(depth), "encoding": "png16_mm", "intrinsics": intrinsics,

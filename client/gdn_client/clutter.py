@@ -35,7 +35,7 @@ success per execution, failures by cause.
 from __future__ import annotations
 
 import time
-from dataclasses import asdict, dataclass, replace
+from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
@@ -46,19 +46,12 @@ from gdn_client.camera import CameraConfig, body_observation
 from gdn_client.clutter_scene import ClutterScene
 from gdn_client.executor import pick
 from gdn_client.outcomes import Outcome
-from gdn_client.pick import (
-    FLOATING_GRASPS,
-    INPUTS,
-    TABLE_MODEL_GRASPS,
-    TRY_SEED_STRIDE,
-    request_options,
-)
+from gdn_client.pick import INPUTS, TRY_SEED_STRIDE, request_options, with_grasps_per_request
 from gdn_client.pictures import render_trial_png
 from gdn_client.report import CLUTTER_CAUSES, NO_GRASP, WRONG_OBJECT, summarise_clutter
 from gdn_client.scene import TABLE_TOP_Z
 from gdn_client.sdk import GraspClient
 from gdn_core.camera import depth_to_points
-from gdn_core.model_metadata import knows_the_table
 from gdn_sim.objects import CATEGORIES as CAT10
 from gdn_sim.objects import ObjectSpec, default_test_objects
 
@@ -362,9 +355,7 @@ def run_clutter(cfg: ClutterConfig, url: str) -> dict[str, Any]:
     scenes = []
     t0 = time.perf_counter()
     with GraspClient(url, timeout=60.0) as client:
-        if cfg.num_grasps is None:
-            table_model = knows_the_table(client.model()["metadata"])
-            cfg = replace(cfg, num_grasps=TABLE_MODEL_GRASPS if table_model else FLOATING_GRASPS)
+        cfg = with_grasps_per_request(cfg, client)
         for scene_seed, specs in tqdm(jobs, desc="clutter", unit="scene"):
             scenes.append(run_scene(client, specs, scene_seed, cfg, out))
     return {

@@ -36,9 +36,20 @@ from gdn_sim.objects import default_test_objects
 
 TABLE_MODEL_GRASPS = 100
 FLOATING_GRASPS = 1000
+
 # Request seeds of a trial's tries: seed, seed + stride, … (distinct from other trials' seeds).
 TRY_SEED_STRIDE = 1_000_003
 INPUTS = ("points", "depth")
+
+
+def with_grasps_per_request(cfg: Any, client: GraspClient) -> Any:
+    """`cfg` (a pick's or a clutter pick's config) with `num_grasps` set where it is None: the
+    served model's metadata says whether it knows the table (TABLE_MODEL_GRASPS), else the
+    floating model's many (FLOATING_GRASPS), most of which the table's filter rejects."""
+    if cfg.num_grasps is not None:
+        return cfg
+    table_model = knows_the_table(client.model()["metadata"])
+    return replace(cfg, num_grasps=TABLE_MODEL_GRASPS if table_model else FLOATING_GRASPS)
 
 
 @dataclass(frozen=True)
@@ -189,9 +200,7 @@ def run_picks(cfg: PickConfig, url: str) -> dict[str, Any]:
     trials = []
     t0 = time.perf_counter()
     with GraspClient(url, timeout=60.0) as client:
-        if cfg.num_grasps is None:
-            table_model = knows_the_table(client.model()["metadata"])
-            cfg = replace(cfg, num_grasps=TABLE_MODEL_GRASPS if table_model else FLOATING_GRASPS)
+        cfg = with_grasps_per_request(cfg, client)
         for spec, seed in tqdm(jobs, desc="picks", unit="trial"):
             trials.append(run_trial(client, spec, seed, cfg, out))
     gif = None

@@ -272,6 +272,20 @@ def test_drains_begin_on_sigterm_before_uvicorns_handler():
     assert threading.current_thread() is threading.main_thread()
 
 
+def _same_answer_over_both(server, request: GraspRequest) -> dict:
+    """`request` over REST and over gRPC: the same answer but for the timings (asserted);
+    the gRPC one as a dict."""
+    body = request.model_dump(mode="json", exclude_none=True)
+    rest = httpx.post(server.url + "/v1/grasps", json=body, timeout=60)
+    assert rest.status_code == 200, rest.text
+    answer = server.stub.GenerateGrasps(grpc_convert.request_message(request), timeout=60)
+    over_grpc = grpc_convert.response_model(answer).model_dump(exclude={"timings_ms"})
+    over_rest = rest.json()
+    del over_rest["timings_ms"]
+    assert over_grpc == over_rest
+    return over_grpc
+
+
 def test_a_depth_request_with_constraints_gives_rests_grasps(server, mug_view, zbuffer):
     from gdn_core.camera import Intrinsics
     from gdn_service.depth import encode_mask_png, encode_png16_mm, mask_run_lengths
@@ -288,14 +302,7 @@ def test_a_depth_request_with_constraints_gives_rests_grasps(server, mug_view, z
             approach_constraint={"direction": [0.0, 0.0, -1.0], "max_angle_deg": 80.0},
             workspace={"min": [-5.0, -5.0, -5.0], "max": [5.0, 5.0, 5.0]},
         )  # fmt: skip
-        body = request.model_dump(mode="json", exclude_none=True)
-        rest = httpx.post(server.url + "/v1/grasps", json=body, timeout=60)
-        assert rest.status_code == 200, rest.text
-        answer = server.stub.GenerateGrasps(grpc_convert.request_message(request), timeout=60)
-        over_grpc = grpc_convert.response_model(answer).model_dump(exclude={"timings_ms"})
-        over_rest = rest.json()
-        del over_rest["timings_ms"]
-        assert over_grpc == over_rest
+        over_grpc = _same_answer_over_both(server, request)
         assert over_grpc["grasps"] and over_grpc["grasps"][0]["contact_points"] is not None
 
 
@@ -339,14 +346,7 @@ def test_a_scene_request_gives_rests_grasps(server, mug_view):
         request = _request(
             mug_view, num_grasps=30, top_k=8, seed=5, table={"estimate": True}, **cloud
         )
-        body = request.model_dump(mode="json", exclude_none=True)
-        rest = httpx.post(server.url + "/v1/grasps", json=body, timeout=60)
-        assert rest.status_code == 200, rest.text
-        answer = server.stub.GenerateGrasps(grpc_convert.request_message(request), timeout=60)
-        over_grpc = grpc_convert.response_model(answer).model_dump(exclude={"timings_ms"})
-        over_rest = rest.json()
-        del over_rest["timings_ms"]
-        assert over_grpc == over_rest
+        over_grpc = _same_answer_over_both(server, request)
         assert over_grpc["grasps"]
 
 

@@ -99,7 +99,7 @@ class GraspEvaluator:
     ) -> np.ndarray:
         """Calibrated P(success) (n,) of grasps (n, 4, 4) of one cloud (P, 3), z_p (1, D), the
         table plane in the model frame (or None)."""
-        return sigmoid(self.a * self.logits(T_model_hand, points_model, z_p, table) + self.b)
+        return sigmoid(self._calibrated_logits(T_model_hand, points_model, z_p, table))
 
     def log_probability(
         self,
@@ -111,8 +111,19 @@ class GraspEvaluator:
         """log P(success) (n,) of grasps (n, 4, 4), as `probability`'s arguments: log σ(x) =
         −log(1 + e⁻ˣ), without rounding to 0 or −∞ where P is near 1 or 0 (the refinement's
         objective, `gdn_inference.select`)."""
-        x = self.a * self.logits(T_model_hand, points_model, z_p, table) + self.b
+        x = self._calibrated_logits(T_model_hand, points_model, z_p, table)
         return -np.logaddexp(0.0, -x)
+
+    def _calibrated_logits(
+        self,
+        T_model_hand: np.ndarray,
+        points_model: np.ndarray,
+        z_p: np.ndarray,
+        table: TablePlane | None,
+    ) -> np.ndarray:
+        """Platt scaling of `logits` (same arguments): a · logit + b, the calibration fitted on
+        views training never saw."""
+        return self.a * self.logits(T_model_hand, points_model, z_p, table) + self.b
 
 
 def load_evaluator(

@@ -88,16 +88,7 @@ def test_reflection_lists_the_services(server):
 
 def test_grpc_and_rest_give_the_same_grasps(server, mug_view):
     request = _request(mug_view, num_grasps=30, top_k=8, seed=5, table={"margin": 0.01})
-    rest = httpx.post(
-        server.url + "/v1/grasps", json=request.model_dump(mode="json", exclude_none=True),
-        timeout=60,
-    )  # fmt: skip
-    assert rest.status_code == 200, rest.text
-    answer = server.stub.GenerateGrasps(grpc_convert.request_message(request), timeout=60)
-    over_grpc = grpc_convert.response_model(answer).model_dump(exclude={"timings_ms"})
-    over_rest = rest.json()
-    del over_rest["timings_ms"]
-    assert over_grpc == over_rest
+    over_grpc = _same_answer_over_both(server, request)
     assert len(over_grpc["grasps"]) > 0
 
 

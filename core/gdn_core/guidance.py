@@ -106,6 +106,7 @@ class PreparedCloud:
         self.centre = cloud.mean(axis=0)
         self.points = cloud - self.centre  # (N, 3)
         self.c2 = np.einsum("ij,ij->i", self.points, self.points)  # (N,)
+        self.c2_max = float(self.c2.max())
         n = len(cloud)
         self.rhs32 = np.vstack([-2.0 * self.points.T, np.ones(n), self.c2]).astype(np.float32)
         self._grids: dict[float, tuple[np.ndarray, float, np.ndarray] | None] = {}
@@ -205,6 +206,7 @@ class IndexedCloud(PreparedCloud):
         self.centre = cloud.mean(axis=0)
         self.points = cloud - self.centre
         self.c2 = np.einsum("ij,ij->i", self.points, self.points)
+        self.c2_max = float(self.c2.max())
         self._grids = {}
         self._lists: dict[float, _CellList] = {}
 
@@ -346,9 +348,14 @@ def _dense_candidate_pairs(
     value."""
     m, n = len(centres), len(cloud)
     x2 = np.einsum("ij,ij->i", centres, centres)
-    slack = _PRESELECT_SLACK * (x2 + cloud.c2.max() + thresholds**2)
-    # d² − thr² − slack as one matrix product: [x, |x|² − thr² − slack, 1] · [−2c, 1, |c|²]ᵀ.
-    lhs = np.column_stack([centres, x2 - thresholds**2 - slack, np.ones(m)]).astype(np.float32)
+    thr2 = thresholds**2
+    slack = _PRESELECT_SLACK * (x2 + cloud.c2_max + thr2)
+    # d² − thr² − slack as one matrix product: [x, |x|² − thr² − slack, 1] · [−2c, 1, |c|²]ᵀ
+    # (written into float32 column by column: the same rounding as a float64 stack's astype).
+    lhs = np.empty((m, 5), dtype=np.float32)
+    lhs[:, :3] = centres
+    lhs[:, 3] = x2 - thr2 - slack
+    lhs[:, 4] = 1.0
     # flatnonzero + divmod is several times faster than a 2-D nonzero on the mask.
     rows, cols = np.divmod(np.flatnonzero(lhs @ cloud.rhs32 < 0.0), n)
     # (np.take gathers rows about twice as fast as fancy indexing.)
@@ -389,20 +396,29 @@ def _cost_and_gradient(
     x = sphere_centres(T, width) - centre  # (B, S, 3)
     B, S = x.shape[:2]
     thresholds = sphere_radii() + cloud_radius + margin  # (S,)
+    chunk = max(1, _MAX_PAIRS // (S * cloud.dense_width))
+    tiled = np.tile(thresholds, min(B, chunk))  # (chunk · S,) one chunk's sphere thresholds
     cost = np.zeros(B)
     grad = np.zeros((B, 6)) if with_gradient else None
-    chunk = max(1, _MAX_PAIRS // (S * cloud.dense_width))
     for start in range(0, B, chunk):
         xs = x[start : start + chunk]
         b = len(xs)
-        c, g = _sphere_cloud_terms(xs.reshape(-1, 3), cloud, np.tile(thresholds, b), with_gradient)
+        c, g = _sphere_cloud_terms(xs.reshape(-1, 3), cloud, tiled[: b * S], with_gradient)
         cost[start : start + b] = c.reshape(b, S).sum(axis=1)
         if grad is not None:
             g = g.reshape(b, S, 3)
             lever = xs - (T[start : start + b, :3, 3] - centre)[:, None, :]
             grad[start : start + b, :3] = g.sum(axis=1)
-            grad[start : start + b, 3:] = np.cross(lever, g).sum(axis=1)
+            grad[start : start + b, 3:] = _cross(lever, g).sum(axis=1)
     return cost, grad
+
+
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """np.cross of (..., 3) arrays, the same formula and bits, without its axis handling (a few
+    µs a call, which adds up over a request's guidance passes)."""
+    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
+    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
+    return np.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], axis=-1)
 
 
 def collision_cost(

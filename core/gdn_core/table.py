@@ -127,19 +127,33 @@ def table_cost_and_gradient(
         raise ValueError(f"T_frame_hand must have shape (B, 4, 4), got {T.shape}")
     if not margin >= 0.0:
         raise ValueError(f"margin must be ≥ 0, got {margin}")
-    vertices = gripper.hull_vertices(T, width)  # (B, V, 3)
-    depth = margin - (vertices @ plane.normal - plane.offset)  # (B, V)
+    # Heights in the hand frame: n·(R v + t) − offset = (Rᵀn)·v + (n·t − offset), a (3,) × (V, 3)
+    # product per pose instead of moving all V vertices into the plane's frame.
+    normal_hand = np.einsum("bki,k->bi", T[:, :3, :3], plane.normal)  # (B, 3) = Rᵀn
+    v_hand = gripper.hand_to_hull_vertices(width)  # (V, 3) or (B, V, 3)
+    lift = T[:, :3, 3] @ plane.normal - plane.offset  # (B,)
+    if v_hand.ndim == 2:
+        heights = normal_hand @ v_hand.T
+    else:
+        heights = np.einsum("bvi,bi->bv", v_hand, normal_hand)
+    depth = margin - (heights + lift[:, None])  # (B, V)
     active = depth > 0.0
     cost = np.where(active, depth, 0.0).sum(axis=1)
     grad = np.zeros((len(T), 6))
     # Only poses with a vertex within the margin have a gradient (during guidance most have
-    # none): the others' rows stay zero, the rest is the same arithmetic row by row.
+    # none). Each active vertex pulls by ∂C/∂v = −n: Σ ∂C/∂v = −k n over the k active ones, and
+    # Σ (v − t) × (−n) = (R Σ v_hand) × (−n), so one sum of the active hand-frame vertices and
+    # one cross product per pose give the torque.
     touching = np.flatnonzero(active.any(axis=1))
     if len(touching):
-        g = np.where(active[touching, :, None], -plane.normal, 0.0)  # (b, V, 3): ∂C/∂v_k
-        lever = vertices[touching] - T[touching, None, :3, 3]
-        grad[touching, :3] = g.sum(axis=1)
-        grad[touching, 3:] = np.cross(lever, g).sum(axis=1)
+        mask = active[touching].astype(np.float64)  # (b, V)
+        if v_hand.ndim == 2:
+            v_sum = mask @ v_hand  # (b, 3) Σ of the active vertices, hand frame
+        else:
+            v_sum = np.einsum("bv,bvi->bi", mask, v_hand[touching])
+        lever_sum = np.einsum("bij,bj->bi", T[touching, :3, :3], v_sum)
+        grad[touching, :3] = -mask.sum(axis=1)[:, None] * plane.normal
+        grad[touching, 3:] = np.cross(lever_sum, -plane.normal)
     return cost, grad
 
 

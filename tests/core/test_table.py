@@ -161,7 +161,9 @@ def test_the_encoders_cloud_ends_with_the_table_or_repeats_the_object():
 
 
 def _table_cost_and_gradient_every_row(T, plane, margin, width=gripper.OPEN_WIDTH):
-    """The gradient over every pose (before it skipped the poses clear of the margin)."""
+    """The naive form: every pose's vertices moved into the plane's frame, one pull −n per
+    active vertex and one torque per vertex, summed (before the fast form skipped the poses
+    clear of the margin and summed the active vertices in the hand frame)."""
     vertices = gripper.hull_vertices(T, width)
     depth = margin - (vertices @ plane.normal - plane.offset)
     active = depth > 0.0
@@ -174,7 +176,7 @@ def _table_cost_and_gradient_every_row(T, plane, margin, width=gripper.OPEN_WIDT
 
 
 @pytest.mark.parametrize("tilt", [0.0, 0.3])
-def test_skipping_poses_clear_of_the_margin_changes_no_bit(tilt):
+def test_the_fast_table_term_agrees_with_the_naive_one(tilt):
     rng = np.random.default_rng(5)
     plane = TablePlane(np.array([0.0, np.sin(tilt), np.cos(tilt)]), 0.01)
     T = _poses(rng, 300, (-0.05, 0.3))  # some through the table, most clear of it
@@ -184,6 +186,11 @@ def test_skipping_poses_clear_of_the_margin_changes_no_bit(tilt):
         cost_ref, grad_ref = _table_cost_and_gradient_every_row(T, plane, 0.005, width)
         touching = (grad_ref != 0.0).any(axis=1)
         assert 0 < touching.sum() < len(T)
-        assert np.array_equal(cost, cost_ref)
-        assert np.array_equal(grad, grad_ref)  # (−0.0 == 0.0: the rows clear of it are zeros)
+        # the same poses touch (the rows clear of the margin are exact zeros) ...
+        assert np.array_equal((grad != 0.0).any(axis=1), touching)
+        assert np.array_equal(grad[~touching], grad_ref[~touching])
+        assert np.array_equal(cost == 0.0, cost_ref == 0.0)
+        # ... and the sums, taken in another order, agree to rounding
+        np.testing.assert_allclose(cost, cost_ref, rtol=1e-12, atol=1e-15)
+        np.testing.assert_allclose(grad, grad_ref, rtol=1e-12, atol=1e-13)
     assert np.array_equal(table_cost_and_gradient(T[:0], plane)[1], np.zeros((0, 6)))

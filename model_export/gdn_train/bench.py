@@ -34,6 +34,7 @@ from gdn_inference.sampling import (
     service_sampler,
 )
 from gdn_service.local import LocalServer
+from gdn_service.validate import points_to_b64
 
 BENCH_REQUEST = {
     "num_grasps": 100,
@@ -176,9 +177,18 @@ def run_bench(
     from gdn_train.reference import TorchReference
 
     points, T_world_camera, object_id = bench_view()
-    body = {**BENCH_REQUEST, "points": points.tolist(), "camera_pose": T_world_camera.tolist()}
+    # the cloud as the SDK sends it (float32 base64, `points_b64`: the fast path), and as JSON
+    # lists of numbers for the row that shows what the lists cost
+    pose = T_world_camera.tolist()
+    body = {**BENCH_REQUEST, "points_b64": points_to_b64(points), "camera_pose": pose}
+    body_lists = {**BENCH_REQUEST, "points": points.tolist(), "camera_pose": pose}
     n = 10 if quick else requests
-    out: dict[str, Any] = {"object": object_id, "raw_points": len(points), "providers": providers}
+    out: dict[str, Any] = {
+        "object": object_id,
+        "raw_points": len(points),
+        "providers": providers,
+        "cloud_field": "points_b64",
+    }
     server = _start(model_dir, workers=1, providers=providers)
     try:
         out["start_to_ready_s"] = server.ready_s
@@ -188,6 +198,9 @@ def run_bench(
         ms, timings = _latencies(server.url, body, n)
         out["ddim10_guided"] = _summary(ms)
         out["stages_ms"] = {k: float(np.mean([t[k] for t in timings])) for k in timings[0]}
+        out["ddim10_guided_points_lists"] = _summary(
+            _latencies(server.url, body_lists, max(3, n // 4))[0]
+        )
         # the learned evaluator's cost: the filter + rank stage of the same request ranked by
         # the heuristic, interleaved with the default's (the evaluator, when the model has one)
         stage = {"default": [], "heuristic": []}
@@ -209,7 +222,7 @@ def run_bench(
         for count in (1000, 5000) if quick else (1000, 10_000, 50_000, 200_000):
             idx = rng.choice(len(points), count, replace=count > len(points))
             cloud = points[idx] + rng.normal(0, 5e-4, (count, 3))
-            big = {**body, "points": cloud.tolist()}
+            big = {**body, "points_b64": points_to_b64(cloud)}
             by_points[str(count)] = _summary(_latencies(server.url, big, max(3, n // 20))[0])
         out["by_points"] = by_points
         out["rss_mb_1_worker"] = worker_rss_mb(server)
@@ -233,6 +246,11 @@ def run_bench(
     two = _start(model_dir, workers=2, providers=providers)
     try:
         out["throughput_2_workers"] = _throughput(two.url, body, 4, 5.0 if quick else 30.0)
+        # how admission holds up around it: req/s and the share of 503s at 1, 2 and 8 clients
+        out["throughput_by_clients"] = {
+            str(c): _throughput(two.url, body, c, 2.0 if quick else 10.0)
+            for c in ((1, 8) if quick else (1, 2, 8))
+        }
         out["rss_mb_2_workers"] = worker_rss_mb(two)
     finally:
         two.stop()
@@ -249,29 +267,74 @@ def machine() -> str:
     return f"{model}, {os.cpu_count()} cores, {platform.system()} {platform.release()}"
 
 
-def benchmarks_markdown(r: dict[str, Any]) -> str:
-    """BENCHMARKS.md from a `run_bench` result, against the issue's targets."""
-    g, p = r["ddim10_guided"], r["ddpm100_guided"]
+def _shed_share(t: dict[str, Any]) -> float:
+    """The share of a closed-loop run's requests answered 503 (shed by admission)."""
+    total = t["ok"] + t["errors"]
+    return t["status_codes"].get("503", 0) / total if total else 0.0
+
+
+def _headline(r: dict[str, Any]) -> list[tuple[str, float | str | None, str, str]]:
+    """(figure, value, unit, target) of a `run_bench` result; a figure an older result lacks is
+    None (before session 14 the bench sent the cloud as `points` lists)."""
     tp = r["throughput_2_workers"]
-    ref = r["torch_reference_sampling"]["p50"]
-    rss = ", ".join(f"{m:.0f} MB" for m in r["rss_mb_2_workers"])
-    rows = [
+    lists = r.get("ddim10_guided_points_lists")
+    return [
+        ("the cloud sent as", f"`{r.get('cloud_field', 'points')}`", "", ""),
         (
             f"DDIM(10) η={SERVICE_DDIM_ETA:g} α={SERVICE_DDIM_TEMPERATURE:g} + guidance"
             f" K={SERVICE_GUIDANCE_EXTRA_STEPS} M={SERVICE_GUIDANCE_INNER_STEPS} + table,"
             " 100 grasps: p50",
-            f"{g['p50']:.0f} ms",
-            "≤ 50 ms",
+            r["ddim10_guided"]["p50"], "ms", "≤ 50 ms",
         ),
-        ("… p99", f"{g['p99']:.0f} ms", "≤ 80 ms"),
-        ("DDPM(100) + guidance: p50", f"{p['p50']:.0f} ms", "≤ 300 ms"),
-        ("torch-eager reference (sampling only): p50", f"{ref:.0f} ms", ""),
-        ("speed-up vs the reference", f"{r['speedup_vs_reference']:.1f}×", "≥ 3×"),
-        (
-            "throughput, 2 workers, 4 clients",
-            f"{tp['requests_per_s']:.1f} req/s, {tp['errors']} errors",
-            "≥ 30 req/s, 0 errors",
-        ),
+        ("… p99", r["ddim10_guided"]["p99"], "ms", "≤ 80 ms"),
+        ("… the cloud as JSON lists (`points`): p50", lists["p50"] if lists else None, "ms", ""),
+        ("DDPM(100) + guidance: p50", r["ddpm100_guided"]["p50"], "ms", "≤ 300 ms"),
+        ("torch-eager reference (sampling only): p50",
+         r["torch_reference_sampling"]["p50"], "ms", ""),
+        ("speed-up vs the reference", r["speedup_vs_reference"], "×", "≥ 10×"),
+        ("throughput, 2 workers, 4 clients", tp["requests_per_s"], "req/s", "≥ 30 req/s"),
+        ("… their 503s", 100.0 * _shed_share(tp), "%", "0 %"),
+        ("… other errors", float(tp["errors"] - tp["status_codes"].get("503", 0)), "", "0"),
+        ("RSS per worker (the larger)", max(r["rss_mb_2_workers"]), "MB", "≤ 300 MB"),
+        ("start to ready", r["start_to_ready_s"], "s", "≤ 3 s"),
+    ]  # fmt: skip
+
+
+def _figure(value: float | str | None, unit: str) -> str:
+    if value is None:
+        return "–"
+    if isinstance(value, str):
+        return value
+    digits = 1 if unit in ("×", "req/s", "%", "s") else 0
+    return f"{value:.{digits}f}{'' if unit in ('×', '%', '') else ' '}{unit}"
+
+
+def before_after_markdown(before: dict[str, Any], after: dict[str, Any]) -> str:
+    """The headline figures of two `run_bench` results side by side (`gdn bench --baseline`:
+    an earlier run's JSON against this one), with the change of each."""
+    lines = [
+        f"Before: `gdn bench` on {before['date']}, {before['machine']}; after: on"
+        f" {after['date']}, {after['machine']}.",
+        "",
+        "| figure | before | after | change | target |",
+        "|---|---|---|---|---|",
+    ]
+    for (name, b, unit, target), (_, a, _, _) in zip(
+        _headline(before), _headline(after), strict=True
+    ):
+        change = "–"
+        if isinstance(a, float | int) and isinstance(b, float | int):
+            change = f"{a - b:+.1f}" + (f" ({(a - b) / b:+.0%})" if b else "")
+        lines.append(f"| {name} | {_figure(b, unit)} | {_figure(a, unit)} | {change} | {target} |")
+    return "\n".join([*lines, ""])
+
+
+def benchmarks_markdown(r: dict[str, Any], before: dict[str, Any] | None = None) -> str:
+    """BENCHMARKS.md's generated part from a `run_bench` result, against the issue's targets
+    (and, with `before`, an earlier result's figures beside this one's)."""
+    rows = [(name, _figure(v, unit), target) for name, v, unit, target in _headline(r)]
+    rows.insert(
+        -2,
         (
             "learned evaluator: filter + rank stage, minus the heuristic's (median)",
             f"{r['ranking_filter_ms']['default'] - r['ranking_filter_ms']['heuristic']:+.1f} ms"
@@ -279,16 +342,14 @@ def benchmarks_markdown(r: dict[str, Any]) -> str:
             f" {r['ranking_filter_ms']['heuristic']:.1f})",
             "≤ 10 ms",
         ),
-        ("RSS per worker", rss, "≤ 300 MB"),
-        ("start to ready", f"{r['start_to_ready_s']:.1f} s", "≤ 3 s"),
-    ]
+    )
+    by_clients = {**r.get("throughput_by_clients", {}), "4": r["throughput_2_workers"]}
     lines = [
-        "# Benchmarks",
-        "",
         f"`gdn bench` on {r['date']}, {r['machine']}. One uvicorn worker with one intra-op",
         f"thread, over real HTTP on loopback; the cloud: a rendered view of {r['object']}",
-        f"({r['raw_points']} raw points → 1024). Providers (GDN_PROVIDERS="
-        f"{r.get('providers', 'cpu')}): generator on"
+        f"({r['raw_points']} raw points → 1024), sent as `{r.get('cloud_field', 'points')}`"
+        " (`points_b64`: as the SDK sends it)."
+        f" Providers (GDN_PROVIDERS={r.get('providers', 'cpu')}): generator on"
         f" {', '.join(r.get('providers_in_use', {}).get('generator', ['CPUExecutionProvider']))}.",
         "",
         "| figure | measured | target |",
@@ -297,6 +358,14 @@ def benchmarks_markdown(r: dict[str, Any]) -> str:
         "",
         "Per-stage mean (ms, as the service reports them): "
         + ", ".join(f"{k} {v:.1f}" for k, v in r["stages_ms"].items()),
+        "",
+        "| clients (2 workers, a new connection per request) | req/s | 503s | other errors |",
+        "|---|---|---|---|",
+        *(
+            f"| {c} | {t['requests_per_s']:.1f} | {100 * _shed_share(t):.1f} % |"
+            f" {t['errors'] - t['status_codes'].get('503', 0)} |"
+            for c, t in sorted(by_clients.items(), key=lambda kv: int(kv[0]))
+        ),
         "",
         "| num_grasps | p50 ms | p99 ms |",
         "|---|---|---|",
@@ -307,11 +376,32 @@ def benchmarks_markdown(r: dict[str, Any]) -> str:
         *(f"| {k} | {v['p50']:.0f} | {v['p99']:.0f} |" for k, v in r["by_points"].items()),
         "",
     ]
+    if before is not None:
+        lines += ["Against an earlier run (`--baseline`):", "", before_after_markdown(before, r)]
     return "\n".join(lines)
 
 
-def write_outputs(result: dict[str, Any], json_path: Path | None, md_path: Path | None) -> None:
+# BENCHMARKS.md keeps its hand-written sections: `gdn bench` rewrites only what lies between
+# these lines (a file without them gets them, around the whole table, at its top).
+MARKDOWN_BEGIN = "<!-- gdn bench: begin (generated; the rest of this file is not) -->"
+MARKDOWN_END = "<!-- gdn bench: end -->"
+
+
+def write_outputs(
+    result: dict[str, Any],
+    json_path: Path | None,
+    md_path: Path | None,
+    before: dict[str, Any] | None = None,
+) -> None:
     if json_path is not None:
         json_path.write_text(json.dumps(result, indent=1))
-    if md_path is not None:
-        md_path.write_text(benchmarks_markdown(result))
+    if md_path is None:
+        return
+    generated = f"{MARKDOWN_BEGIN}\n{benchmarks_markdown(result, before)}\n{MARKDOWN_END}"
+    text = md_path.read_text() if md_path.exists() else ""
+    if MARKDOWN_BEGIN in text and MARKDOWN_END in text:
+        head, rest = text.split(MARKDOWN_BEGIN, 1)
+        text = head + generated + rest.split(MARKDOWN_END, 1)[1]
+    else:
+        text = f"# Benchmarks\n\n{generated}\n" + (f"\n{text}" if text else "")
+    md_path.write_text(text)

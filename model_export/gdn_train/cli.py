@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import typer
@@ -173,8 +174,6 @@ def rank_check(
     """Top-1 / top-10 success of the service's ranking, and of the score without each factor.
 
     Or (--evaluator-data) the learned evaluator's, or (--refine) what refinement does to it."""
-    import json
-
     if refine:
         import shlex
         import sys
@@ -252,6 +251,13 @@ def bench(
         help="The service's onnxruntime providers (GDN_PROVIDERS): cpu, or cuda (needs "
         "onnxruntime-gpu, the [gpu] extra, and a CUDA device; untested here: no GPU was lent).",
     ),
+    baseline: Path | None = typer.Option(
+        None,
+        exists=True,
+        dir_okay=False,
+        help="An earlier run's --json: its figures are printed (and written) beside this run's,"
+        " before → after.",
+    ),
 ) -> None:
     """Latency, throughput, memory and start-up of the service over HTTP vs torch eager."""
     from gdn_inference.model import check_providers
@@ -261,10 +267,19 @@ def bench(
         check_providers(providers)  # before the servers start: their error is in their logs
     except (ValueError, RuntimeError) as exc:
         raise typer.BadParameter(str(exc), param_hint="--providers") from exc
+    before = None
+    if baseline is not None:  # read before the run: a bad file fails in a second, not minutes
+        try:
+            before = json.loads(baseline.read_text())
+            _ = before["ddim10_guided"]["p50"], before["date"], before["machine"]
+        except (ValueError, KeyError, TypeError) as exc:
+            raise typer.BadParameter(
+                f"{baseline} is not a `gdn bench --json` result ({exc!r})", param_hint="--baseline"
+            ) from exc
     result = run_bench(model, requests, quick, providers.strip().lower())
     # a str, not a Path: Path("") is "." (the folder), so '' could not mean "skip"
-    write_outputs(result, json_path, Path(markdown) if markdown else None)
-    typer.echo(benchmarks_markdown(result))
+    write_outputs(result, json_path, Path(markdown) if markdown else None, before)
+    typer.echo(benchmarks_markdown(result, before))
 
 
 def train_evaluator(

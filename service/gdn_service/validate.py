@@ -7,6 +7,7 @@ limits that come from the settings. Nothing is silently repaired.
 
 from __future__ import annotations
 
+import base64
 from dataclasses import dataclass
 
 import numpy as np
@@ -35,6 +36,15 @@ class CheckedRequest:
     table_plane: TablePlane | None = None
     # (m, 3) float64 camera-frame points of the surroundings, None without
     scene_camera: np.ndarray | None = None
+
+
+def points_to_b64(points: np.ndarray) -> str:
+    """(n, 3) points → a `points_b64` field: little-endian float32 xyz triples in base64 (the
+    format `_decode_b64` reads; the fast path of a request's clouds)."""
+    points = np.asarray(points, dtype=np.float64)
+    if points.ndim != 2 or points.shape[1] != 3:
+        raise ValueError(f"points must have shape (n, 3), got {points.shape}")
+    return base64.b64encode(np.ascontiguousarray(points, dtype="<f4").tobytes()).decode("ascii")
 
 
 def _decode_b64(text: str, field: str = "points_b64") -> np.ndarray:

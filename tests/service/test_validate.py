@@ -15,7 +15,7 @@ import pytest
 
 from gdn_service.schemas import GraspRequest
 from gdn_service.settings import ServiceSettings
-from gdn_service.validate import CheckedRequest, InputError, check_request
+from gdn_service.validate import CheckedRequest, InputError, check_request, points_to_b64
 
 MODEL_STEPS = 100  # the served model's N (the shipped model's, not that it matters here)
 # explicit limits, so a GDN_* variable in the environment cannot move them
@@ -83,6 +83,12 @@ def test_no_camera_pose_means_the_points_are_in_the_base_frame():
 def test_points_b64_decodes_to_the_same_cloud_as_points():
     checked = _check(_request(points=None, points_b64=B64))
     np.testing.assert_array_equal(checked.points_camera, CLOUD)
+
+
+def test_points_to_b64_writes_the_format_the_service_reads():
+    assert points_to_b64(CLOUD) == B64  # float32 little-endian triples, base64
+    with pytest.raises(ValueError, match=r"shape \(n, 3\)"):
+        points_to_b64(CLOUD[:, :2])
 
 
 # ---------------------------------------------------------------- one cloud

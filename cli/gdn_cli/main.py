@@ -60,6 +60,12 @@ LAZY_COMMANDS: dict[str, LazyCommand] = {
         "Export a run's EMA weights to ONNX (encoder + denoiser/decoder) with their metadata.",
         "train",
     ),
+    "quantize": LazyCommand(
+        "gdn_train.cli",
+        "quantize",
+        "Write the generator's int8 twin (denoiser.int8.onnx) beside its fp32 graph.",
+        "train",
+    ),
     "eval": LazyCommand(
         "gdn_train.cli",
         "evaluate",

@@ -86,6 +86,16 @@ _HULL_BASE, _HULL_DIRECTION, _HULL_LABELS = _finger_points_to_hand(
     np.array(_HULL["finger_vertices"]).reshape(-1, 3),
 )
 
+# The farthest any hull vertex lies from the hand origin at any opening: a vertex moves along a
+# line as the fingers open, and its distance from the origin is convex along it, so the largest
+# is at closed or fully open.
+HULL_REACH: float = float(
+    max(
+        np.linalg.norm(_HULL_BASE + s * _HULL_DIRECTION, axis=1).max()
+        for s in (0.0, 0.5 * OPEN_WIDTH)
+    )
+)
+
 _CP = _DATA["control_points"]
 _cp_base, _cp_direction, _ = _finger_points_to_hand(
     np.array([_CP["hand_base"]]), np.array([_CP["finger_base"], _CP["finger_tip"]])

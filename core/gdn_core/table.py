@@ -127,33 +127,43 @@ def table_cost_and_gradient(
         raise ValueError(f"T_frame_hand must have shape (B, 4, 4), got {T.shape}")
     if not margin >= 0.0:
         raise ValueError(f"margin must be ≥ 0, got {margin}")
+    cost = np.zeros(len(T))
+    grad = np.zeros((len(T), 6))
+    # A vertex lies at most HULL_REACH from the hand origin: a pose whose origin stands that far
+    # above the margin has no vertex within it (during guidance most do), so only the others'
+    # heights are computed; the rest keep cost and gradient 0.
+    lift = T[:, :3, 3] @ plane.normal - plane.offset  # (B,) the hand origin's height
+    near = np.flatnonzero(lift < margin + gripper.HULL_REACH)
+    if not len(near):
+        return cost, grad
+    T, lift = T[near], lift[near]
     # Heights in the hand frame: n·(R v + t) − offset = (Rᵀn)·v + (n·t − offset), a (3,) × (V, 3)
     # product per pose instead of moving all V vertices into the plane's frame.
-    normal_hand = np.einsum("bki,k->bi", T[:, :3, :3], plane.normal)  # (B, 3) = Rᵀn
-    v_hand = gripper.hand_to_hull_vertices(width)  # (V, 3) or (B, V, 3)
-    lift = T[:, :3, 3] @ plane.normal - plane.offset  # (B,)
+    normal_hand = np.einsum("bki,k->bi", T[:, :3, :3], plane.normal)  # (b, 3) = Rᵀn
+    v_hand = gripper.hand_to_hull_vertices(width)  # (V, 3), or (B, V, 3) for per-pose widths
+    if v_hand.ndim == 3:
+        v_hand = v_hand[near]
     if v_hand.ndim == 2:
         heights = normal_hand @ v_hand.T
     else:
         heights = np.einsum("bvi,bi->bv", v_hand, normal_hand)
-    depth = margin - (heights + lift[:, None])  # (B, V)
+    depth = margin - (heights + lift[:, None])  # (b, V)
     active = depth > 0.0
-    cost = np.where(active, depth, 0.0).sum(axis=1)
-    grad = np.zeros((len(T), 6))
-    # Only poses with a vertex within the margin have a gradient (during guidance most have
-    # none). Each active vertex pulls by ∂C/∂v = −n: Σ ∂C/∂v = −k n over the k active ones, and
+    cost[near] = np.where(active, depth, 0.0).sum(axis=1)
+    # Each active vertex pulls by ∂C/∂v = −n: Σ ∂C/∂v = −k n over the k active ones, and
     # Σ (v − t) × (−n) = (R Σ v_hand) × (−n), so one sum of the active hand-frame vertices and
     # one cross product per pose give the torque.
     touching = np.flatnonzero(active.any(axis=1))
     if len(touching):
-        mask = active[touching].astype(np.float64)  # (b, V)
+        mask = active[touching].astype(np.float64)  # (k, V)
         if v_hand.ndim == 2:
-            v_sum = mask @ v_hand  # (b, 3) Σ of the active vertices, hand frame
+            v_sum = mask @ v_hand  # (k, 3) Σ of the active vertices, hand frame
         else:
             v_sum = np.einsum("bv,bvi->bi", mask, v_hand[touching])
         lever_sum = np.einsum("bij,bj->bi", T[touching, :3, :3], v_sum)
-        grad[touching, :3] = -mask.sum(axis=1)[:, None] * plane.normal
-        grad[touching, 3:] = np.cross(lever_sum, -plane.normal)
+        rows = near[touching]
+        grad[rows, :3] = -mask.sum(axis=1)[:, None] * plane.normal
+        grad[rows, 3:] = np.cross(lever_sum, -plane.normal)
     return cost, grad
 
 

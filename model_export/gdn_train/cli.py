@@ -41,6 +41,17 @@ def export(
     typer.echo(f"exported {metadata['model_kind']} model to {out}")
 
 
+def quantize(
+    model: Path = typer.Argument(
+        ..., exists=True, file_okay=False, help="An exported model folder."
+    ),
+) -> None:
+    """Write the generator's int8 twin (denoiser.int8.onnx) beside its fp32 graph."""
+    from gdn_train.export import quantize_generator
+
+    typer.echo(f"wrote {quantize_generator(model)}")
+
+
 def evaluate(
     model: Path = typer.Option(DEFAULT_MODEL, help="The GDN model folder."),
     euclidean: Path | None = typer.Option(None, help="A GDN-Euclidean model folder (a row)."),

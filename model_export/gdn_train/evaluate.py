@@ -226,10 +226,11 @@ _MODELS: dict[str, Any] = {}
 
 
 def _model(model_dir: str) -> Any:
-    from gdn_inference.model import GraspModel
+    from gdn_inference.model import SERVICE_PRECISION, GraspModel
 
     if model_dir not in _MODELS:
-        _MODELS[model_dir] = GraspModel(model_dir, threads=1)
+        # the generator at the service's precision: the evaluation measures what ships
+        _MODELS[model_dir] = GraspModel(model_dir, threads=1, precision=SERVICE_PRECISION)
     return _MODELS[model_dir]
 
 

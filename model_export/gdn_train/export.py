@@ -4,7 +4,9 @@ The EMA weights are exported. Graphs (dynamic batch, float32, opset 18):
 - encoder.onnx: points (B, P, 3) normalised, centroids1 (B, S1), neighbours1 (B, S1, K1),
   centroids2 (B, S2), neighbours2 (B, S2, K2) int64 → z_p (B, D);
 - denoiser.onnx (gdn, euclidean): grasp (N, 12 | 9), step (1,) int64, z_p (1, D) → eps (N, 6 | 9);
-- decoder.onnx (cvae): latent (N, L), z_p (1, D) → grasp (N, 9) = [t, 6D].
+- decoder.onnx (cvae): latent (N, L), z_p (1, D) → grasp (N, 9) = [t, 6D];
+- denoiser.int8.onnx (decoder.int8.onnx): the generator with its Gemms quantized to int8
+  (`quantize_generator`; the service's choice on a CPU, `GDN_DENOISER_PRECISION`).
 The generators serve one cloud per call: its context broadcasts over the N grasps, so the FiLM
 terms (a, b of every block) are computed once per diffusion step rather than once per grasp.
 Both carry the same `gdn_core.model_metadata` JSON, which the service reads.
@@ -14,6 +16,7 @@ from __future__ import annotations
 
 import datetime as dt
 import json
+import logging
 import platform
 from pathlib import Path
 from typing import Any
@@ -188,6 +191,55 @@ def _export_graph(
     )
 
 
+class _DropMessage(logging.Filter):
+    """Drops the log records whose message contains `text`."""
+
+    def __init__(self, text: str):
+        super().__init__()
+        self.text = text
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        return self.text not in record.getMessage()
+
+
+def quantize_generator(model_dir: Path) -> Path:
+    """Write the generator's int8 twin beside it (`gdn_inference.model.int8_file`): onnxruntime's
+    dynamic quantization of its linear layers (weights int8 per tensor, activations quantized per
+    call: DynamicQuantizeLinear + MatMulInteger),
+    the fp32 graph's metadata carried over so the service reads the same model. Deterministic:
+    the same fp32 graph gives the same file. Returns its path."""
+    import onnx
+    from onnxruntime.quantization import QuantType, quantize_dynamic
+
+    from gdn_inference.model import int8_file
+
+    model_dir = Path(model_dir)
+    proto = onnx.load(str(model_dir / "encoder.onnx"))
+    text = next((p.value for p in proto.metadata_props if p.key == METADATA_KEY), None)
+    if text is None:
+        raise ValueError(f"{model_dir}/encoder.onnx carries no {METADATA_KEY}")
+    source = model_dir / json.loads(text)["graphs"]["generator"]["file"]
+    target = model_dir / int8_file(source.name)
+    # (the quantizer splits each Gemm into MatMul + Add and quantizes the MatMul: both named;
+    # its advice to run its shape pre-processing first concerns convolutions, not these layers)
+    advice = _DropMessage("pre-processing before quantization")
+    logging.getLogger().addFilter(advice)
+    try:
+        quantize_dynamic(
+            str(source),
+            str(target),
+            weight_type=QuantType.QInt8,
+            op_types_to_quantize=["Gemm", "MatMul"],
+        )
+    finally:
+        logging.getLogger().removeFilter(advice)
+    fp32, int8 = onnx.load(str(source)), onnx.load(str(target))
+    del int8.metadata_props[:]  # the quantizer's own entries ("onnx.infer") go too
+    int8.metadata_props.extend(fp32.metadata_props)
+    onnx.save_model(int8, str(target))
+    return target
+
+
 def export_model(run_dir: Path, out_dir: Path) -> dict[str, Any]:
     """Export a run's EMA model to out_dir/{encoder,denoiser|decoder}.onnx; returns the metadata.
 
@@ -219,6 +271,7 @@ def export_model(run_dir: Path, out_dir: Path) -> dict[str, Any]:
         shared_context=True,
         metadata_text=text,
     )
+    quantize_generator(out_dir)  # the int8 twin the service runs on a CPU (GDN_DENOISER_PRECISION)
     (out_dir / "metadata.json").write_text(json.dumps(metadata, indent=1, sort_keys=True))
     # the same weights for the torch-eager reference of `gdn bench` (not read by the service)
     write_torch_state(model, cfg.to_dict(), out_dir)

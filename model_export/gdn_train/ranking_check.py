@@ -35,7 +35,7 @@ def labelled_views(cfg: RankCheckConfig, progress: bool = True) -> list[dict[str
     """Per view: the model-frame cloud, the sampled grasps, their physics labels, the filter."""
     from gdn_data.loader import shard_paths
     from gdn_inference import filters
-    from gdn_inference.model import GraspModel
+    from gdn_inference.model import SERVICE_PRECISION, GraspModel
     from gdn_inference.sampling import SamplerSettings, sample_grasps, service_guidance
     from gdn_sim import objects, physics
     from gdn_train.evaluate import view_for_evaluation
@@ -43,7 +43,7 @@ def labelled_views(cfg: RankCheckConfig, progress: bool = True) -> list[dict[str
     root = Path(cfg.data)
     manifest = json.loads((root / "manifest.json").read_text())
     protocol = physics.ProtocolParams(**manifest["config"]["protocol"])
-    model = GraspModel(cfg.model, threads=1)
+    model = GraspModel(cfg.model, threads=1, precision=SERVICE_PRECISION)
     settings = SamplerSettings("ddim", guidance=service_guidance())
     rng = np.random.default_rng(cfg.seed)
     finished = {path.stem for path in shard_paths(root)}

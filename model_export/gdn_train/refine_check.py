@@ -251,11 +251,11 @@ def summarise(views: list[dict[str, Any]], steps: tuple[int, ...]) -> list[dict[
 def run_refine_check(cfg: RefineCheckConfig, progress: bool = True) -> dict[str, Any]:
     """Every view of every set (module doc); {"config", "rows", "views", "wall_s"}."""
     from gdn_data.generate import object_seed
-    from gdn_inference.model import GraspModel
+    from gdn_inference.model import SERVICE_PRECISION, GraspModel
     from gdn_sim import objects, physics
 
     t_start = time.perf_counter()
-    model = GraspModel(cfg.model, threads=1)
+    model = GraspModel(cfg.model, threads=1, precision=SERVICE_PRECISION)
     if model.evaluator is None:
         raise ValueError(f"{cfg.model} holds no evaluator.onnx: nothing to refine with")
     sampler = _service_sampler(model.kind)

@@ -28,6 +28,46 @@ PROVIDERS = {
 }
 PROVIDERS_SETTING = "GDN_PROVIDERS"
 
+# The generator's precision (GDN_DENOISER_PRECISION / `denoiser_precision`): "fp32", the graph
+# as exported; "int8", its dynamically quantized twin beside it (`int8_file`: the Gemms' weights
+# in int8, activations quantized per call; 1.8× faster a call on this CPU, the reduced `gdn eval`
+# within 1 point: BENCHMARKS.md, "int8"); "auto", int8 where the folder holds it and the
+# sessions run on the CPU, else fp32 (onnxruntime's CUDA provider has no int8 Gemm: it would
+# run those nodes on the CPU).
+PRECISIONS = ("auto", "fp32", "int8")
+PRECISION_SETTING = "GDN_DENOISER_PRECISION"
+
+
+# The service's precision (ServiceSettings.denoiser_precision's default), and `gdn eval`'s, which
+# measures what the service runs.
+SERVICE_PRECISION = "auto"
+
+
+def int8_file(generator_file: str) -> str:
+    """The quantized twin's file name of a generator graph: denoiser.onnx → denoiser.int8.onnx."""
+    stem = generator_file.removesuffix(".onnx")
+    return f"{stem}.int8.onnx"
+
+
+def generator_file(
+    model_dir: Path, exported: str, precision: str, providers: str | list[str] = "cpu"
+) -> str:
+    """The generator graph `precision` (`PRECISIONS`) picks in model_dir, whose fp32 graph is
+    `exported`: its file name. FileNotFoundError for int8 without the twin."""
+    if precision not in PRECISIONS:
+        raise ValueError(f"precision must be one of {PRECISIONS}, got {precision!r}")
+    twin = int8_file(exported)
+    has_twin = (Path(model_dir) / twin).is_file()
+    if precision == "int8" and not has_twin:
+        raise FileNotFoundError(
+            f"{PRECISION_SETTING}=int8: {model_dir} holds no {twin} (`gdn quantize {model_dir}`"
+            " writes it; `gdn export` does for new models)"
+        )
+    on_cpu = provider_list(providers)[0] == "CPUExecutionProvider"
+    if precision == "int8" or (precision == "auto" and on_cpu and has_twin):
+        return twin
+    return exported
+
 
 class ProviderUnavailableError(RuntimeError):
     """The providers setting asks for an execution provider this onnxruntime cannot run."""
@@ -97,7 +137,13 @@ def _session(path: Path, threads: int, providers: str | list[str] = "cpu") -> An
 class GraspModel:
     """The encoder and generator sessions of one exported model, and what its metadata says."""
 
-    def __init__(self, model_dir: Path | str, threads: int = 1, providers: str | list[str] = "cpu"):
+    def __init__(
+        self,
+        model_dir: Path | str,
+        threads: int = 1,
+        providers: str | list[str] = "cpu",
+        precision: str = "fp32",
+    ):
         model_dir = Path(model_dir)
         if not (model_dir / "encoder.onnx").is_file():
             raise FileNotFoundError(f"{model_dir} holds no encoder.onnx")
@@ -107,10 +153,17 @@ class GraspModel:
             raise ValueError(f"{model_dir}/encoder.onnx carries no {METADATA_KEY}")
         self.metadata: dict[str, Any] = metadata_from_json(meta[METADATA_KEY])
         graphs = self.metadata["graphs"]
-        self.generator = _session(model_dir / graphs["generator"]["file"], threads, providers)
+        exported = graphs["generator"]["file"]
+        # the file the generator runs from, and its precision ("auto" resolved)
+        self.generator_file = generator_file(model_dir, exported, precision, providers)
+        self.precision = "fp32" if self.generator_file == exported else "int8"
+        self.generator = _session(model_dir / self.generator_file, threads, providers)
         gen_meta = self.generator.get_modelmeta().custom_metadata_map.get(METADATA_KEY)
         if gen_meta is None or metadata_from_json(gen_meta) != self.metadata:
-            raise ValueError(f"{model_dir}: the generator's metadata differs from the encoder's")
+            raise ValueError(
+                f"{model_dir}: the generator's metadata ({self.generator_file}) differs from"
+                " the encoder's"
+            )
         if self.metadata["model_frame"] != frames.MODEL_FRAME:
             # a model sees clouds only in the frame it was trained in (gdn_core.frames)
             raise ValueError(

@@ -47,8 +47,9 @@ from gdn_service.validate import (
 
 def _model_sha256(model: GraspModel) -> str:
     h = hashlib.sha256()
-    for graph in ("encoder", "generator"):
-        h.update((model.model_dir / model.metadata["graphs"][graph]["file"]).read_bytes())
+    # the graphs that serve: the encoder and the generator at its precision (int8: its twin)
+    for file in (model.metadata["graphs"]["encoder"]["file"], model.generator_file):
+        h.update((model.model_dir / file).read_bytes())
     return h.hexdigest()
 
 
@@ -85,7 +86,10 @@ class GraspPipeline:
     def __init__(self, settings: ServiceSettings):
         self.settings = settings
         self.model = GraspModel(
-            settings.model_dir, threads=settings.threads, providers=settings.providers
+            settings.model_dir,
+            threads=settings.threads,
+            providers=settings.providers,
+            precision=settings.denoiser_precision,
         )
         self.model_info = ModelInfo(
             name=Path(settings.model_dir).name,
@@ -102,9 +106,11 @@ class GraspPipeline:
 
     def served_limits(self) -> dict:
         """The settings as GET /v1/model and GetModel answer them ("limits"; no API keys), with
-        "providers_in_use": each session's onnxruntime execution providers."""
+        "providers_in_use": each session's onnxruntime execution providers, and
+        "denoiser_precision_in_use": the generator's ("auto" resolved: fp32 or int8)."""
         limits = self.settings.model_dump(mode="json", exclude={"api_keys"})
         limits["providers_in_use"] = self.model.providers_in_use
+        limits["denoiser_precision_in_use"] = self.model.precision
         return limits
 
     @property

@@ -12,6 +12,8 @@ from typing import Annotated, Any, Literal
 from pydantic import BeforeValidator, Field
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
+from gdn_inference.model import SERVICE_PRECISION
+
 # The shipped model, relative to the repository root (or wherever GDN_MODEL_DIR points).
 DEFAULT_MODEL_DIR = Path(__file__).resolve().parents[2] / "models" / "gdn-default"
 
@@ -27,6 +29,10 @@ def _port_or_off(value: Any) -> Any:
     return value
 
 
+# gdn_inference.model.PRECISIONS
+Precision = Annotated[Literal["auto", "fp32", "int8"], BeforeValidator(_lower)]
+
+
 class ServiceSettings(BaseSettings):
     """Environment: GDN_MODEL_DIR, GDN_THREADS, GDN_MAX_POINTS, … (field names, upper-cased)."""
 
@@ -40,6 +46,14 @@ class ServiceSettings(BaseSettings):
         "(CUDAExecutionProvider, then the CPU for what CUDA cannot run; needs onnxruntime-gpu, "
         "the [gpu] extra, and a CUDA device: start-up fails, naming GDN_PROVIDERS, without "
         "them). GET /v1/model shows the providers each session runs on.",
+    )
+    denoiser_precision: Precision = Field(
+        SERVICE_PRECISION,
+        description="The generator graph's precision: fp32 (as exported), int8 (its "
+        "dynamically quantized twin, denoiser.int8.onnx: 1.8× faster a call on a CPU, "
+        "grasp success within 1 point; BENCHMARKS.md), or auto: int8 where the model folder "
+        "holds it and the sessions run on the CPU, else fp32. GET /v1/model shows the one "
+        "in use.",
     )
     min_points: int = Field(64, ge=16, description="Fewest points a request may send.")
     max_points: int = Field(200_000, ge=1024, description="Most points a request may send.")

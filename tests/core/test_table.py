@@ -194,3 +194,12 @@ def test_the_fast_table_term_agrees_with_the_naive_one(tilt):
         np.testing.assert_allclose(cost, cost_ref, rtol=1e-12, atol=1e-15)
         np.testing.assert_allclose(grad, grad_ref, rtol=1e-12, atol=1e-13)
     assert np.array_equal(table_cost_and_gradient(T[:0], plane)[1], np.zeros((0, 6)))
+
+
+def test_no_hull_vertex_reaches_farther_than_hull_reach():
+    """The bound the table term skips far poses by: every vertex at every opening within it."""
+    for width in np.linspace(0.0, gripper.OPEN_WIDTH, 9):
+        reach = np.linalg.norm(gripper.hand_to_hull_vertices(width), axis=1)
+        assert reach.max() <= gripper.HULL_REACH
+    extremes = [gripper.hand_to_hull_vertices(w) for w in (0.0, gripper.OPEN_WIDTH)]
+    assert max(np.linalg.norm(v, axis=1).max() for v in extremes) == gripper.HULL_REACH

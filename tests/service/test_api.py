@@ -209,6 +209,9 @@ def test_model_and_metrics_endpoints(server):
     # the sessions' execution providers: the setting, and what onnxruntime runs each on
     assert model["limits"]["providers"] == "cpu"
     assert model["limits"]["providers_in_use"]["generator"] == ["CPUExecutionProvider"]
+    # the generator's precision: auto, which on a CPU is the shipped folder's int8 twin
+    assert model["limits"]["denoiser_precision"] == "auto"
+    assert model["limits"]["denoiser_precision_in_use"] == "int8"
     text = httpx.get(server.url + "/metrics").text
     assert 'gdn_requests_total{route="/v1/grasps",status="200"}' in text
     assert "gdn_stage_seconds_bucket" in text and "gdn_in_flight" in text

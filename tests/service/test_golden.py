@@ -52,7 +52,7 @@ def golden():
 
 @pytest.fixture(scope="module")
 def pipeline():
-    return GraspPipeline(ServiceSettings())
+    return GraspPipeline(ServiceSettings(denoiser_precision="fp32"))
 
 
 @pytest.mark.parametrize("name", sorted(REQUESTS))

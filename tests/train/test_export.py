@@ -228,11 +228,17 @@ def test_grasp_model_refuses_mismatched_or_missing_metadata(exported_models, tmp
 
     folder = copy("other_scale")
     _rewrite_metadata(folder / "denoiser.onnx", lambda m: m | {"translation_scale": 0.31})
-    with pytest.raises(ValueError, match="generator's metadata differs"):
+    with pytest.raises(ValueError, match=r"generator's metadata \(denoiser.onnx\) differs"):
         GraspModel(folder)
+    # the int8 twin is held to the same metadata
+    folder = copy("other_scale_int8")
+    _rewrite_metadata(folder / "denoiser.int8.onnx", lambda m: m | {"translation_scale": 0.31})
+    GraspModel(folder, precision="fp32")
+    with pytest.raises(ValueError, match=r"metadata \(denoiser.int8.onnx\) differs"):
+        GraspModel(folder, precision="int8")
     folder = copy("no_generator_metadata")
     _rewrite_metadata(folder / "denoiser.onnx", lambda m: None)
-    with pytest.raises(ValueError, match="generator's metadata differs"):
+    with pytest.raises(ValueError, match=r"generator's metadata .*differs"):
         GraspModel(folder)
     folder = copy("other_frame")
     for graph in ("encoder.onnx", "denoiser.onnx"):

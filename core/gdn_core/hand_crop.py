@@ -54,7 +54,10 @@ def hand_crop(
     p[..., 2] -= GRASP_CENTRE_Z
     lo = np.array(box_min) - [0.0, 0.0, GRASP_CENTRE_Z]
     hi = np.array(box_max) - [0.0, 0.0, GRASP_CENTRE_Z]
-    inside = np.all((p >= lo) & (p <= hi), axis=-1)
+    # axis by axis on (n, P) slices: np.all over a last axis of 3 is ~6× slower
+    inside = (p[..., 0] >= lo[0]) & (p[..., 0] <= hi[0])
+    inside &= (p[..., 1] >= lo[1]) & (p[..., 1] <= hi[1])
+    inside &= (p[..., 2] >= lo[2]) & (p[..., 2] <= hi[2])
     d2 = np.where(inside, np.einsum("npc,npc->np", p, p), np.inf)
     if d2.shape[1] > k:
         nearest = np.argpartition(d2, k - 1, axis=1)[:, :k]

@@ -88,12 +88,15 @@ def farthest_point_sampling(points: np.ndarray, k: int, start_index: int = 0) ->
     order[0] = last = start_index
     min_d2 = np.full(n, np.inf)
     d2 = np.empty(n)
+    # the loop runs ~1000 times a request: the functions bound once, and the array's own argmax
+    # (np.argmax's dispatch wrapper costs as much as the search over a few thousand points)
+    dot, minimum, argmax = np.dot, np.minimum, min_d2.argmax
     for i in range(1, m):
-        np.dot(rhs[last], lhs, out=d2)
-        np.minimum(min_d2, d2, out=min_d2)
+        dot(rhs[last], lhs, out=d2)
+        minimum(min_d2, d2, out=min_d2)
         # a pick's min_d2 is 0 only up to the expansion's rounding: −inf rules out a second pick
         min_d2[last] = -np.inf
-        last = int(np.argmax(min_d2))
+        last = int(argmax())
         order[i] = last
     if m == k:
         return order

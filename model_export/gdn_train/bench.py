@@ -110,6 +110,14 @@ def _latencies(url: str, body: dict, n: int) -> tuple[np.ndarray, list[dict]]:
     return 1000.0 * np.array(times), timings
 
 
+def _scaling_row(url: str, body: dict, n: int) -> dict[str, Any]:
+    """p50 / p90 / p99 of n requests and the mean of each stage the service reports (where a
+    scaling table's cost grows)."""
+    ms, timings = _latencies(url, body, n)
+    stages = {k: float(np.mean([t[k] for t in timings])) for k in timings[0]}
+    return {**_summary(ms), "stages_ms": stages}
+
+
 def _summary(ms: np.ndarray) -> dict[str, float]:
     q = {f"p{k}": float(np.percentile(ms, k)) for k in (50, 90, 99)}
     return {**q, "mean": float(ms.mean()), "n": len(ms)}
@@ -213,8 +221,8 @@ def run_bench(
         ddpm = {**body, "sampler": {"method": "ddpm", "temperature": 0.75}}
         out["ddpm100_guided"] = _summary(_latencies(server.url, ddpm, max(3, n // 10))[0])
         out["by_num_grasps"] = {
-            str(g): _summary(_latencies(server.url, {**body, "num_grasps": g,
-                                                     "top_k": min(10, g)}, max(3, n // 20))[0])
+            str(g): _scaling_row(server.url, {**body, "num_grasps": g, "top_k": min(10, g)},
+                                 max(3, n // 20))
             for g in ((10, 100) if quick else (10, 100, 300, 1000))
         }  # fmt: skip
         rng = np.random.default_rng(0)
@@ -223,7 +231,7 @@ def run_bench(
             idx = rng.choice(len(points), count, replace=count > len(points))
             cloud = points[idx] + rng.normal(0, 5e-4, (count, 3))
             big = {**body, "points_b64": points_to_b64(cloud)}
-            by_points[str(count)] = _summary(_latencies(server.url, big, max(3, n // 20))[0])
+            by_points[str(count)] = _scaling_row(server.url, big, max(3, n // 20))
         out["by_points"] = by_points
         out["rss_mb_1_worker"] = worker_rss_mb(server)
     finally:
@@ -367,18 +375,35 @@ def benchmarks_markdown(r: dict[str, Any], before: dict[str, Any] | None = None)
             for c, t in sorted(by_clients.items(), key=lambda kv: int(kv[0]))
         ),
         "",
-        "| num_grasps | p50 ms | p99 ms |",
-        "|---|---|---|",
-        *(f"| {k} | {v['p50']:.0f} | {v['p99']:.0f} |" for k, v in r["by_num_grasps"].items()),
+        *_scaling_table("num_grasps", r["by_num_grasps"]),
         "",
-        "| input points | p50 ms | p99 ms |",
-        "|---|---|---|",
-        *(f"| {k} | {v['p50']:.0f} | {v['p99']:.0f} |" for k, v in r["by_points"].items()),
+        *_scaling_table("input points", r["by_points"]),
         "",
     ]
     if before is not None:
         lines += ["Against an earlier run (`--baseline`):", "", before_after_markdown(before, r)]
     return "\n".join(lines)
+
+
+_STAGES = ("preprocess", "encode", "denoise", "guidance", "filter")
+
+
+def _scaling_table(name: str, rows: dict[str, dict[str, Any]]) -> list[str]:
+    """A scaling table's lines: latency, and each stage's mean where the result has them (runs
+    before session 14 recorded latency only)."""
+    staged = all("stages_ms" in v for v in rows.values())
+    head = f"| {name} | p50 ms | p99 ms |" + (
+        "".join(f" {s} ms |" for s in _STAGES) + " outside the stages ms |" if staged else ""
+    )
+    lines = [head, "|---" * (head.count("|") - 1) + "|"]
+    for k, v in rows.items():
+        line = f"| {k} | {v['p50']:.0f} | {v['p99']:.0f} |"
+        if staged:
+            st = v["stages_ms"]
+            line += "".join(f" {st[s]:.1f} |" for s in _STAGES)
+            line += f" {v['mean'] - st['total']:.1f} |"
+        lines.append(line)
+    return lines
 
 
 # BENCHMARKS.md keeps its hand-written sections: `gdn bench` rewrites only what lies between

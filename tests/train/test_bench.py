@@ -35,6 +35,9 @@ def test_quick_bench_measures_every_figure(exported_models, tmp_path, monkeypatc
     assert set(result["stages_ms"]) >= {"encode", "denoise", "guidance", "filter", "total"}
     assert result["cloud_field"] == "points_b64" and result["ddim10_guided_points_lists"]["p50"] > 0
     assert set(result["throughput_by_clients"]) == {"1", "8"}
+    for table in ("by_num_grasps", "by_points"):  # each scaling row: latency and its stages
+        for row in result[table].values():
+            assert row["p50"] > 0 and set(row["stages_ms"]) >= {"denoise", "guidance", "total"}
     assert all(t["ok"] > 0 for t in result["throughput_by_clients"].values())
     text = benchmarks_markdown(result)
     assert "| speed-up vs the reference |" in text and result["date"] in text

@@ -352,11 +352,12 @@ def benchmarks_markdown(r: dict[str, Any], before: dict[str, Any] | None = None)
         ),
     )
     by_clients = {**r.get("throughput_by_clients", {}), "4": r["throughput_2_workers"]}
+    field = r.get("cloud_field", "points")
+    how = "as the SDK sends it" if field == "points_b64" else "JSON lists"
     lines = [
         f"`gdn bench` on {r['date']}, {r['machine']}. One uvicorn worker with one intra-op",
         f"thread, over real HTTP on loopback; the cloud: a rendered view of {r['object']}",
-        f"({r['raw_points']} raw points → 1024), sent as `{r.get('cloud_field', 'points')}`"
-        " (`points_b64`: as the SDK sends it)."
+        f"({r['raw_points']} raw points → 1024), sent as `{field}` ({how})."
         f" Providers (GDN_PROVIDERS={r.get('providers', 'cpu')}): generator on"
         f" {', '.join(r.get('providers_in_use', {}).get('generator', ['CPUExecutionProvider']))}.",
         "",

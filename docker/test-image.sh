@@ -297,12 +297,16 @@ def box_faces(n: int, seed: int) -> tuple[list[list[float]], list[list[float]]]:
     return cam, T
 
 
-def model_sha256(folder: Path) -> str:
-    """How the service names a model: sha256 over its encoder and generator graphs' bytes."""
+def model_sha256(folder: Path, precision: str) -> str:
+    """How the service names a model: sha256 over its encoder's and its generator's bytes, the
+    generator at the precision it serves (int8: the quantized twin)."""
+    from gdn_inference.model import int8_file
+
     graphs = json.loads((folder / "metadata.json").read_text())["graphs"]
+    generator = graphs["generator"]["file"]
     h = hashlib.sha256()
-    for graph in ("encoder", "generator"):
-        h.update((folder / graphs[graph]["file"]).read_bytes())
+    for file in (graphs["encoder"]["file"], int8_file(generator) if precision == "int8" else generator):
+        h.update((folder / file).read_bytes())
     return h.hexdigest()
 
 
@@ -328,7 +332,14 @@ status, info, ms = call("GET", "/v1/model")
 
 
 def check_model(body: dict) -> None:
-    assert body["model"]["sha256"] == model_sha256(model_dir), (body["model"], str(model_dir))
+    # on the image's CPU the default (auto) serves the int8 twin where the folder holds one
+    from gdn_inference.model import int8_file
+
+    generator = json.loads((model_dir / "metadata.json").read_text())["graphs"]["generator"]
+    twin = (model_dir / int8_file(generator["file"])).is_file()
+    precision = body["limits"]["denoiser_precision_in_use"]
+    assert precision == ("int8" if twin else "fp32"), body["limits"]
+    assert body["model"]["sha256"] == model_sha256(model_dir, precision), body["model"]
     assert body["limits"]["model_dir"] == image_model_dir, body["limits"]["model_dir"]
     assert body["model"]["name"] == Path(image_model_dir).name, body["model"]
 

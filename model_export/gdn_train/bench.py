@@ -253,10 +253,10 @@ def run_bench(
     )
     two = _start(model_dir, workers=2, providers=providers)
     try:
-        out["throughput_2_workers"] = _throughput(two.url, body, 4, 5.0 if quick else 30.0)
+        out["throughput_2_workers"] = _throughput(two.url, body, 4, 3.0 if quick else 30.0)
         # how admission holds up around it: req/s and the share of 503s at 1, 2 and 8 clients
         out["throughput_by_clients"] = {
-            str(c): _throughput(two.url, body, c, 2.0 if quick else 10.0)
+            str(c): _throughput(two.url, body, c, 1.0 if quick else 10.0)
             for c in ((1, 8) if quick else (1, 2, 8))
         }
         out["rss_mb_2_workers"] = worker_rss_mb(two)

@@ -148,7 +148,12 @@ def _in_flight(server) -> float:
 
 
 def test_over_the_limit_is_resource_exhausted_with_retry_info(server, mug_view):
-    slow = grpc_convert.request_message(_request(mug_view, num_grasps=1000, seed=0))
+    # DDPM's 100 steps over 1000 grasps hold the slot for seconds: the refusals below each wait
+    # GDN_ADMISSION_WAIT_MS for it first (a DDIM request of 1000 grasps, ~0.4 s, could end in
+    # that wait and admit the REST call)
+    slow = grpc_convert.request_message(
+        _request(mug_view, num_grasps=1000, seed=0, sampler=SamplerOptions(method="ddpm"))
+    )
     first = server.stub.GenerateGrasps.future(slow, timeout=120)
     deadline = time.monotonic() + 30
     while _in_flight(server) < 1 and time.monotonic() < deadline:

@@ -281,6 +281,11 @@ def _shed_share(t: dict[str, Any]) -> float:
     return t["status_codes"].get("503", 0) / total if total else 0.0
 
 
+def _other_errors(t: dict[str, Any]) -> int:
+    """A closed-loop run's failed requests other than the 503s admission shed."""
+    return t["errors"] - t["status_codes"].get("503", 0)
+
+
 def _headline(r: dict[str, Any]) -> list[tuple[str, float | str | None, str, str]]:
     """(figure, value, unit, target) of a `run_bench` result; a figure an older result lacks is
     None (before session 14 the bench sent the cloud as `points` lists)."""
@@ -302,7 +307,7 @@ def _headline(r: dict[str, Any]) -> list[tuple[str, float | str | None, str, str
         ("speed-up vs the reference", r["speedup_vs_reference"], "×", "≥ 10×"),
         ("throughput, 2 workers, 4 clients", tp["requests_per_s"], "req/s", "≥ 30 req/s"),
         ("… their 503s", 100.0 * _shed_share(tp), "%", "0 %"),
-        ("… other errors", float(tp["errors"] - tp["status_codes"].get("503", 0)), "", "0"),
+        ("… other errors", float(_other_errors(tp)), "", "0"),
         ("RSS per worker (the larger)", max(r["rss_mb_2_workers"]), "MB", "≤ 300 MB"),
         ("start to ready", r["start_to_ready_s"], "s", "≤ 3 s"),
     ]  # fmt: skip
@@ -372,7 +377,7 @@ def benchmarks_markdown(r: dict[str, Any], before: dict[str, Any] | None = None)
         "|---|---|---|---|",
         *(
             f"| {c} | {t['requests_per_s']:.1f} | {100 * _shed_share(t):.1f} % |"
-            f" {t['errors'] - t['status_codes'].get('503', 0)} |"
+            f" {_other_errors(t)} |"
             for c, t in sorted(by_clients.items(), key=lambda kv: int(kv[0]))
         ),
         "",

@@ -15,6 +15,10 @@ COPY pyproject.toml README.md ./
 COPY core core
 COPY service service
 COPY cli cli
+# gdn_core's loops in C (core/gdn_core/_loops.c) are compiled by the install: a C compiler in
+# this stage only (the runtime stage gets the built library, not the compiler).
+RUN command -v cc >/dev/null || (apt-get update && apt-get install -y --no-install-recommends \
+        gcc libc6-dev && rm -rf /var/lib/apt/lists/*)
 # The secret is the CA bundle of a TLS-intercepting proxy where there is one; harmless elsewhere.
 RUN --mount=type=secret,id=pipcert,required=false \
     if [ -f /run/secrets/pipcert ]; then export PIP_CERT=/run/secrets/pipcert; fi; \

@@ -104,7 +104,7 @@ fi
 # ---- 2. build from a staged context: the sources the Dockerfile copies + the chosen model
 ctx=$work/context
 mkdir -p "$ctx/docker" "$ctx/models/gdn-default"
-tar -C "$repo" --exclude=__pycache__ --exclude='*.egg-info' -cf - \
+tar -C "$repo" --exclude=__pycache__ --exclude='*.egg-info' --exclude='*.so' -cf - \
     pyproject.toml README.md core service cli | tar -C "$ctx" -xf -
 cp "$repo/docker/Dockerfile" "$ctx/docker/Dockerfile"
 cp -RL "$model_dir/." "$ctx/models/gdn-default/"

@@ -1,4 +1,4 @@
-"""Point-cloud preprocessing shared by the service and training (NumPy only).
+"""Point-cloud preprocessing shared by the service and training (NumPy; FPS's loop in C).
 
 `preprocess_points` is the one pipeline both apply to a raw cloud before the model sees it, so the
 model never meets a cloud prepared another way:
@@ -20,6 +20,8 @@ it deletes the sparse far end of surfaces seen at grazing angles (which FPS need
 from __future__ import annotations
 
 import numpy as np
+
+from gdn_core import loops
 
 # The neighbour search radius of `mean_neighbor_distance`, in units of the cloud's typical k-th
 # neighbour distance: large enough that inliers' k neighbours lie within it.
@@ -75,29 +77,11 @@ def farthest_point_sampling(points: np.ndarray, k: int, start_index: int = 0) ->
     if not 0 <= start_index < n:
         raise ValueError(f"start_index must be in [0, {n}), got {start_index}")
     m = min(k, n)
-    # |p − q|² = [p, |p|², 1] · [−2q, 1, |q|²]: one matrix-vector product per pick (3 NumPy calls
-    # per iteration instead of ~10, which is what bounds the speed at a few thousand points).
-    # Centring first keeps |p|² small, so the expansion loses little to cancellation.
-    p = points.astype(np.float64) - points.mean(axis=0)
-    sq = np.einsum("ij,ij->i", p, p)
-    lhs = np.empty((5, n))
-    lhs[:3], lhs[3], lhs[4] = p.T, sq, 1.0
-    rhs = np.empty((n, 5))
-    rhs[:, :3], rhs[:, 3], rhs[:, 4] = -2.0 * p, 1.0, sq
-    order = np.empty(m, dtype=np.int64)
-    order[0] = last = start_index
-    min_d2 = np.full(n, np.inf)
-    d2 = np.empty(n)
-    # the loop runs ~1000 times a request: the functions bound once, and the array's own argmax
-    # (np.argmax's dispatch wrapper costs as much as the search over a few thousand points)
-    dot, minimum, argmax = np.dot, np.minimum, min_d2.argmax
-    for i in range(1, m):
-        dot(rhs[last], lhs, out=d2)
-        minimum(min_d2, d2, out=min_d2)
-        # a pick's min_d2 is 0 only up to the expansion's rounding: −inf rules out a second pick
-        min_d2[last] = -np.inf
-        last = int(argmax())
-        order[i] = last
+    # Centred first: the squared distances then lose less to the coordinates' size. The loop is
+    # C (`gdn_core.loops`): as NumPy passes, 1023 picks of 2710 points took ~7 ms, most of it
+    # the passes' overhead.
+    p = (points.astype(np.float64) - points.mean(axis=0)).T
+    order = loops.farthest_points(p, start_index, m)
     if m == k:
         return order
     return order[np.arange(k) % m]

@@ -194,7 +194,7 @@ def sample_grasps(
         prepared: `guidance.PreparedCloud(points_model)` when the caller shares one with its
             filter and ranking (else guidance builds its own).
         scene: the surroundings (other objects, the table) in the model frame, as an
-            `guidance.IndexedCloud`: guidance pushes grasps off them too (GDN only).
+            `guidance.PreparedCloud`: guidance pushes grasps off them too (GDN only).
     Returns:
         (n, 4, 4) T_model_hand.
     """

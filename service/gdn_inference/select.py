@@ -131,7 +131,7 @@ def select_grasps(
     scene_camera: (m, 3) camera-frame points of the surroundings (other objects, the table), or
     None. With the table filter on, those at most SCENE_TABLE_BAND above its plane are the
     table's, which the plane handles exactly, and are left out; the rest, in the model frame
-    (`guidance.IndexedCloud`), join the guidance's cost and reject the grasps clear of the
+    (a `guidance.PreparedCloud`), join the guidance's cost and reject the grasps clear of the
     object's cloud that collide with them (`Selection.rejected_scene`). The object's cloud alone
     is what the model encodes and the ranking reads.
 
@@ -294,7 +294,7 @@ def _scene_cloud(
     T_base_camera: np.ndarray,
     T_base_model: np.ndarray,
     plane: TablePlane | None,
-) -> guidance.IndexedCloud | None:
+) -> guidance.PreparedCloud | None:
     """The scene points above the table's band (all of them without a table), model frame."""
     if scene_camera is None or not len(scene_camera):
         return None
@@ -304,4 +304,4 @@ def _scene_cloud(
     if not len(scene_base):
         return None
     T_model_base = frames.invert_rigid(T_base_model)
-    return guidance.IndexedCloud(frames.transform_points(T_model_base, scene_base))
+    return guidance.PreparedCloud(frames.transform_points(T_model_base, scene_base))

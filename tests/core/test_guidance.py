@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from gdn_core import guidance
-from gdn_core.gripper import OPEN_WIDTH, hand_to_sphere_centres, sphere_radii
+from gdn_core.gripper import OPEN_WIDTH, hand_to_sphere_centres, sphere_centres, sphere_radii
 from gdn_core.guidance import (
     apply_joint_step,
     collision_cost,
@@ -85,17 +85,12 @@ def test_cost_matches_naive_double_loop():
         np.testing.assert_allclose(fast, naive, rtol=1e-12, atol=1e-14)
 
 
-def test_chunking_and_far_frames_do_not_change_the_result(monkeypatch):
+def test_far_frames_do_not_change_the_result():
     rng = np.random.default_rng(1)
     T, cloud = _near_cloud_scene(rng, B=7, N=50)
     cost, grad = collision_cost_and_gradient(T, cloud)
     assert np.count_nonzero(cost) >= 5
-    # chunks of 2 grasps (the last one short) must give the same numbers
-    monkeypatch.setattr(guidance, "_MAX_PAIRS", 2 * len(sphere_radii()) * len(cloud))
-    cost_c, grad_c = collision_cost_and_gradient(T, cloud)
-    np.testing.assert_allclose(cost_c, cost, rtol=1e-13, atol=1e-15)
-    np.testing.assert_allclose(grad_c, grad, rtol=1e-13, atol=1e-13)
-    # a scene 100 m from the origin (float32 rounds there by ~1e-3 m²) gives the same numbers
+    # a scene 100 m from the origin gives the same numbers (the cloud is centred first)
     shift = np.array([100.0, -60.0, 30.0])
     T_far = T.copy()
     T_far[:, :3, 3] += shift
@@ -361,33 +356,6 @@ def test_joint_step_rejects_bad_shapes():
         euler_xyz_to_rotmat(np.zeros(2))
 
 
-def test_the_grid_prefilter_never_drops_a_sphere_near_the_cloud():
-    from gdn_core.guidance import PreparedCloud
-
-    rng = np.random.default_rng(4)
-    cloud = rng.uniform(-0.1, 0.1, (500, 3)) * [1.0, 1.0, 0.05]  # a thin slab
-    centres = rng.uniform(-0.2, 0.2, (4000, 3))
-    reach = 0.026
-    d = np.linalg.norm(centres[:, None] - cloud[None], axis=-1).min(axis=1)
-    prepared = PreparedCloud(cloud)
-    near = prepared.near(centres - prepared.centre, reach)
-    assert near[d <= reach].all()  # conservative: everything within reach is kept
-    # beyond the reach plus one cell (reach / 4) along each axis (1.25 √3 reach): dropped
-    assert not near[d > 2.2 * reach].any()
-    assert 0.05 < near.mean() < 0.5
-    # a reach r per centre, cells of max r / 4: each centre is kept within its own reach and
-    # dropped beyond ⌈r / cell⌉ + 1 cells along each axis, sooner than at the largest reach
-    reaches = rng.uniform(0.0, reach, len(centres))
-    reaches[:10] = 0.0
-    near = prepared.near(centres - prepared.centre, reaches)
-    cell = reaches.max() / 4.0
-    assert near[d <= reaches].all()
-    assert not near[d > np.sqrt(3.0) * (reaches + 2.0 * cell)].any()
-    assert near.mean() < 0.7 * prepared.near(centres - prepared.centre, reach).mean()
-    assert not near[:10].any()
-    assert prepared.near(np.zeros((0, 3)), reaches[:0]).shape == (0,)
-
-
 def test_sphere_clearance_equals_a_brute_force_minimum():
     from gdn_core.gripper import OPEN_WIDTH, sphere_centres, sphere_radii
     from gdn_core.guidance import sphere_clearance
@@ -441,22 +409,62 @@ def _cube_surface(centre: np.ndarray, size: float, per_side: int = 12) -> np.nda
     return np.concatenate(faces) + centre
 
 
-def test_an_indexed_cloud_gives_the_dense_costs_gradients_and_clearances():
+def _dense_cost_and_gradient(T, cloud, cloud_radius, margin):
+    """Cost and joint gradient over every sphere × point pair, in NumPy (the reference)."""
+    x = np.einsum("bij,sj->bsi", T[:, :3, :3], hand_to_sphere_centres(OPEN_WIDTH))
+    x += T[:, None, :3, 3]
+    diff = x[:, :, None, :] - cloud[None, None]  # (B, S, N, 3)
+    d = np.linalg.norm(diff, axis=-1)
+    thr = (sphere_radii() + cloud_radius + margin)[None, :, None]
+    active = d < thr
+    cost = np.where(active, thr - d, 0.0).sum(axis=(1, 2))
+    g = -np.where((active & (d > 0))[..., None], diff / np.where(d > 0, d, 1)[..., None], 0)
+    g = g.sum(axis=2)  # (B, S, 3)
+    torque = np.cross(x - T[:, None, :3, 3], g).sum(axis=1)
+    return cost, np.concatenate([g.sum(axis=1), torque], axis=1)
+
+
+def test_a_large_scene_gives_the_dense_costs_gradients_and_clearances():
+    """A 20 000-point table with a box on it (a request's scene): the cell list's sums against
+    every pair's, and the clearance against a brute-force minimum."""
     rng = np.random.default_rng(3)
     scene = np.concatenate(
         [rng.uniform([-0.3, -0.3, -0.01], [0.3, 0.3, 0.0], (20_000, 3)),
          _cube_surface(np.array([0.05, 0.0, 0.05]), 0.06)]
     )  # fmt: skip
     T = _poses(random_rotmat(60, rng), rng.uniform(-0.15, 0.15, (60, 3)))
-    dense, indexed = guidance.PreparedCloud(scene), guidance.IndexedCloud(scene)
+    prepared = guidance.PreparedCloud(scene)
     for radius, margin in [(0.0, 0.0), (0.005, 0.005)]:
-        c0, g0 = collision_cost_and_gradient(T, dense, radius, margin)
-        c1, g1 = collision_cost_and_gradient(T, indexed, radius, margin)
+        c0, g0 = _dense_cost_and_gradient(T, scene, radius, margin)
+        c1, g1 = collision_cost_and_gradient(T, prepared, radius, margin)
         assert (c0 > 0).sum() > 10  # the test sees collisions
         np.testing.assert_allclose(c1, c0, rtol=1e-12, atol=1e-12)
         np.testing.assert_allclose(g1, g0, rtol=1e-12, atol=1e-10)
-    np.testing.assert_array_equal(
-        guidance.sphere_clearance(T, indexed, 0.01), guidance.sphere_clearance(T, dense, 0.01)
+    x = sphere_centres(T, OPEN_WIDTH)
+    d = np.stack([np.linalg.norm(x[b][:, None] - scene[None], axis=-1).min(axis=1) for b in
+                  range(len(T))]) - sphere_radii()  # fmt: skip
+    np.testing.assert_allclose(
+        guidance.sphere_clearance(T, prepared, 0.01), np.minimum(d.min(axis=1), 0.01), atol=1e-12
+    )
+
+
+def test_a_cloud_too_wide_for_fine_cells_gets_coarser_ones(monkeypatch):
+    """Past sphere_overlap.MAX_CELLS cells the cell list doubles its cells: the same numbers."""
+    from gdn_core import sphere_overlap
+
+    rng = np.random.default_rng(6)
+    T, cloud = _near_cloud_scene(rng, B=12, N=300)
+    cloud = np.concatenate([cloud, [[40.0, -30.0, 5.0]]])  # one far point widens the extent
+    c_fine, g_fine = collision_cost_and_gradient(T, cloud)
+    monkeypatch.setattr(sphere_overlap, "MAX_CELLS", 1000)
+    prepared = guidance.PreparedCloud(cloud)
+    c_coarse, g_coarse = collision_cost_and_gradient(T, prepared)
+    assert np.prod(prepared.cells(float(sphere_radii().max()) + 0.01).dims) <= 1000
+    assert np.count_nonzero(c_fine) >= 8
+    np.testing.assert_allclose(c_coarse, c_fine, rtol=1e-12, atol=1e-14)
+    np.testing.assert_allclose(g_coarse, g_fine, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(
+        guidance.sphere_clearance(T, prepared, 0.01), guidance.sphere_clearance(T, cloud, 0.01)
     )
 
 

@@ -3,7 +3,9 @@ recorded in tests/fixtures/golden_pipeline.npz. A change that moves a sampled gr
 verdict or a ranking fails here; a deliberate change of behaviour (a new shipped model) rewrites
 the fixture and says why in its commit. (The packages' re-layering kept the fixture bit for bit;
 the table-aware model of session 11 rewrote it; the learned evaluator added "evaluator_ranked" and
-kept the others, which rank by the heuristic, bit for bit.)"""
+kept the others, which rank by the heuristic, bit for bit. The compiled sphere × point loops of
+session 15 summed in another order: the fixture was rewritten with the same counts and grasps,
+which moved by at most 6e-10 (DDIM), 8e-6 (DDPM's 100 steps) and scores by 1 ulp.)"""
 
 from __future__ import annotations
 

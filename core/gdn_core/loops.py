@@ -1,0 +1,125 @@
+"""The compiled loops of `_loops.c`, through ctypes: what NumPy array passes cannot do fast.
+
+Two of the service's stages were bound by the count of NumPy passes, not by their arithmetic: the
+guidance's sphere × point sums (26 passes a request, ~10⁴ pairs each, ~23 ms of small array
+operations) and farthest-point sampling (one pass per pick, ~1000 picks). Their loops are plain
+C on float64 / int64 arrays (`pip install` compiles `_loops.c` with the package); this module
+loads the library once and checks every array's dtype, shape and layout before a call (a cell
+list's once, when it is built), so a wrong argument is a ValueError here rather than a read out
+of bounds there. The callers are
+`gdn_core.sphere_overlap` and `gdn_core.pointcloud`.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import importlib.util
+
+import numpy as np
+
+_spec = importlib.util.find_spec("gdn_core._loops")
+if _spec is None or _spec.origin is None:
+    raise ImportError(
+        "gdn_core._loops is not built: install the package (pip install -e .), which compiles "
+        "core/gdn_core/_loops.c (a C compiler is needed)"
+    )
+_lib = ctypes.CDLL(_spec.origin)
+
+# Arrays go as their data pointers (c_void_p): ndpointer's own checks cost ~5 µs an argument,
+# a guidance pass's call ~60 µs. `_array` checks dtype, layout and shape instead.
+_P = ctypes.c_void_p
+_N = ctypes.c_int64
+_D = ctypes.c_double
+# the cell list's arguments: points (N, 3), starts (cells + 1,), lo (3,), cell, dims (3,)
+_CELLS = [_P, _P, _P, _D, _P]
+
+_lib.overlap_terms.argtypes = [_P, _N, _N, _P, _P, *_CELLS, _P, _P]
+_lib.overlap_terms.restype = None
+_lib.sphere_gaps.argtypes = [_P, _N, _P, _D, *_CELLS, _P]
+_lib.sphere_gaps.restype = None
+_lib.farthest_points.argtypes = [_P, _N, _P, _N, _P]
+_lib.farthest_points.restype = None
+
+
+def _array(a: np.ndarray, shape: tuple[int, ...], dtype: type, name: str) -> np.ndarray:
+    """a as a C-contiguous array of dtype and shape, or ValueError."""
+    out = np.ascontiguousarray(a, dtype=dtype)
+    if out.shape != shape:
+        raise ValueError(f"{name} must have shape {shape}, got {out.shape}")
+    return out
+
+
+class CellArguments:
+    """A cell list's arrays, checked against each other once (the C loops index starts by dims
+    and points by starts), and their pointers for the calls. Holds the arrays (the pointers
+    stay valid while it lives)."""
+
+    def __init__(
+        self,
+        points: np.ndarray,
+        starts: np.ndarray,
+        lo: np.ndarray,
+        cell: float,
+        dims: np.ndarray,
+    ):
+        dims = _array(dims, (3,), np.int64, "dims")
+        if np.any(dims < 1):
+            raise ValueError(f"dims must be ≥ 1, got {dims}")
+        starts = _array(starts, (int(np.prod(dims)) + 1,), np.int64, "starts")
+        if starts[0] != 0 or np.any(np.diff(starts) < 0):
+            raise ValueError("starts must ascend from 0")
+        points = _array(points, (int(starts[-1]), 3), np.float64, "points")
+        if not cell > 0.0:
+            raise ValueError(f"cell must be > 0, got {cell}")
+        lo = _array(lo, (3,), np.float64, "lo")
+        self._arrays = (points, starts, lo, dims)
+        self.args = (points.ctypes.data, starts.ctypes.data, lo.ctypes.data, float(cell),
+                     dims.ctypes.data)  # fmt: skip
+
+
+def overlap_terms(
+    x: np.ndarray, thresholds: np.ndarray, levers: np.ndarray, cells: CellArguments
+) -> tuple[np.ndarray, np.ndarray]:
+    """`_loops.c`'s overlap_terms: x (B, S, 3), thresholds (S,), levers (B, 3) and a cell
+    list → cost (B,), grad (B, 6)."""
+    x = np.ascontiguousarray(x, dtype=np.float64)
+    if x.ndim != 3 or x.shape[2] != 3:
+        raise ValueError(f"x must have shape (B, S, 3), got {x.shape}")
+    B, S = x.shape[:2]
+    thresholds = _array(thresholds, (S,), np.float64, "thresholds")
+    levers = _array(levers, (B, 3), np.float64, "levers")
+    cost, grad = np.empty(B), np.empty((B, 6))
+    _lib.overlap_terms(
+        x.ctypes.data, B, S, thresholds.ctypes.data, levers.ctypes.data, *cells.args,
+        cost.ctypes.data, grad.ctypes.data,
+    )  # fmt: skip
+    return cost, grad
+
+
+def sphere_gaps(x: np.ndarray, radii: np.ndarray, cap: float, cells: CellArguments) -> np.ndarray:
+    """`_loops.c`'s sphere_gaps: x (M, 3), radii (M,), cap and a cell list → (M,) gaps."""
+    x = np.ascontiguousarray(x, dtype=np.float64)
+    if x.ndim != 2 or x.shape[1] != 3:
+        raise ValueError(f"x must have shape (M, 3), got {x.shape}")
+    radii = _array(radii, (len(x),), np.float64, "radii")
+    out = np.empty(len(x))
+    _lib.sphere_gaps(
+        x.ctypes.data, len(x), radii.ctypes.data, float(cap), *cells.args, out.ctypes.data
+    )
+    return out
+
+
+def farthest_points(p: np.ndarray, start_index: int, m: int) -> np.ndarray:
+    """`_loops.c`'s farthest_points: p (3, n) coordinates by axis → order (m,) from start_index,
+    1 ≤ m ≤ n."""
+    p = np.ascontiguousarray(p, dtype=np.float64)
+    if p.ndim != 2 or p.shape[0] != 3:
+        raise ValueError(f"p must have shape (3, n), got {p.shape}")
+    n = p.shape[1]
+    if not 1 <= m <= n or not 0 <= start_index < n:
+        raise ValueError(f"need 1 ≤ m ≤ n and 0 ≤ start_index < n, got m={m}, n={n}")
+    order = np.empty(m, dtype=np.int64)
+    order[0] = start_index
+    min_d2 = np.full(n, np.inf)
+    _lib.farthest_points(p.ctypes.data, n, order.ctypes.data, m, min_d2.ctypes.data)
+    return order

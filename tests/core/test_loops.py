@@ -1,0 +1,81 @@
+"""The compiled loops (`gdn_core.loops`, `_loops.c`) and their cell lists
+(`gdn_core.sphere_overlap`): brute-force sums at every cell size, and bad arguments refused
+before they reach C."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from gdn_core import loops, sphere_overlap
+
+
+def _brute_terms(x, thresholds, levers, points):
+    """Cost and [force, torque] per pose over every sphere × point pair."""
+    diff = x[:, :, None, :] - points[None, None]  # (B, S, N, 3)
+    d = np.linalg.norm(diff, axis=-1)
+    thr = thresholds[None, :, None]
+    active = d < thr
+    cost = np.where(active, thr - d, 0.0).sum(axis=(1, 2))
+    unit = diff / np.where(d > 0, d, 1.0)[..., None]
+    g = -np.where((active & (d > 0))[..., None], unit, 0.0).sum(axis=2)  # (B, S, 3)
+    torque = np.cross(x - levers[:, None], g).sum(axis=1)
+    return cost, np.concatenate([g.sum(axis=1), torque], axis=1)
+
+
+@pytest.mark.parametrize("cell", [0.004, 0.013, 0.05, 1.0])
+def test_overlap_sums_and_gaps_equal_brute_force_at_any_cell_size(cell):
+    rng = np.random.default_rng(0)
+    points = rng.uniform(-0.05, 0.05, (400, 3))
+    x = rng.uniform(-0.09, 0.09, (7, 5, 3))  # some spheres outside the grid's box
+    thresholds = rng.uniform(0.005, 0.03, 5)
+    levers = rng.normal(size=(7, 3)) * 0.05
+    cells = sphere_overlap.build_cell_list(points, cell)
+    cost, grad = sphere_overlap.overlap_cost_and_gradient(x, thresholds, levers, cells)
+    c_ref, g_ref = _brute_terms(x, thresholds, levers, points)
+    assert np.count_nonzero(c_ref) >= 4 and np.count_nonzero(c_ref == 0.0) >= 1
+    np.testing.assert_allclose(cost, c_ref, rtol=1e-12, atol=1e-15)
+    np.testing.assert_allclose(grad, g_ref, rtol=1e-12, atol=1e-12)
+    flat = x.reshape(-1, 3)
+    radii = np.tile(thresholds, 7)
+    gaps = sphere_overlap.sphere_gaps(flat, radii, 0.01, cells)
+    d = np.linalg.norm(flat[:, None] - points[None], axis=-1).min(axis=1)
+    np.testing.assert_allclose(gaps, np.minimum(d - radii, 0.01), rtol=0, atol=1e-15)
+    assert (gaps < 0).any() and (gaps == 0.01).any()
+
+
+def test_a_cell_list_holds_every_point_in_its_cell():
+    rng = np.random.default_rng(1)
+    points = rng.normal(size=(500, 3)) * [0.1, 0.02, 0.05]
+    c = sphere_overlap.build_cell_list(points, 0.01)
+    assert sorted(map(tuple, c.points)) == sorted(map(tuple, points))
+    for k in np.flatnonzero(np.diff(c.starts)):
+        i, j, m = np.unravel_index(k, c.dims)
+        inside = c.points[c.starts[k] : c.starts[k + 1]]
+        q = np.floor((inside - c.lo) / c.cell).astype(int)
+        assert (q == [i, j, m]).all()
+
+
+def test_loops_refuse_inconsistent_arguments():
+    points = np.zeros((4, 3))
+    with pytest.raises(ValueError, match="starts must have shape"):
+        loops.CellArguments(points, np.array([0, 4]), np.zeros(3), 0.1, np.array([1, 1, 2]))
+    with pytest.raises(ValueError, match="ascend"):
+        loops.CellArguments(points, np.array([0, 4, 3]), np.zeros(3), 0.1, np.array([1, 1, 2]))
+    with pytest.raises(ValueError, match="points must have shape"):
+        loops.CellArguments(points, np.array([0, 2, 5]), np.zeros(3), 0.1, np.array([1, 1, 2]))
+    with pytest.raises(ValueError, match="cell must be > 0"):
+        loops.CellArguments(points, np.array([0, 2, 4]), np.zeros(3), 0.0, np.array([1, 1, 2]))
+    cells = sphere_overlap.build_cell_list(np.eye(3), 0.5)
+    with pytest.raises(ValueError, match="thresholds must have shape"):
+        loops.overlap_terms(np.zeros((2, 4, 3)), np.ones(3), np.zeros((2, 3)), cells.arguments)
+    with pytest.raises(ValueError, match="levers must have shape"):
+        loops.overlap_terms(np.zeros((2, 4, 3)), np.ones(4), np.zeros((3, 3)), cells.arguments)
+    with pytest.raises(ValueError, match="radii must have shape"):
+        loops.sphere_gaps(np.zeros((5, 3)), np.ones(4), 0.01, cells.arguments)
+    with pytest.raises(ValueError, match="1 ≤ m ≤ n"):
+        loops.farthest_points(np.zeros((3, 4)), 0, 5)
+    with pytest.raises(ValueError, match="p must have shape"):
+        loops.farthest_points(np.zeros((4, 3)), 0, 2)
+    with pytest.raises(ValueError, match="points must have shape"):
+        sphere_overlap.build_cell_list(np.zeros((0, 3)), 0.1)

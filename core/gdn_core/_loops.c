@@ -129,3 +129,124 @@ void farthest_points(const double *p, int64_t n, int64_t *order, int64_t m, doub
         order[i] = last = arg;
     }
 }
+
+/* SO(3) Exp (Rodrigues): v (n, 3) axis-angle → R (n, 3, 3) = I + a K + b K², a = sin θ / θ,
+ * b = (1 − cos θ) / θ², their Taylor series below θ = 1e-4 (gdn_core.so3.rotvec_to_rotmat). */
+void rotvec_to_rotmat(const double *v, int64_t n, double *R) {
+    for (int64_t i = 0; i < n; i++) {
+        double x = v[3 * i], y = v[3 * i + 1], z = v[3 * i + 2];
+        double t2 = x * x + y * y + z * z, t = sqrt(t2), a, b;
+        if (t < 1e-4) {
+            a = 1.0 - t2 / 6.0;
+            b = 0.5 - t2 / 24.0;
+        } else {
+            a = sin(t) / t;
+            b = (1.0 - cos(t)) / (t * t);
+        }
+        double *r = R + 9 * i;
+        r[0] = 1.0 + b * (-z * z - y * y);
+        r[1] = a * -z + b * (x * y);
+        r[2] = a * y + b * (x * z);
+        r[3] = a * z + b * (x * y);
+        r[4] = 1.0 + b * (-z * z - x * x);
+        r[5] = a * -x + b * (y * z);
+        r[6] = a * -y + b * (x * z);
+        r[7] = a * x + b * (y * z);
+        r[8] = 1.0 + b * (-y * y - x * x);
+    }
+}
+
+/* The unit quaternion [x, y, z, w], w ≥ 0, of one row-major 3 × 3 matrix m by Shepperd's method:
+ * the formula whose denominator is largest (the first of tr, m00, m11, m22 that is largest). */
+static void quat_of(const double *m, double *q) {
+    double tr = m[0] + m[4] + m[8], d[4] = {tr, m[0], m[4], m[8]};
+    int k = 0;
+    for (int c = 1; c < 4; c++)
+        if (d[c] > d[k]) k = c;
+    double radicand;
+    if (k == 0) radicand = 1.0 + tr;
+    else if (k == 1) radicand = ((1.0 + m[0]) - m[4]) - m[8];
+    else if (k == 2) radicand = ((1.0 + m[4]) - m[0]) - m[8];
+    else radicand = ((1.0 + m[8]) - m[0]) - m[4];
+    double s = sqrt(radicand > 1e-300 ? radicand : 1e-300) * 2.0;
+    double p0 = m[7] - m[5], p1 = m[2] - m[6], p2 = m[3] - m[1];  /* antisymmetric parts */
+    double p3 = m[1] + m[3], p4 = m[2] + m[6], p5 = m[5] + m[7];  /* symmetric parts */
+    if (k == 0) {
+        q[0] = p0 / s; q[1] = p1 / s; q[2] = p2 / s; q[3] = 0.25 * s;
+    } else if (k == 1) {
+        q[0] = 0.25 * s; q[1] = p3 / s; q[2] = p4 / s; q[3] = p0 / s;
+    } else if (k == 2) {
+        q[0] = p3 / s; q[1] = 0.25 * s; q[2] = p5 / s; q[3] = p1 / s;
+    } else {
+        q[0] = p4 / s; q[1] = p5 / s; q[2] = 0.25 * s; q[3] = p2 / s;
+    }
+    double norm = sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3]);
+    double sign = q[3] < 0.0 ? -1.0 : 1.0;
+    for (int c = 0; c < 4; c++) q[c] = sign * (q[c] / norm);
+}
+
+/* R (n, 3, 3) → q (n, 4) [x, y, z, w] with w ≥ 0 (gdn_core.so3.rotmat_to_quat). */
+void rotmat_to_quat(const double *R, int64_t n, double *q) {
+    for (int64_t i = 0; i < n; i++) quat_of(R + 9 * i, q + 4 * i);
+}
+
+/* SO(3) Log through the quaternion: θ = 2 atan2(|q_xyz|, w) ∈ [0, π], v = q_xyz θ / |q_xyz|
+ * (θ / sin(θ/2) → 2 + θ²/12 near the identity) (gdn_core.so3.rotmat_to_rotvec). */
+void rotmat_to_rotvec(const double *R, int64_t n, double *v) {
+    for (int64_t i = 0; i < n; i++) {
+        double q[4];
+        quat_of(R + 9 * i, q);
+        double s = sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2]);
+        double theta = 2.0 * atan2(s, q[3]);
+        double scale = s < 1e-12 ? 2.0 + theta * theta / 12.0 : theta / s;
+        for (int c = 0; c < 3; c++) v[3 * i + c] = q[c] * scale;
+    }
+}
+
+/* The table's half-space cost and its joint gradient (gdn_core.table.table_cost_and_gradient):
+ * T (B, 4, 4) row-major hand poses, normal (3,) and offset of the plane, margin, the hand-frame
+ * hull vertices (V, 3), or (B, V, 3) when per_pose, and reach: no vertex lies farther than it
+ * from the hand origin (a pose whose origin stands higher than margin + reach is skipped: 0). */
+void table_terms(const double *T, int64_t B, const double *normal, double offset, double margin,
+                 const double *vertices, int64_t V, int per_pose, double reach, double *cost,
+                 double *grad) {
+    const double n0 = normal[0], n1 = normal[1], n2 = normal[2];
+    for (int64_t b = 0; b < B; b++) {
+        const double *t = T + 16 * b;  /* rows: R in [0..2], [4..6], [8..10]; t in 3, 7, 11 */
+        double *g = grad + 6 * b;
+        cost[b] = 0.0;
+        for (int c = 0; c < 6; c++) g[c] = 0.0;
+        double lift = t[3] * n0 + t[7] * n1 + t[11] * n2 - offset;
+        if (!(lift < margin + reach)) continue;
+        /* heights in the hand frame: n·(R v + t) − offset = (Rᵀn)·v + lift */
+        double h0 = t[0] * n0 + t[4] * n1 + t[8] * n2;
+        double h1 = t[1] * n0 + t[5] * n1 + t[9] * n2;
+        double h2 = t[2] * n0 + t[6] * n1 + t[10] * n2;
+        const double *v = vertices + (per_pose ? 3 * V * b : 0);
+        double c_b = 0.0, s0 = 0.0, s1 = 0.0, s2 = 0.0;
+        int64_t active = 0;
+        for (int64_t k = 0; k < V; k++) {
+            double depth = margin - ((h0 * v[3 * k] + h1 * v[3 * k + 1] + h2 * v[3 * k + 2]) + lift);
+            if (depth > 0.0) {
+                c_b += depth;
+                active++;
+                s0 += v[3 * k];
+                s1 += v[3 * k + 1];
+                s2 += v[3 * k + 2];
+            }
+        }
+        cost[b] = c_b;
+        if (!active) continue;
+        /* each active vertex pulls by −n; Σ (v − t) × (−n) = (R Σ v_hand) × (−n) */
+        double l0 = t[0] * s0 + t[1] * s1 + t[2] * s2;
+        double l1 = t[4] * s0 + t[5] * s1 + t[6] * s2;
+        double l2 = t[8] * s0 + t[9] * s1 + t[10] * s2;
+        double k = (double)active;
+        g[0] = -k * n0;
+        g[1] = -k * n1;
+        g[2] = -k * n2;
+        g[3] = l1 * -n2 - l2 * -n1;
+        g[4] = l2 * -n0 - l0 * -n2;
+        g[5] = l0 * -n1 - l1 * -n0;
+    }
+}

@@ -1,13 +1,14 @@
 """The compiled loops of `_loops.c`, through ctypes: what NumPy array passes cannot do fast.
 
-Two of the service's stages were bound by the count of NumPy passes, not by their arithmetic: the
-guidance's sphere × point sums (26 passes a request, ~10⁴ pairs each, ~23 ms of small array
-operations) and farthest-point sampling (one pass per pick, ~1000 picks). Their loops are plain
-C on float64 / int64 arrays (`pip install` compiles `_loops.c` with the package); this module
-loads the library once and checks every array's dtype, shape and layout before a call (a cell
-list's once, when it is built), so a wrong argument is a ValueError here rather than a read out
-of bounds there. The callers are
-`gdn_core.sphere_overlap` and `gdn_core.pointcloud`.
+Parts of the service's stages were bound by the count of NumPy passes, not by their arithmetic:
+the guidance's sphere × point sums (26 passes a request, ~10⁴ pairs each, ~23 ms of small array
+operations), farthest-point sampling (one pass per pick, ~1000 picks), SO(3) Exp and Log on
+batches of 100 (~80 calls a request, ~40 array operations each) and the table's cost (26 calls).
+Their loops are plain C on float64 / int64 arrays (`pip install` compiles `_loops.c` with the
+package); this module loads the library once and checks every array's dtype, shape and layout
+before a call (a cell list's once, when it is built), so a wrong argument is a ValueError here
+rather than a read out of bounds there. The callers: `gdn_core.sphere_overlap`,
+`gdn_core.pointcloud`, `gdn_core.so3` and `gdn_core.table`.
 """
 
 from __future__ import annotations
@@ -39,6 +40,11 @@ _lib.sphere_gaps.argtypes = [_P, _N, _P, _D, *_CELLS, _P]
 _lib.sphere_gaps.restype = None
 _lib.farthest_points.argtypes = [_P, _N, _P, _N, _P]
 _lib.farthest_points.restype = None
+_lib.table_terms.argtypes = [_P, _N, _P, _D, _D, _P, _N, ctypes.c_int, _D, _P, _P]
+_lib.table_terms.restype = None
+for _name in ("rotvec_to_rotmat", "rotmat_to_quat", "rotmat_to_rotvec"):
+    getattr(_lib, _name).argtypes = [_P, _N, _P]
+    getattr(_lib, _name).restype = None
 
 
 def _array(a: np.ndarray, shape: tuple[int, ...], dtype: type, name: str) -> np.ndarray:
@@ -123,3 +129,56 @@ def farthest_points(p: np.ndarray, start_index: int, m: int) -> np.ndarray:
     min_d2 = np.full(n, np.inf)
     _lib.farthest_points(p.ctypes.data, n, order.ctypes.data, m, min_d2.ctypes.data)
     return order
+
+
+def table_terms(
+    T: np.ndarray,
+    normal: np.ndarray,
+    offset: float,
+    margin: float,
+    vertices: np.ndarray,
+    reach: float,
+) -> tuple[np.ndarray, np.ndarray]:
+    """`_loops.c`'s table_terms: T (B, 4, 4), the plane's normal (3,) and offset, margin, the
+    hand-frame hull vertices (V, 3) or (B, V, 3), reach → cost (B,), grad (B, 6)."""
+    T = np.ascontiguousarray(T, dtype=np.float64)
+    if T.ndim != 3 or T.shape[1:] != (4, 4):
+        raise ValueError(f"T must have shape (B, 4, 4), got {T.shape}")
+    B = len(T)
+    normal = _array(normal, (3,), np.float64, "normal")
+    vertices = np.ascontiguousarray(vertices, dtype=np.float64)
+    per_pose = vertices.ndim == 3
+    V = vertices.shape[-2] if vertices.ndim >= 2 else 0
+    if vertices.shape != ((B, V, 3) if per_pose else (V, 3)):
+        raise ValueError(f"vertices must have shape (V, 3) or ({B}, V, 3), got {vertices.shape}")
+    cost, grad = np.empty(B), np.empty((B, 6))
+    _lib.table_terms(
+        T.ctypes.data, B, normal.ctypes.data, float(offset), float(margin),
+        vertices.ctypes.data, V, int(per_pose), float(reach), cost.ctypes.data,
+        grad.ctypes.data,
+    )  # fmt: skip
+    return cost, grad
+
+
+def _so3(name: str, x: np.ndarray, tail_in: tuple[int, ...], tail_out: tuple[int, ...]):
+    """One of the SO(3) loops over a batch (..., *tail_in) of float64 → (..., *tail_out)."""
+    batch = x.shape[: x.ndim - len(tail_in)]
+    flat = np.ascontiguousarray(x, dtype=np.float64).reshape(-1, *tail_in)
+    out = np.empty((len(flat), *tail_out))
+    getattr(_lib, name)(flat.ctypes.data, len(flat), out.ctypes.data)
+    return out.reshape(*batch, *tail_out)
+
+
+def rotvec_to_rotmat(v: np.ndarray) -> np.ndarray:
+    """`_loops.c`'s SO(3) Exp: (..., 3) float64 → (..., 3, 3)."""
+    return _so3("rotvec_to_rotmat", v, (3,), (3, 3))
+
+
+def rotmat_to_quat(R: np.ndarray) -> np.ndarray:
+    """`_loops.c`'s Shepperd quaternion: (..., 3, 3) float64 → (..., 4) [x, y, z, w], w ≥ 0."""
+    return _so3("rotmat_to_quat", R, (3, 3), (4,))
+
+
+def rotmat_to_rotvec(R: np.ndarray) -> np.ndarray:
+    """`_loops.c`'s SO(3) Log: (..., 3, 3) float64 → (..., 3)."""
+    return _so3("rotmat_to_rotvec", R, (3, 3), (3,))

@@ -22,7 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from gdn_core import gripper
+from gdn_core import gripper, loops
 from gdn_core.frames import UP_BASE
 
 # Clearance the table cost keeps the gripper's hulls above the plane (m): as the service's
@@ -127,44 +127,15 @@ def table_cost_and_gradient(
         raise ValueError(f"T_frame_hand must have shape (B, 4, 4), got {T.shape}")
     if not margin >= 0.0:
         raise ValueError(f"margin must be ≥ 0, got {margin}")
-    cost = np.zeros(len(T))
-    grad = np.zeros((len(T), 6))
+    # A loop in C (`gdn_core.loops`; 26 calls a request, ~25 array operations each as NumPy).
     # A vertex lies at most HULL_REACH from the hand origin: a pose whose origin stands that far
-    # above the margin has no vertex within it (during guidance most do), so only the others'
-    # heights are computed; the rest keep cost and gradient 0.
-    lift = T[:, :3, 3] @ plane.normal - plane.offset  # (B,) the hand origin's height
-    near = np.flatnonzero(lift < margin + gripper.HULL_REACH)
-    if not len(near):
-        return cost, grad
-    T, lift = T[near], lift[near]
-    # Heights in the hand frame: n·(R v + t) − offset = (Rᵀn)·v + (n·t − offset), a (3,) × (V, 3)
-    # product per pose instead of moving all V vertices into the plane's frame.
-    normal_hand = np.einsum("bki,k->bi", T[:, :3, :3], plane.normal)  # (b, 3) = Rᵀn
+    # above the margin has no vertex within it (during guidance most do) and is skipped; the
+    # others' heights are taken in the hand frame, (Rᵀn)·v + (n·t − offset), and the torque of
+    # their active vertices as (R Σ v) × (−n).
     v_hand = gripper.hand_to_hull_vertices(width)  # (V, 3), or (B, V, 3) for per-pose widths
-    if v_hand.ndim == 3:
-        v_hand = v_hand[near]
-    if v_hand.ndim == 2:
-        heights = normal_hand @ v_hand.T
-    else:
-        heights = np.einsum("bvi,bi->bv", v_hand, normal_hand)
-    depth = margin - (heights + lift[:, None])  # (b, V)
-    active = depth > 0.0
-    cost[near] = np.where(active, depth, 0.0).sum(axis=1)
-    # Each active vertex pulls by ∂C/∂v = −n: Σ ∂C/∂v = −k n over the k active ones, and
-    # Σ (v − t) × (−n) = (R Σ v_hand) × (−n), so one sum of the active hand-frame vertices and
-    # one cross product per pose give the torque.
-    touching = np.flatnonzero(active.any(axis=1))
-    if len(touching):
-        mask = active[touching].astype(np.float64)  # (k, V)
-        if v_hand.ndim == 2:
-            v_sum = mask @ v_hand  # (k, 3) Σ of the active vertices, hand frame
-        else:
-            v_sum = np.einsum("bv,bvi->bi", mask, v_hand[touching])
-        lever_sum = np.einsum("bij,bj->bi", T[touching, :3, :3], v_sum)
-        rows = near[touching]
-        grad[rows, :3] = -mask.sum(axis=1)[:, None] * plane.normal
-        grad[rows, 3:] = np.cross(lever_sum, -plane.normal)
-    return cost, grad
+    if v_hand.ndim == 3 and len(v_hand) != len(T):
+        raise ValueError(f"width must be a float or ({len(T)},), got {np.shape(width)}")
+    return loops.table_terms(T, plane.normal, plane.offset, margin, v_hand, gripper.HULL_REACH)
 
 
 def plane_patch(plane: TablePlane, centre: np.ndarray, radius: float, n: int) -> np.ndarray:

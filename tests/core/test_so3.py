@@ -192,9 +192,8 @@ def test_degenerate_inputs_raise():
         so3.sixd_to_rotmat(np.array([0.0, 0, 0, 0, 1, 0]))
 
 
-# The stacked forms the fast Exp/Log/quaternion replaced (issue 22, denoise stage): the fast
-# ones must give the same bits, so that the shipped pipeline's outputs (tests/service/
-# test_golden.py) do not move. Matrix products stay `@` in both (BLAS rounds them its own way).
+# The stacked NumPy forms: the compiled Exp/Log/quaternion (`gdn_core.loops`, C) are held to
+# them to a few ulps (the C library's sin, cos and atan2 may round differently from NumPy's).
 def _reference_exp(v):
     theta2 = np.sum(v * v, axis=-1)
     theta = np.sqrt(theta2)
@@ -253,11 +252,14 @@ def _reference_log(R):
     return v * scale[..., None]
 
 
-def _same_bits(a, b):
-    return a.shape == b.shape and a.dtype == b.dtype and a.tobytes() == b.tobytes()
+def _close(a, b):
+    """Same shape and dtype, equal to a few ulps of the dtype (float32: the stacked form rounds
+    in float32, the compiled one in float64)."""
+    tol = 1e-14 if a.dtype == np.float64 else 2e-6
+    return a.shape == b.shape and a.dtype == b.dtype and np.allclose(a, b, rtol=tol, atol=tol)
 
 
-def test_fast_exp_log_give_the_stacked_forms_bits():
+def test_compiled_exp_log_match_the_stacked_forms():
     rng = np.random.default_rng(22)
     vectors = [_edge_rotvecs(rng), np.zeros((3, 3)), rng.normal(size=(2, 4, 3))]
     for batch in (1, 7, 100, 1000):
@@ -266,14 +268,14 @@ def test_fast_exp_log_give_the_stacked_forms_bits():
             v[::5] *= 1e-5  # batches mixing small angles and the closed form
             vectors += [v, v.astype(np.float32), rng.normal(size=(batch, 6))[:, 3:]]
     for v in vectors:
-        assert _same_bits(so3.rotvec_to_rotmat(v), _reference_exp(v))
+        assert _close(so3.rotvec_to_rotmat(v), _reference_exp(v))
         x, y, z = v[..., 0], v[..., 1], v[..., 2]
         o = np.zeros_like(x)
         K = np.stack([o, -z, y, z, o, -x, -y, x, o], axis=-1).reshape(*v.shape[:-1], 3, 3)
-        assert _same_bits(so3.skew(v), K)
+        assert np.array_equal(so3.skew(v), K)
         R = _reference_exp(v)
-        assert _same_bits(so3.rotmat_to_quat(R), _reference_quat(R))
-        assert _same_bits(so3.rotmat_to_rotvec(R), _reference_log(R))
+        assert _close(so3.rotmat_to_quat(R), _reference_quat(R))
+        assert _close(so3.rotmat_to_rotvec(R), _reference_log(R))
     # not rotations, reflections, π turns, transposed (non-contiguous) batches
     for m in (
         rng.normal(size=(50, 3, 3)),
@@ -282,5 +284,5 @@ def test_fast_exp_log_give_the_stacked_forms_bits():
         np.swapaxes(_reference_exp(rng.normal(size=(100, 3))), -1, -2),
         np.zeros((0, 3, 3)),
     ):
-        assert _same_bits(so3.rotmat_to_quat(m), _reference_quat(m))
-        assert _same_bits(so3.rotmat_to_rotvec(m), _reference_log(m))
+        assert _close(so3.rotmat_to_quat(m), _reference_quat(m))
+        assert _close(so3.rotmat_to_rotvec(m), _reference_log(m))

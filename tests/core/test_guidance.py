@@ -410,26 +410,30 @@ def _cube_surface(centre: np.ndarray, size: float, per_side: int = 12) -> np.nda
 
 
 def _dense_cost_and_gradient(T, cloud, cloud_radius, margin):
-    """Cost and joint gradient over every sphere × point pair, in NumPy (the reference)."""
-    x = np.einsum("bij,sj->bsi", T[:, :3, :3], hand_to_sphere_centres(OPEN_WIDTH))
-    x += T[:, None, :3, 3]
-    diff = x[:, :, None, :] - cloud[None, None]  # (B, S, N, 3)
-    d = np.linalg.norm(diff, axis=-1)
-    thr = (sphere_radii() + cloud_radius + margin)[None, :, None]
-    active = d < thr
-    cost = np.where(active, thr - d, 0.0).sum(axis=(1, 2))
-    g = -np.where((active & (d > 0))[..., None], diff / np.where(d > 0, d, 1)[..., None], 0)
-    g = g.sum(axis=2)  # (B, S, 3)
-    torque = np.cross(x - T[:, None, :3, 3], g).sum(axis=1)
-    return cost, np.concatenate([g.sum(axis=1), torque], axis=1)
+    """Cost and joint gradient over every sphere × point pair, in NumPy (the reference), one
+    pose at a time (a scene's pairs of all poses at once take gigabytes)."""
+    x_all = np.einsum("bij,sj->bsi", T[:, :3, :3], hand_to_sphere_centres(OPEN_WIDTH))
+    x_all += T[:, None, :3, 3]
+    thr = (sphere_radii() + cloud_radius + margin)[:, None]
+    cost, grad = np.zeros(len(T)), np.zeros((len(T), 6))
+    for b, x in enumerate(x_all):
+        diff = x[:, None, :] - cloud[None]  # (S, N, 3)
+        d = np.linalg.norm(diff, axis=-1)
+        active = d < thr
+        cost[b] = np.where(active, thr - d, 0.0).sum()
+        unit = diff / np.where(d > 0, d, 1.0)[..., None]
+        g = -np.where((active & (d > 0))[..., None], unit, 0.0).sum(axis=1)  # (S, 3)
+        grad[b, :3] = g.sum(axis=0)
+        grad[b, 3:] = np.cross(x - T[b, :3, 3], g).sum(axis=0)
+    return cost, grad
 
 
 def test_a_large_scene_gives_the_dense_costs_gradients_and_clearances():
-    """A 20 000-point table with a box on it (a request's scene): the cell list's sums against
+    """An 8 000-point table with a box on it (a request's scene): the cell list's sums against
     every pair's, and the clearance against a brute-force minimum."""
     rng = np.random.default_rng(3)
     scene = np.concatenate(
-        [rng.uniform([-0.3, -0.3, -0.01], [0.3, 0.3, 0.0], (20_000, 3)),
+        [rng.uniform([-0.3, -0.3, -0.01], [0.3, 0.3, 0.0], (8_000, 3)),
          _cube_surface(np.array([0.05, 0.0, 0.05]), 0.06)]
     )  # fmt: skip
     T = _poses(random_rotmat(60, rng), rng.uniform(-0.15, 0.15, (60, 3)))

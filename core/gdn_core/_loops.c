@@ -250,3 +250,34 @@ void table_terms(const double *T, int64_t B, const double *normal, double offset
         g[5] = l0 * -n1 - l1 * -n0;
     }
 }
+
+/* IGSO(3) angle quantiles ω = F_ε⁻¹(u) from the inverse-CDF table (gdn_core.igso3): bilinear in
+ * u, geometric in ε between the rows of a grid uniform in log ε, ω ∝ ε below the grid. eps, u,
+ * out (n,); eps_grid, log_grid (E,); u_grid (U,) ascending from 0 to 1; table (E, U). */
+void igso3_quantiles(const double *eps, const double *u, int64_t n, const double *eps_grid,
+                     const double *log_grid, int64_t E, const double *u_grid, int64_t U,
+                     const double *table, double *out) {
+    const double step = (log_grid[E - 1] - log_grid[0]) / (double)(E - 1);
+    for (int64_t k = 0; k < n; k++) {
+        /* j: the last knot ≤ u (a binary search), within [0, U − 2] */
+        int64_t a = 0, b = U;
+        while (a < b) {
+            int64_t mid = a + (b - a) / 2;
+            if (u_grid[mid] <= u[k]) a = mid + 1;
+            else b = mid;
+        }
+        int64_t j = min64(max64(a - 1, 0), U - 2);
+        double wu = (u[k] - u_grid[j]) / (u_grid[j + 1] - u_grid[j]);
+        double e = eps[k] < eps_grid[0] ? eps_grid[0] : (eps[k] > eps_grid[E - 1] ? eps_grid[E - 1] : eps[k]);
+        double log_eps = log(e);
+        int64_t i = (int64_t)floor((log_eps - log_grid[0]) / step);
+        i = min64(max64(i, 0), E - 2);
+        double t = (log_eps - log_grid[i]) / (log_grid[i + 1] - log_grid[i]);
+        t = t < 0.0 ? 0.0 : (t > 1.0 ? 1.0 : t);
+        const double *r0 = table + U * i, *r1 = table + U * (i + 1);
+        double lo = r0[j] + wu * (r0[j + 1] - r0[j]);
+        double up = r1[j] + wu * (r1[j + 1] - r1[j]);
+        double below = (eps[k] < eps_grid[0] ? eps[k] : eps_grid[0]) / eps_grid[0];
+        out[k] = pow(lo, 1.0 - t) * pow(up, t) * below;
+    }
+}

@@ -117,6 +117,10 @@ for _a in (
 
 
 def _check_width(width: float | np.ndarray) -> np.ndarray:
+    if isinstance(width, float):  # one opening (most calls, ~100 a request): no array checks
+        if not 0.0 <= width <= OPEN_WIDTH:  # NaN fails it too
+            raise ValueError(f"width must lie in [0, {OPEN_WIDTH}] m, got {width}")
+        return np.asarray(width, dtype=float)
     w = np.asarray(width, dtype=float)
     if not np.all(np.isfinite(w)) or np.any(w < 0.0) or np.any(w > OPEN_WIDTH):
         raise ValueError(f"width must lie in [0, {OPEN_WIDTH}] m, got {width}")

@@ -35,6 +35,7 @@ import functools
 
 import numpy as np
 
+from gdn_core import loops
 from gdn_core.so3 import rotvec_to_rotmat
 
 # At and above this ε the series is used (11 terms already reach 1e-15 there); below it the
@@ -239,20 +240,16 @@ def igso3_angle_from_uniform(eps: np.ndarray | float, u: np.ndarray | float) -> 
         raise ValueError("u must lie in [0, 1]")
     eps, u = np.broadcast_arrays(eps, u)
     eps_grid, u_grid, table = igso3_inverse_cdf_table()
+    # A loop in C (`gdn_core.loops`; ~25 array operations as NumPy): u's cell by a binary
+    # search, bilinear in u; the ε grid is uniform in log ε, so its cell is found without a
+    # search; geometric in ε between rows (the module docstring), ω ∝ ε below the grid.
+    omega = loops.igso3_quantiles(eps, u, eps_grid, _log_grid(), u_grid, table)
+    return omega.reshape(eps.shape)
 
-    j = np.clip(np.searchsorted(u_grid, u, side="right") - 1, 0, u_grid.size - 2)
-    wu = (u - u_grid[j]) / (u_grid[j + 1] - u_grid[j])
-    # The ε grid is uniform in log ε, so its cell is found without a search.
-    log_grid = np.log(eps_grid)
-    log_eps = np.log(np.clip(eps, eps_grid[0], eps_grid[-1]))
-    step = (log_grid[-1] - log_grid[0]) / (eps_grid.size - 1)
-    i = np.clip(np.floor((log_eps - log_grid[0]) / step).astype(np.int64), 0, eps_grid.size - 2)
-    t = np.clip((log_eps - log_grid[i]) / (log_grid[i + 1] - log_grid[i]), 0.0, 1.0)
 
-    lo = table[i, j] + wu * (table[i, j + 1] - table[i, j])
-    up = table[i + 1, j] + wu * (table[i + 1, j + 1] - table[i + 1, j])
-    # Geometric in ε (see the module docstring); below the grid ω ∝ ε.
-    return lo ** (1 - t) * up**t * (np.minimum(eps, eps_grid[0]) / eps_grid[0])
+@functools.lru_cache(maxsize=1)
+def _log_grid() -> np.ndarray:
+    return np.log(igso3_inverse_cdf_table()[0])
 
 
 def _batch_shape(eps: np.ndarray, shape: int | tuple[int, ...] | None) -> tuple[int, ...]:

@@ -42,6 +42,8 @@ _lib.farthest_points.argtypes = [_P, _N, _P, _N, _P]
 _lib.farthest_points.restype = None
 _lib.table_terms.argtypes = [_P, _N, _P, _D, _D, _P, _N, ctypes.c_int, _D, _P, _P]
 _lib.table_terms.restype = None
+_lib.igso3_quantiles.argtypes = [_P, _P, _N, _P, _P, _N, _P, _N, _P, _P]
+_lib.igso3_quantiles.restype = None
 for _name in ("rotvec_to_rotmat", "rotmat_to_quat", "rotmat_to_rotvec"):
     getattr(_lib, _name).argtypes = [_P, _N, _P]
     getattr(_lib, _name).restype = None
@@ -158,6 +160,33 @@ def table_terms(
         grad.ctypes.data,
     )  # fmt: skip
     return cost, grad
+
+
+def igso3_quantiles(
+    eps: np.ndarray,
+    u: np.ndarray,
+    eps_grid: np.ndarray,
+    log_grid: np.ndarray,
+    u_grid: np.ndarray,
+    table: np.ndarray,
+) -> np.ndarray:
+    """`_loops.c`'s igso3_quantiles: eps and u of one shape, flattened, and the inverse-CDF
+    table (E,), (E,), (U,), (E, U) → ω (n,), flat."""
+    eps = np.ascontiguousarray(eps, dtype=np.float64).ravel()
+    u = _array(np.ravel(u), eps.shape, np.float64, "u")
+    E, U = len(eps_grid), len(u_grid)
+    if E < 2 or U < 2:
+        raise ValueError(f"the table needs ≥ 2 rows and columns, got {E} × {U}")
+    eps_grid = _array(eps_grid, (E,), np.float64, "eps_grid")
+    log_grid = _array(log_grid, (E,), np.float64, "log_grid")
+    u_grid = _array(u_grid, (U,), np.float64, "u_grid")
+    table = _array(table, (E, U), np.float64, "table")
+    out = np.empty(len(eps))
+    _lib.igso3_quantiles(
+        eps.ctypes.data, u.ctypes.data, len(eps), eps_grid.ctypes.data, log_grid.ctypes.data,
+        E, u_grid.ctypes.data, U, table.ctypes.data, out.ctypes.data,
+    )  # fmt: skip
+    return out
 
 
 def _so3(name: str, x: np.ndarray, tail_in: tuple[int, ...], tail_out: tuple[int, ...]):

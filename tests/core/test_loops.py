@@ -79,3 +79,30 @@ def test_loops_refuse_inconsistent_arguments():
         loops.farthest_points(np.zeros((4, 3)), 0, 2)
     with pytest.raises(ValueError, match="points must have shape"):
         sphere_overlap.build_cell_list(np.zeros((0, 3)), 0.1)
+
+
+def test_igso3_quantiles_equal_the_numpy_interpolation():
+    """The C table lookup against the NumPy form it replaced, at scales below, inside and above
+    the table's grid (ε = 0 included) and levels at and between the knots (0 and 1 included)."""
+    from gdn_core.igso3 import igso3_angle_from_uniform, igso3_inverse_cdf_table
+
+    eps_grid, u_grid, table = igso3_inverse_cdf_table()
+    rng = np.random.default_rng(5)
+    eps = np.concatenate(
+        [[0.0, 1e-5, eps_grid[0], eps_grid[-1], 9.0], 10 ** rng.uniform(-4, 1, 300)]
+    )
+    u = np.concatenate([[0.0, 1.0, u_grid[7], 0.5, 1.0], rng.uniform(0, 1, 300)])
+    j = np.clip(np.searchsorted(u_grid, u, side="right") - 1, 0, u_grid.size - 2)
+    wu = (u - u_grid[j]) / (u_grid[j + 1] - u_grid[j])
+    log_grid = np.log(eps_grid)
+    log_eps = np.log(np.clip(eps, eps_grid[0], eps_grid[-1]))
+    step = (log_grid[-1] - log_grid[0]) / (eps_grid.size - 1)
+    i = np.clip(np.floor((log_eps - log_grid[0]) / step).astype(np.int64), 0, eps_grid.size - 2)
+    t = np.clip((log_eps - log_grid[i]) / (log_grid[i + 1] - log_grid[i]), 0.0, 1.0)
+    lo = table[i, j] + wu * (table[i, j + 1] - table[i, j])
+    up = table[i + 1, j] + wu * (table[i + 1, j + 1] - table[i + 1, j])
+    expected = lo ** (1 - t) * up**t * (np.minimum(eps, eps_grid[0]) / eps_grid[0])
+    got = igso3_angle_from_uniform(eps, u)
+    np.testing.assert_allclose(got, expected, rtol=1e-14, atol=0)
+    assert got[0] == 0.0 and got.shape == eps.shape
+    assert igso3_angle_from_uniform(eps.reshape(5, -1), u.reshape(5, -1)).shape == (5, 61)

@@ -6,7 +6,8 @@ the table-aware model of session 11 rewrote it; the learned evaluator added "eva
 kept the others, which rank by the heuristic, bit for bit. The compiled sphere × point loops of
 session 15 summed in another order: the fixture was rewritten with the same counts and grasps,
 which moved by at most 6e-10 (DDIM), 8e-6 (DDPM's 100 steps) and scores by 1 ulp; SO(3) Exp and
-Log in C then moved them by at most 8e-11 (DDIM) and 5e-7 (DDPM).)"""
+Log in C then moved them by at most 8e-11 (DDIM) and 5e-7 (DDPM), the IGSO(3) quantiles in C by
+9e-14 (DDIM) and 5e-7 (DDPM).)"""
 
 from __future__ import annotations
 

@@ -1,5 +1,5 @@
 /* gdn_core's compiled loops, called through ctypes (gdn_core.loops): the gripper's
- * spheres against a cloud's cell list (gdn_core.sphere_overlap) and farthest-point sampling
+ * spheres against a cloud's cell list (gdn_core.guidance) and farthest-point sampling
  * (gdn_core.pointcloud). Plain C99 on float64 and int64 arrays, no Python API. Built with the
  * package (pyproject.toml, ext-modules) at -O3 with -ffp-contract=off: every product is rounded
  * before it is added, as in NumPy, so the numbers do not depend on the CPU's FMA units. */
@@ -10,19 +10,49 @@
 static int64_t max64(int64_t a, int64_t b) { return a > b ? a : b; }
 static int64_t min64(int64_t a, int64_t b) { return a < b ? a : b; }
 
-/* The cells (i, j, k) a sphere at x of reach `reach` must visit: the cell ranges along each
- * axis, clipped to the grid; 0 when the sphere lies farther than reach outside the grid. */
-static int cell_range(const double *x, double reach, const double *lo, double cell,
-                      const int64_t *dims, int64_t *first, int64_t *last) {
+/* The cells a sphere at x of reach `reach` must visit, row by row: a row is the cells (i, j, k)
+ * for k in [first[2], last[2]], whose points are contiguous in the cell order. */
+typedef struct {
+    int64_t first[3], last[3], i, j;
+} CellRows;
+
+/* Start `rows` for the sphere at x: 0 when it lies farther than reach outside the grid (no
+ * point within reach), else 1, the ranges along each axis clipped to the grid. */
+static int cell_rows(const double *x, double reach, const double *lo, double cell,
+                     const int64_t *dims, CellRows *rows) {
     int64_t r = (int64_t)ceil(reach / cell);
     for (int a = 0; a < 3; a++) {
         if (x[a] < lo[a] - reach || x[a] > lo[a] + (double)dims[a] * cell + reach) return 0;
         int64_t q = (int64_t)floor((x[a] - lo[a]) / cell);
-        first[a] = max64(q - r, 0);
-        last[a] = min64(q + r, dims[a] - 1);
-        if (first[a] > last[a]) return 0;
+        rows->first[a] = max64(q - r, 0);
+        rows->last[a] = min64(q + r, dims[a] - 1);
+        if (rows->first[a] > rows->last[a]) return 0;
+    }
+    rows->i = rows->first[0];
+    rows->j = rows->first[1];
+    return 1;
+}
+
+/* The next row's points [*begin, *end); 0 when the rows are done. */
+static int next_row(CellRows *rows, const int64_t *starts, const int64_t *dims, int64_t *begin,
+                    int64_t *end) {
+    if (rows->i > rows->last[0]) return 0;
+    int64_t row = (rows->i * dims[1] + rows->j) * dims[2];
+    *begin = starts[row + rows->first[2]];
+    *end = starts[row + rows->last[2] + 1];
+    if (++rows->j > rows->last[1]) {
+        rows->j = rows->first[1];
+        rows->i++;
     }
     return 1;
+}
+
+/* ‖x − p‖² with d = x − p. */
+static inline double diff_sq(const double *x, const double *p, double *d) {
+    d[0] = x[0] - p[0];
+    d[1] = x[1] - p[1];
+    d[2] = x[2] - p[2];
+    return d[0] * d[0] + d[1] * d[1] + d[2] * d[2];
 }
 
 /* cost[b] = Σ_s Σ_j relu(thr_s − ‖x_bs − p_j‖) and grad[b] = [Σ_s g_s, Σ_s (x_bs − lever_b) × g_s]
@@ -37,24 +67,20 @@ void overlap_terms(const double *x, int64_t B, int64_t S, const double *threshol
         for (int64_t s = 0; s < S; s++) {
             const double *xs = x + 3 * (b * S + s);
             double thr = thresholds[s];
-            int64_t first[3], last[3];
-            if (!(thr > 0.0) || !cell_range(xs, thr, lo, cell, dims, first, last)) continue;
+            CellRows rows;
+            if (!(thr > 0.0) || !cell_rows(xs, thr, lo, cell, dims, &rows)) continue;
             double thr2 = thr * thr, c_s = 0.0, g0 = 0.0, g1 = 0.0, g2 = 0.0;
-            for (int64_t i = first[0]; i <= last[0]; i++) {
-                for (int64_t j = first[1]; j <= last[1]; j++) {
-                    int64_t row = (i * dims[1] + j) * dims[2];
-                    for (int64_t p = starts[row + first[2]]; p < starts[row + last[2] + 1]; p++) {
-                        double d0 = xs[0] - points[3 * p], d1 = xs[1] - points[3 * p + 1],
-                               d2 = xs[2] - points[3 * p + 2];
-                        double dd = d0 * d0 + d1 * d1 + d2 * d2;
-                        if (dd < thr2) {
-                            double d = sqrt(dd);
-                            c_s += thr - d;
-                            if (d > 0.0) {
-                                g0 -= d0 / d;
-                                g1 -= d1 / d;
-                                g2 -= d2 / d;
-                            }
+            int64_t begin, end;
+            while (next_row(&rows, starts, dims, &begin, &end)) {
+                for (int64_t p = begin; p < end; p++) {
+                    double diff[3], dd = diff_sq(xs, points + 3 * p, diff);
+                    if (dd < thr2) {
+                        double d = sqrt(dd);
+                        c_s += thr - d;
+                        if (d > 0.0) {
+                            g0 -= diff[0] / d;
+                            g1 -= diff[1] / d;
+                            g2 -= diff[2] / d;
                         }
                     }
                 }
@@ -84,18 +110,14 @@ void sphere_gaps(const double *x, int64_t M, const double *radii, double cap,
     for (int64_t m = 0; m < M; m++) {
         const double *xm = x + 3 * m;
         double reach = radii[m] + cap, best = reach * reach;
-        int64_t first[3], last[3];
+        CellRows rows;
         out[m] = cap;
-        if (!cell_range(xm, reach, lo, cell, dims, first, last)) continue;
-        for (int64_t i = first[0]; i <= last[0]; i++) {
-            for (int64_t j = first[1]; j <= last[1]; j++) {
-                int64_t row = (i * dims[1] + j) * dims[2];
-                for (int64_t p = starts[row + first[2]]; p < starts[row + last[2] + 1]; p++) {
-                    double d0 = xm[0] - points[3 * p], d1 = xm[1] - points[3 * p + 1],
-                           d2 = xm[2] - points[3 * p + 2];
-                    double dd = d0 * d0 + d1 * d1 + d2 * d2;
-                    if (dd < best) best = dd;
-                }
+        if (!cell_rows(xm, reach, lo, cell, dims, &rows)) continue;
+        int64_t begin, end;
+        while (next_row(&rows, starts, dims, &begin, &end)) {
+            for (int64_t p = begin; p < end; p++) {
+                double diff[3], dd = diff_sq(xm, points + 3 * p, diff);
+                if (dd < best) best = dd;
             }
         }
         if (best < reach * reach) {

@@ -29,7 +29,7 @@ gradient each time (the paper's intermediate gradient steps).
 
 Poses and cloud must share one metric frame: a sampler working on normalised translations
 converts to metres before calling. Cost, gradient and clearance are compiled loops over a cell
-list of the cloud (`gdn_core.sphere_overlap`): each sphere visits only the points of the cells
+list of the cloud (`gdn_core.loops`): each sphere visits only the points of the cells
 within its threshold, so the work grows with the points near the gripper, not with all of them,
 and one kind of cloud serves the object's 1024 points and a request's scene (the other objects
 and the table, up to hundreds of thousands of points) alike. A `PreparedCloud` holds what
@@ -44,12 +44,7 @@ import math
 import numpy as np
 
 from gdn_core.gripper import OPEN_WIDTH, sphere_centres, sphere_radii
-from gdn_core.sphere_overlap import (
-    CellList,
-    build_cell_list,
-    overlap_cost_and_gradient,
-    sphere_gaps,
-)
+from gdn_core.loops import CellList, build_cell_list, overlap_terms, sphere_gaps
 from gdn_core.table import TABLE_MARGIN, TablePlane, table_cost_and_gradient
 
 CLOUD_RADIUS = 0.005
@@ -83,7 +78,7 @@ def _check_cloud(cloud_frame: np.ndarray) -> np.ndarray:
 class PreparedCloud:
     """A cloud prepared once for many cost evaluations against it (one request's guidance steps,
     filter and ranking): centred on its mean, and sorted into a cell list per largest threshold
-    (`gdn_core.sphere_overlap.CellList`, cells of half that threshold, built on first use).
+    (`gdn_core.loops.CellList`, cells of half that threshold, built on first use).
 
     Every function here taking `cloud_frame` accepts one in its place, and so do the service's
     collision filter and ranking (`gdn_inference.filters`, `gdn_inference.ranking`): one request
@@ -147,7 +142,7 @@ def _cost_and_gradient(
     thresholds = sphere_radii() + cloud_radius + margin  # (S,)
     x = sphere_centres(T, width) - cloud.centre  # (B, S, 3)
     levers = T[:, :3, 3] - cloud.centre  # the torque about each hand origin
-    return overlap_cost_and_gradient(x, thresholds, levers, cloud.cells(float(thresholds.max())))
+    return overlap_terms(x, thresholds, levers, cloud.cells(float(thresholds.max())))
 
 
 def collision_cost(

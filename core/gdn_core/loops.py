@@ -7,8 +7,14 @@ batches of 100 (~80 calls a request, ~40 array operations each) and the table's 
 Their loops are plain C on float64 / int64 arrays (`pip install` compiles `_loops.c` with the
 package); this module loads the library once and checks every array's dtype, shape and layout
 before a call (a cell list's once, when it is built), so a wrong argument is a ValueError here
-rather than a read out of bounds there. The callers: `gdn_core.sphere_overlap`,
-`gdn_core.pointcloud`, `gdn_core.so3` and `gdn_core.table`.
+rather than a read out of bounds there. The callers: `gdn_core.guidance`,
+`gdn_core.pointcloud`, `gdn_core.so3`, `gdn_core.igso3` and `gdn_core.table`.
+
+The sphere sums (the guidance cost, its gradient, the spheres' clearance) visit, for each
+sphere, only the points of the cells within its threshold: a `CellList` sorts the cloud by
+cells once. The sums run sphere by sphere in the points' cell order, so they differ from a
+dense NumPy sum in the last bits only (tests/core/test_guidance.py and test_loops.py hold them
+to a naive double loop and a dense NumPy sum at 1e-12).
 """
 
 from __future__ import annotations
@@ -57,10 +63,17 @@ def _array(a: np.ndarray, shape: tuple[int, ...], dtype: type, name: str) -> np.
     return out
 
 
-class CellArguments:
-    """A cell list's arrays, checked against each other once (the C loops index starts by dims
-    and points by starts), and their pointers for the calls. Holds the arrays (the pointers
-    stay valid while it lives)."""
+# A cell list's cells (its `starts` array: 8 bytes each) stay below this; a cloud spread wider
+# than that at the asked cell size gets larger cells (the sums are the same, only slower).
+MAX_CELLS = 2_000_000
+
+
+class CellList:
+    """A cloud sorted by cells, for the sphere loops: points[starts[c] : starts[c + 1]] lie in
+    cell c (row-major over dims, anchored at lo, cells of side `cell`). A sphere of threshold r
+    visits the (2⌈r / cell⌉ + 1)³ cells around its own. The arrays are checked against each
+    other once, here (the C loops index starts by dims and points by starts), and their
+    pointers kept for the calls (valid while the list lives). `build_cell_list` makes one."""
 
     def __init__(
         self,
@@ -70,26 +83,56 @@ class CellArguments:
         cell: float,
         dims: np.ndarray,
     ):
-        dims = _array(dims, (3,), np.int64, "dims")
-        if np.any(dims < 1):
-            raise ValueError(f"dims must be ≥ 1, got {dims}")
-        starts = _array(starts, (int(np.prod(dims)) + 1,), np.int64, "starts")
-        if starts[0] != 0 or np.any(np.diff(starts) < 0):
+        self.dims = _array(dims, (3,), np.int64, "dims")
+        if np.any(self.dims < 1):
+            raise ValueError(f"dims must be ≥ 1, got {self.dims}")
+        self.starts = _array(starts, (int(np.prod(self.dims)) + 1,), np.int64, "starts")
+        if self.starts[0] != 0 or np.any(np.diff(self.starts) < 0):
             raise ValueError("starts must ascend from 0")
-        points = _array(points, (int(starts[-1]), 3), np.float64, "points")
+        self.points = _array(points, (int(self.starts[-1]), 3), np.float64, "points")
         if not cell > 0.0:
             raise ValueError(f"cell must be > 0, got {cell}")
-        lo = _array(lo, (3,), np.float64, "lo")
-        self._arrays = (points, starts, lo, dims)
-        self.args = (points.ctypes.data, starts.ctypes.data, lo.ctypes.data, float(cell),
-                     dims.ctypes.data)  # fmt: skip
+        self.cell = float(cell)
+        self.lo = _array(lo, (3,), np.float64, "lo")
+        self.args = (self.points.ctypes.data, self.starts.ctypes.data, self.lo.ctypes.data,
+                     self.cell, self.dims.ctypes.data)  # fmt: skip
+
+
+def build_cell_list(points: np.ndarray, cell: float) -> CellList:
+    """The `CellList` of (N, 3) points at cells of side ≥ cell (larger where the cloud's extent
+    would need more than MAX_CELLS cells). N ≥ 1, cell > 0."""
+    points = np.asarray(points, dtype=np.float64)
+    if points.ndim != 2 or points.shape[1] != 3 or len(points) == 0:
+        raise ValueError(f"points must have shape (N, 3) with N ≥ 1, got {points.shape}")
+    if not cell > 0.0:
+        raise ValueError(f"cell must be > 0, got {cell}")
+    lo = points.min(axis=0)
+    extent = points.max(axis=0) - lo
+    # cells of side c cover the extent with floor(extent / c) + 1 cells per axis
+    while np.prod(np.floor(extent / cell) + 1.0) > MAX_CELLS:
+        cell *= 2.0
+    q = np.floor((points - lo) / cell).astype(np.int64)
+    dims = q.max(axis=0) + 1
+    keys = (q[:, 0] * dims[1] + q[:, 1]) * dims[2] + q[:, 2]
+    order = np.argsort(keys, kind="stable")
+    starts = np.zeros(int(np.prod(dims)) + 1, dtype=np.int64)
+    np.cumsum(np.bincount(keys, minlength=len(starts) - 1), out=starts[1:])
+    return CellList(points[order], starts, lo, cell, dims)
 
 
 def overlap_terms(
-    x: np.ndarray, thresholds: np.ndarray, levers: np.ndarray, cells: CellArguments
+    x: np.ndarray, thresholds: np.ndarray, levers: np.ndarray, cells: CellList
 ) -> tuple[np.ndarray, np.ndarray]:
-    """`_loops.c`'s overlap_terms: x (B, S, 3), thresholds (S,), levers (B, 3) and a cell
-    list → cost (B,), grad (B, 6)."""
+    """Σ over the pairs of relu(thr_s − ‖x_bs − p_j‖) per pose, and its gradient.
+
+    Args:
+        x: (B, S, 3) sphere centres, in the cell list's frame. thresholds: (S,) per sphere
+            (any size is exact; ≤ 2 · cells.cell visits the fewest cells).
+        levers: (B, 3) the point each pose's torque is taken about (the hand origin).
+        cells: the cloud's `CellList`.
+    Returns:
+        cost (B,) and grad (B, 6) = [Σ_s ∂C/∂x_s, Σ_s (x_s − lever) × ∂C/∂x_s].
+    """
     x = np.ascontiguousarray(x, dtype=np.float64)
     if x.ndim != 3 or x.shape[2] != 3:
         raise ValueError(f"x must have shape (B, S, 3), got {x.shape}")
@@ -104,8 +147,14 @@ def overlap_terms(
     return cost, grad
 
 
-def sphere_gaps(x: np.ndarray, radii: np.ndarray, cap: float, cells: CellArguments) -> np.ndarray:
-    """`_loops.c`'s sphere_gaps: x (M, 3), radii (M,), cap and a cell list → (M,) gaps."""
+def sphere_gaps(x: np.ndarray, radii: np.ndarray, cap: float, cells: CellList) -> np.ndarray:
+    """The gap between each sphere's surface and its nearest point, capped at cap.
+
+    Args:
+        x: (M, 3) sphere centres in the cell list's frame. radii: (M,) ≥ 0. cap: > 0.
+    Returns:
+        (M,) min(cap, min_j ‖x_m − p_j‖ − r_m): negative where a point lies inside a sphere.
+    """
     x = np.ascontiguousarray(x, dtype=np.float64)
     if x.ndim != 2 or x.shape[1] != 3:
         raise ValueError(f"x must have shape (M, 3), got {x.shape}")

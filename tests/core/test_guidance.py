@@ -453,14 +453,14 @@ def test_a_large_scene_gives_the_dense_costs_gradients_and_clearances():
 
 
 def test_a_cloud_too_wide_for_fine_cells_gets_coarser_ones(monkeypatch):
-    """Past sphere_overlap.MAX_CELLS cells the cell list doubles its cells: the same numbers."""
-    from gdn_core import sphere_overlap
+    """Past loops.MAX_CELLS cells the cell list doubles its cells: the same numbers."""
+    from gdn_core import loops
 
     rng = np.random.default_rng(6)
     T, cloud = _near_cloud_scene(rng, B=12, N=300)
     cloud = np.concatenate([cloud, [[40.0, -30.0, 5.0]]])  # one far point widens the extent
     c_fine, g_fine = collision_cost_and_gradient(T, cloud)
-    monkeypatch.setattr(sphere_overlap, "MAX_CELLS", 1000)
+    monkeypatch.setattr(loops, "MAX_CELLS", 1000)
     prepared = guidance.PreparedCloud(cloud)
     c_coarse, g_coarse = collision_cost_and_gradient(T, prepared)
     assert np.prod(prepared.cells(float(sphere_radii().max()) + 0.01).dims) <= 1000

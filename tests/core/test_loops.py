@@ -1,5 +1,5 @@
 """The compiled loops (`gdn_core.loops`, `_loops.c`) and their cell lists
-(`gdn_core.sphere_overlap`): brute-force sums at every cell size, and bad arguments refused
+(`gdn_core.loops.CellList`): brute-force sums at every cell size, and bad arguments refused
 before they reach C."""
 
 from __future__ import annotations
@@ -7,7 +7,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from gdn_core import loops, sphere_overlap
+from gdn_core import loops
 
 
 def _brute_terms(x, thresholds, levers, points):
@@ -30,15 +30,15 @@ def test_overlap_sums_and_gaps_equal_brute_force_at_any_cell_size(cell):
     x = rng.uniform(-0.09, 0.09, (7, 5, 3))  # some spheres outside the grid's box
     thresholds = rng.uniform(0.005, 0.03, 5)
     levers = rng.normal(size=(7, 3)) * 0.05
-    cells = sphere_overlap.build_cell_list(points, cell)
-    cost, grad = sphere_overlap.overlap_cost_and_gradient(x, thresholds, levers, cells)
+    cells = loops.build_cell_list(points, cell)
+    cost, grad = loops.overlap_terms(x, thresholds, levers, cells)
     c_ref, g_ref = _brute_terms(x, thresholds, levers, points)
     assert np.count_nonzero(c_ref) >= 4 and np.count_nonzero(c_ref == 0.0) >= 1
     np.testing.assert_allclose(cost, c_ref, rtol=1e-12, atol=1e-15)
     np.testing.assert_allclose(grad, g_ref, rtol=1e-12, atol=1e-12)
     flat = x.reshape(-1, 3)
     radii = np.tile(thresholds, 7)
-    gaps = sphere_overlap.sphere_gaps(flat, radii, 0.01, cells)
+    gaps = loops.sphere_gaps(flat, radii, 0.01, cells)
     d = np.linalg.norm(flat[:, None] - points[None], axis=-1).min(axis=1)
     np.testing.assert_allclose(gaps, np.minimum(d - radii, 0.01), rtol=0, atol=1e-15)
     assert (gaps < 0).any() and (gaps == 0.01).any()
@@ -47,7 +47,7 @@ def test_overlap_sums_and_gaps_equal_brute_force_at_any_cell_size(cell):
 def test_a_cell_list_holds_every_point_in_its_cell():
     rng = np.random.default_rng(1)
     points = rng.normal(size=(500, 3)) * [0.1, 0.02, 0.05]
-    c = sphere_overlap.build_cell_list(points, 0.01)
+    c = loops.build_cell_list(points, 0.01)
     assert sorted(map(tuple, c.points)) == sorted(map(tuple, points))
     for k in np.flatnonzero(np.diff(c.starts)):
         i, j, m = np.unravel_index(k, c.dims)
@@ -59,26 +59,26 @@ def test_a_cell_list_holds_every_point_in_its_cell():
 def test_loops_refuse_inconsistent_arguments():
     points = np.zeros((4, 3))
     with pytest.raises(ValueError, match="starts must have shape"):
-        loops.CellArguments(points, np.array([0, 4]), np.zeros(3), 0.1, np.array([1, 1, 2]))
+        loops.CellList(points, np.array([0, 4]), np.zeros(3), 0.1, np.array([1, 1, 2]))
     with pytest.raises(ValueError, match="ascend"):
-        loops.CellArguments(points, np.array([0, 4, 3]), np.zeros(3), 0.1, np.array([1, 1, 2]))
+        loops.CellList(points, np.array([0, 4, 3]), np.zeros(3), 0.1, np.array([1, 1, 2]))
     with pytest.raises(ValueError, match="points must have shape"):
-        loops.CellArguments(points, np.array([0, 2, 5]), np.zeros(3), 0.1, np.array([1, 1, 2]))
+        loops.CellList(points, np.array([0, 2, 5]), np.zeros(3), 0.1, np.array([1, 1, 2]))
     with pytest.raises(ValueError, match="cell must be > 0"):
-        loops.CellArguments(points, np.array([0, 2, 4]), np.zeros(3), 0.0, np.array([1, 1, 2]))
-    cells = sphere_overlap.build_cell_list(np.eye(3), 0.5)
+        loops.CellList(points, np.array([0, 2, 4]), np.zeros(3), 0.0, np.array([1, 1, 2]))
+    cells = loops.build_cell_list(np.eye(3), 0.5)
     with pytest.raises(ValueError, match="thresholds must have shape"):
-        loops.overlap_terms(np.zeros((2, 4, 3)), np.ones(3), np.zeros((2, 3)), cells.arguments)
+        loops.overlap_terms(np.zeros((2, 4, 3)), np.ones(3), np.zeros((2, 3)), cells)
     with pytest.raises(ValueError, match="levers must have shape"):
-        loops.overlap_terms(np.zeros((2, 4, 3)), np.ones(4), np.zeros((3, 3)), cells.arguments)
+        loops.overlap_terms(np.zeros((2, 4, 3)), np.ones(4), np.zeros((3, 3)), cells)
     with pytest.raises(ValueError, match="radii must have shape"):
-        loops.sphere_gaps(np.zeros((5, 3)), np.ones(4), 0.01, cells.arguments)
+        loops.sphere_gaps(np.zeros((5, 3)), np.ones(4), 0.01, cells)
     with pytest.raises(ValueError, match="1 ≤ m ≤ n"):
         loops.farthest_points(np.zeros((3, 4)), 0, 5)
     with pytest.raises(ValueError, match="p must have shape"):
         loops.farthest_points(np.zeros((4, 3)), 0, 2)
     with pytest.raises(ValueError, match="points must have shape"):
-        sphere_overlap.build_cell_list(np.zeros((0, 3)), 0.1)
+        loops.build_cell_list(np.zeros((0, 3)), 0.1)
 
 
 def test_igso3_quantiles_equal_the_numpy_interpolation():

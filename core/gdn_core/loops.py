@@ -240,6 +240,9 @@ def igso3_quantiles(
 
 def _so3(name: str, x: np.ndarray, tail_in: tuple[int, ...], tail_out: tuple[int, ...]):
     """One of the SO(3) loops over a batch (..., *tail_in) of float64 → (..., *tail_out)."""
+    x = np.asarray(x)
+    if x.ndim < len(tail_in) or x.shape[x.ndim - len(tail_in) :] != tail_in:
+        raise ValueError(f"the array must have shape (..., {tail_in}), got {x.shape}")
     batch = x.shape[: x.ndim - len(tail_in)]
     flat = np.ascontiguousarray(x, dtype=np.float64).reshape(-1, *tail_in)
     out = np.empty((len(flat), *tail_out))

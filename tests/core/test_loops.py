@@ -79,6 +79,10 @@ def test_loops_refuse_inconsistent_arguments():
         loops.farthest_points(np.zeros((4, 3)), 0, 2)
     with pytest.raises(ValueError, match="points must have shape"):
         loops.build_cell_list(np.zeros((0, 3)), 0.1)
+    with pytest.raises(ValueError, match="must have shape"):
+        loops.rotvec_to_rotmat(np.zeros((4, 6)))  # 24 numbers, but not (..., 3)
+    with pytest.raises(ValueError, match="must have shape"):
+        loops.rotmat_to_rotvec(np.zeros((2, 9)))
 
 
 def test_igso3_quantiles_equal_the_numpy_interpolation():

@@ -147,6 +147,40 @@ def show(
     typer.echo(f"wrote {png}")
 
 
+@app.command("sensor-views")
+def sensor_views(
+    data: Path = typer.Option(Path("artifacts/data/table"), help="A table-scene dataset."),
+    sensor: str = typer.Option(
+        "d435", help="The camera and segmenter (gdn_sim.sensor presets: ideal, d435, harsh)."
+    ),
+    out: Path | None = typer.Option(None, help="Output folder (default DATA/sensors/SENSOR)."),
+    split: str = typer.Option("all", help="train | test | all: the dataset objects observed."),
+    copies: int = typer.Option(1, min=1, help="Observations of each view (each its own noise)."),
+    seed: int = typer.Option(0, help="The noise's seed."),
+    workers: int = typer.Option(0, help="Worker processes (0: one per core)."),
+    backend: str = _backend_option(),
+) -> None:
+    """A dataset's views seen again through a real camera and segmenter, then the service's
+    cleaning (gdn_data.sensor_views): a dataset folder gdn train / eval / rank-check take."""
+    import json
+    import time
+
+    from gdn_data.sensor_views import SensorViewsConfig, generate_sensor_views, refusal_summary
+
+    _check_backend(backend)
+    try:
+        cfg = SensorViewsConfig(data=str(data), sensor=sensor, seed=seed, copies=copies)
+    except ValueError as bad:
+        raise typer.BadParameter(str(bad), param_hint="--sensor") from None
+    t0 = time.perf_counter()
+    try:
+        where = generate_sensor_views(cfg, out, split, workers or None, backend=backend)
+    except ValueError as bad:
+        raise typer.BadParameter(str(bad), param_hint="--out") from None
+    typer.echo(f"{sensor} views in {where} ({time.perf_counter() - t0:.0f} s this run)")
+    typer.echo(json.dumps(refusal_summary(where), indent=1))
+
+
 @app.command()
 def evaluator(
     data: Path = typer.Option(Path("artifacts/data/table"), help="A table-scene dataset."),

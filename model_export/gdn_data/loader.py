@@ -43,6 +43,9 @@ class ObjectRecord:
     view_rest: np.ndarray | None = None  # (V,) each view's rest; None: no rests
     rest_T_world_obj: np.ndarray | None = None  # (R, 4, 4)
     rest_labels: np.ndarray | None = None  # (R, M) bool
+    # the sensor preset a sensor copy's views were observed through (`gdn_data.sensor_views`);
+    # None: the views as rendered
+    sensor: str | None = None
 
     @property
     def successes(self) -> np.ndarray:
@@ -69,9 +72,11 @@ def shard_paths(root: Path) -> list[Path]:
 
 
 def load_records(root: Path, split: str | None = None) -> list[ObjectRecord]:
-    """All finished objects of a dataset (optionally one split), sorted by object id."""
+    """All finished objects of a dataset (optionally one split), sorted by object id. Of a
+    sensor copy (`gdn_data.sensor_views`), the views the service would refuse are left out."""
     manifest = json.loads((root / "manifest.json").read_text())
     split_of = {o["object_id"]: o["split"] for o in manifest["objects"]}
+    sensor = manifest["sensor"]["sensor"] if "sensor" in manifest else None
     out = []
     for path in shard_paths(root):
         object_id = path.stem
@@ -80,6 +85,7 @@ def load_records(root: Path, split: str | None = None) -> list[ObjectRecord]:
         with np.load(path) as z:
             spec = json.loads(str(z["spec"]))
             rests = "view_rest" in z.files
+            seen = ~z["view_refused"] if "view_refused" in z.files else slice(None)
             out.append(
                 ObjectRecord(
                     object_id=object_id,
@@ -87,11 +93,12 @@ def load_records(root: Path, split: str | None = None) -> list[ObjectRecord]:
                     split=split_of[object_id],
                     grasps=z["grasps"].astype(np.float64),
                     labels=z["labels"],
-                    view_points=z["view_points"],
-                    view_T_world_camera=z["view_T_world_camera"],
-                    view_rest=z["view_rest"] if rests else None,
+                    view_points=z["view_points"][seen],
+                    view_T_world_camera=z["view_T_world_camera"][seen],
+                    view_rest=z["view_rest"][seen] if rests else None,
                     rest_T_world_obj=z["rest_T_world_obj"] if rests else None,
                     rest_labels=z["rest_labels"] if rests else None,
+                    sensor=sensor,
                 )
             )
     return out
@@ -106,6 +113,8 @@ class GraspBatch:
     T_camera_model: np.ndarray  # (B, 4, 4)
     object_ids: list[str]
     view_indices: np.ndarray  # (B,)
+    # each object's view's sensor preset (None: as rendered): with the view, what it shows
+    sensors: list[str | None] | None = None
 
 
 def view_in_model_frame(
@@ -134,8 +143,20 @@ class GraspBatchSampler:
         roll_about_optical_axis: bool = False,
         table_points: int = 0,
         floating_share: float | None = None,
+        sensor_records: list[ObjectRecord] | None = None,
+        sensor_share: float = 0.0,
     ):
         self.records = [r for r in records if len(r.views_with_successes())]
+        # views through a real camera and segmenter (`gdn_data.sensor_views`): with
+        # probability sensor_share an object is seen through one of its sensor copies instead
+        self.sensor_share = sensor_share
+        by_id: dict[str, list[ObjectRecord]] = {}
+        for r in sensor_records or []:
+            if len(r.views_with_successes()):
+                by_id.setdefault(r.object_id, []).append(r)
+        self._sensor = [by_id.get(r.object_id, []) for r in self.records]
+        if sensor_share and not any(self._sensor):
+            raise ValueError("sensor_share > 0 but no sensor copy holds a training object")
         # a model that sees the table as points (`gdn_core.table.cloud_with_table`)
         self.table_points = table_points
         # table scenes: the share of objects seen floating (rest 0); None: any view alike
@@ -151,13 +172,15 @@ class GraspBatchSampler:
         B, G = self.objects_per_batch, self.grasps_per_object
         replace = len(self.records) < B
         chosen = rng.choice(len(self.records), size=B, replace=replace)
-        points, poses, T_cm, views = [], [], [], []
+        points, poses, T_cm, views, sensors = [], [], [], [], []
         for k in chosen:
-            rec = self.records[k]
+            rec, candidates = self.records[k], self._views[k]
+            if self._sensor[k] and rng.random() < self.sensor_share:
+                rec = self._sensor[k][int(rng.integers(len(self._sensor[k])))]
+                candidates = rec.views_with_successes()
             if rec.view_rest is None:  # (the draw every floating dataset was trained with)
                 v = int(rng.integers(len(rec.view_points)))
             else:
-                candidates = self._views[k]
                 if self.floating_share is not None:
                     floating = rec.view_rest[candidates] == 0
                     want = rng.random() < self.floating_share
@@ -184,10 +207,12 @@ class GraspBatchSampler:
             poses.append(T_model_obj @ succ[pick])
             T_cm.append(T_camera_model)
             views.append(v)
+            sensors.append(rec.sensor)
         return GraspBatch(
             points=np.stack(points),
             T_model_hand=np.stack(poses),
             T_camera_model=np.stack(T_cm),
             object_ids=[self.records[k].object_id for k in chosen],
             view_indices=np.asarray(views),
+            sensors=sensors,
         )

@@ -84,6 +84,12 @@ def evaluate(
         help="floating | table: a table-scene dataset's (--preset table) views of the objects"
         " resting on the table, scored with the table present (success, table collision).",
     ),
+    sensor: str | None = typer.Option(
+        None,
+        help="A sensor preset (d435, harsh): evaluate the dataset's views as the ideal sensor and"
+        " as this one return them, each through the service's cleaning (the sensor copies"
+        " DATA/sensors/ideal and DATA/sensors/PRESET: gdn data sensor-views), side by side.",
+    ),
     workers: int = typer.Option(0, help="Worker processes (0: one per core)."),
     seed: int = typer.Option(0),
     out: Path = typer.Option(Path("artifacts/eval"), help="Folder for results.md and plots."),
@@ -134,6 +140,9 @@ def evaluate(
         camera_roll_deg=camera_roll,
         scenes=scenes,
     )
+    if sensor is not None:
+        _evaluate_sensors(cfg, sensor, out, json_path)
+        return
     # finished (object, method) rows are kept in OUT/rows: rerunning an interrupted evaluation
     # goes on from there, and a method added later (a baseline) is the only one evaluated
     report = run_evaluation(cfg, rows_dir=out / "rows")
@@ -145,6 +154,41 @@ def evaluate(
         + (resumed if report["resumed_rows"] else "")
         + ")"
     )
+
+
+def _evaluate_sensors(cfg, sensor: str, out: Path, json_path: Path | None) -> None:
+    """`gdn eval --sensor`: the same evaluation on the ideal and the preset's sensor copies of
+    cfg.data, each reported in OUT/<preset>, then the two side by side (OUT/sensors.md)."""
+    import dataclasses
+    import json
+
+    from gdn_data.sensor_views import default_out, refusal_summary
+    from gdn_sim.sensor import SENSORS
+    from gdn_train.evaluate import run_evaluation, sensor_comparison, write_report
+
+    if sensor not in SENSORS or sensor == "ideal":
+        raise typer.BadParameter(
+            f"one of {', '.join(n for n in SENSORS if n != 'ideal')}, got {sensor}",
+            param_hint="--sensor",
+        )
+    reports = {}
+    for name in ("ideal", sensor):
+        copy = default_out(Path(cfg.data), name)
+        if not (copy / "manifest.json").exists():
+            raise typer.BadParameter(
+                f"{copy} does not exist: gdn data sensor-views --data {cfg.data} --sensor {name}",
+                param_hint="--sensor",
+            )
+        report = run_evaluation(dataclasses.replace(cfg, data=str(copy)), rows_dir=out / "rows")
+        report["sensor_views"] = refusal_summary(copy)
+        write_report(report, out / name)
+        reports[name] = report
+    text = sensor_comparison(reports)
+    (out / "sensors.md").write_text(text)
+    if json_path is not None:
+        json_path.write_text(json.dumps(reports, indent=1))
+    typer.echo(text)
+    typer.echo(f"reports in {out}/ideal and {out}/{sensor}, side by side in {out}/sensors.md")
 
 
 def train_evaluator(

@@ -100,8 +100,19 @@ class TrainConfig:
     # Table-scene data (`gdn data generate --preset table`): the share of a batch's objects seen
     # floating (their rest 0), the rest on the table; None: every view alike (1 in 5 floating).
     floating_share: float | None = None
+    # Sensor copies of `data` (`gdn data sensor-views`: its views through a real camera and
+    # segmenter, then the service's cleaning): with probability sensor_share an object of a
+    # batch is seen through one of them (chosen uniformly) instead of its rendered views.
+    sensor_data: tuple[str, ...] = ()
+    sensor_share: float = 0.0
 
     def __post_init__(self) -> None:
+        if not 0.0 <= self.sensor_share <= 1.0:
+            raise ValueError(f"train.sensor_share must lie in [0, 1], got {self.sensor_share}")
+        if self.sensor_share > 0.0 and not self.sensor_data:
+            raise ValueError(
+                "train.sensor_share > 0 needs train.sensor_data (gdn data sensor-views)"
+            )
         if self.extra_data_split not in (None, "train"):
             raise ValueError(
                 f'train.extra_data_split must be "train" or absent, got {self.extra_data_split!r}'

@@ -275,11 +275,16 @@ def evaluate_object(entry: dict[str, Any], cfg: EvalConfig) -> list[dict[str, An
         if "view_rest" in z.files:
             view_rest, rest_T_world_obj = z["view_rest"], z["rest_T_world_obj"]
             rest_labels = z["rest_labels"]
+            # a sensor copy's views the service would refuse (`gdn_data.sensor_views`)
+            refused = z["view_refused"] if "view_refused" in z.files else None
         else:
+            refused = None
             view_rest, rest_T_world_obj = np.zeros(len(view_points), int), np.eye(4)[None]
             rest_labels = labels[None]
     eligible = np.flatnonzero(view_rest > 0 if cfg.scenes == "table" else view_rest == 0)
     eligible = eligible[rest_labels.any(axis=1)[view_rest[eligible]]]
+    if refused is not None:
+        eligible = eligible[~refused[eligible]]
     if len(eligible) == 0:
         return []
     mesh = objects.load_mesh(spec)
@@ -622,3 +627,32 @@ def write_report(report: dict[str, Any], out_dir: Path, json_path: Path | None =
     json_path = json_path or out_dir / "results.json"
     json_path.write_text(json.dumps(report, indent=1))
     return out_dir / "results.md"
+
+
+def sensor_comparison(reports: dict[str, dict[str, Any]]) -> str:
+    """Markdown: per method, the success of all its samples, the ranked top-1 and top-10, on
+    each sensor's views (`gdn eval --sensor`: reports keyed by preset, "ideal" first), and each
+    sensor copy's refused views (requests the service would answer with a 4xx)."""
+    from gdn_train.metrics import markdown_table
+
+    names = list(reports)
+    methods = [m["method"] for m in reports[names[0]]["methods"]]
+    keys = (("success", "all sampled"), ("top1_success", "top-1"), ("top10_success", "top-10"))
+    rows = []
+    for method in methods:
+        row: dict[str, Any] = {"method": method}
+        for name in names:
+            found = {m["method"]: m for m in reports[name]["methods"]}[method]
+            for key, _ in keys:
+                row[f"{key}:{name}"] = found[key]["mean"]
+            row[f"views:{name}"] = found["views"]
+        rows.append(row)
+    columns = [("method", "method", "")]
+    columns += [(f"{k}:{n}", f"{label} ({n})", ".1%") for k, label in keys for n in names]
+    columns += [(f"views:{n}", f"views ({n})", "d") for n in names]
+    refused = ", ".join(
+        f"{n}: {r['sensor_views']['refused']} of {r['sensor_views']['views']} views refused"
+        for n, r in reports.items()
+        if "sensor_views" in r
+    )
+    return markdown_table(rows, columns) + (f"\n\nSensor copies: {refused}.\n" if refused else "\n")

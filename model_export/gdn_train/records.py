@@ -1,7 +1,8 @@
 """What a trained model records about its data, and the checks on it: `dataset_record` (path,
 name, hashes, object counts), `same_catalogue` (the same objects on the same sides, whatever the
-shards' bytes) and `extra_training_records` (`train.extra_data`, refused when it shares an
-object with the other datasets)."""
+shards' bytes), `extra_training_records` (`train.extra_data`, refused when it shares an
+object with the other datasets) and `sensor_training_records` (`train.sensor_data`, refused
+unless it is a sensor copy of `train.data`)."""
 
 from __future__ import annotations
 
@@ -13,9 +14,10 @@ from typing import Any
 from gdn_data.loader import ObjectRecord, load_records, shard_paths
 
 
-def extra_hashes(record: dict[str, Any]) -> list[str]:
-    """The dataset hashes of a `dataset_record`'s extra datasets (`train.extra_data`)."""
-    return [extra["hash"] for extra in record.get("extra", [])]
+def extra_hashes(record: dict[str, Any], kind: str = "extra") -> list[str]:
+    """The dataset hashes of a `dataset_record`'s extra datasets (`train.extra_data`), or with
+    kind "sensor" of its sensor copies (`train.sensor_data`)."""
+    return [extra["hash"] for extra in record.get(kind, [])]
 
 
 def _object_identity(entry: dict[str, Any]) -> tuple:
@@ -51,6 +53,29 @@ def extra_training_records(
         seen_ids |= set(found)
         seen |= {_object_identity(o) for o in found.values()}
         records += load_records(root, split=split)
+    return records
+
+
+def sensor_training_records(data: Path, sensor_data: list[Path]) -> list[ObjectRecord]:
+    """The training objects of sensor copies of `data` (`gdn_data.sensor_views`), each checked
+    to be one: its manifest names `data` as its source and lists the same objects on the same
+    sides (a test object must never train through a copy)."""
+    objects = json.loads((data / "manifest.json").read_text())["objects"]
+    records = []
+    for root in sensor_data:
+        manifest = json.loads((root / "manifest.json").read_text())
+        if "sensor" not in manifest:
+            raise ValueError(
+                f"train.sensor_data: {root} is not a sensor copy (gdn data sensor-views)"
+            )
+        if Path(manifest["sensor"]["data"]).resolve() != data.resolve() or (
+            manifest["objects"] != objects
+        ):
+            raise ValueError(
+                f"train.sensor_data: {root} is a sensor copy of {manifest['sensor']['data']},"
+                f" not of train.data {data}"
+            )
+        records += load_records(root, split="train")
     return records
 
 

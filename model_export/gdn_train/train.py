@@ -47,7 +47,13 @@ from gdn_data.loader import GraspBatch, GraspBatchSampler, ObjectRecord, load_re
 from gdn_train import diffusion as tdiff
 from gdn_train.config import Config, ModelConfig, TrainConfig
 from gdn_train.network import PointNetEncoder, build_generator
-from gdn_train.records import dataset_record, extra_hashes, extra_training_records, same_catalogue
+from gdn_train.records import (
+    dataset_record,
+    extra_hashes,
+    extra_training_records,
+    same_catalogue,
+    sensor_training_records,
+)
 from gdn_train.so3 import rotmat_to_sixd
 
 CHECKPOINT = "checkpoint.pt"
@@ -66,14 +72,17 @@ class BatchTensors:
 
 
 class GroupCache:
-    """PointNet++ indices per (object, view): a view's cloud never changes, so build them once."""
+    """PointNet++ indices per (object, sensor, view): a view's cloud never changes, so build
+    them once (sensor: the preset of a sensor copy's view, None for a rendered one)."""
 
     def __init__(self, cfg: ModelConfig):
         self.levels = cfg.grouping_levels()
-        self._cache: dict[tuple[str, int], list[np.ndarray]] = {}
+        self._cache: dict[tuple[str, str | None, int], list[np.ndarray]] = {}
 
-    def get(self, object_id: str, view: int, points_model: np.ndarray) -> list[np.ndarray]:
-        key = (object_id, view)
+    def get(
+        self, object_id: str, view: int, points_model: np.ndarray, sensor: str | None = None
+    ) -> list[np.ndarray]:
+        key = (object_id, sensor, view)
         if key not in self._cache:
             groups = pointnet_groups(points_model, self.levels)
             # int16 holds every index (< 1024 points) at a quarter of the memory
@@ -86,9 +95,12 @@ def batch_to_tensors(
 ) -> BatchTensors:
     """Normalise a `GraspBatch` (model frame, metres) into the network's inputs."""
     scale = cfg.translation_scale
+    sensors = batch.sensors or [None] * len(batch.object_ids)
     per_view = [
-        cache.get(oid, int(v), batch.points[b])
-        for b, (oid, v) in enumerate(zip(batch.object_ids, batch.view_indices, strict=True))
+        cache.get(oid, int(v), batch.points[b], sensor)
+        for b, (oid, v, sensor) in enumerate(
+            zip(batch.object_ids, batch.view_indices, sensors, strict=True)
+        )
     ]
     groups = tuple(
         torch.as_tensor(np.stack([g[k] for g in per_view]).astype(np.int64), device=device)
@@ -366,6 +378,10 @@ def _setup(cfg: Config, device_name: str) -> _Run:
         )
     if not train_records:
         raise ValueError(f"{tc.data} has no training objects")
+    sensor_records = []
+    if tc.sensor_data:
+        dataset["sensor"] = [dataset_record(Path(root)) for root in tc.sensor_data]
+        sensor_records = sensor_training_records(Path(tc.data), [Path(r) for r in tc.sensor_data])
     sampler = GraspBatchSampler(
         train_records,
         tc.objects_per_batch,
@@ -373,6 +389,8 @@ def _setup(cfg: Config, device_name: str) -> _Run:
         tc.roll_augmentation,
         cfg.model.table_points,
         tc.floating_share,
+        sensor_records,
+        tc.sensor_share,
     )
     # the held-out batches stay unrolled: the loss on views like the service's
     held_out = _held_out_batches(load_records(Path(tc.data), split="test"), cfg, tc.seed)
@@ -423,6 +441,8 @@ def _resume(run: _Run) -> _Progress:
         extra_hashes(run.dataset)
     ):
         raise ValueError(f"{tc.data} or extra_data changed since {ckpt_path} was written")
+    if extra_hashes(ckpt["dataset"], "sensor") != extra_hashes(run.dataset, "sensor"):
+        raise ValueError(f"train.sensor_data changed since {ckpt_path} was written")
     run.model.load_state_dict(ckpt["model"])
     run.ema.module.load_state_dict(ckpt["ema"])
     run.optimiser.load_state_dict(ckpt["optimiser"])

@@ -309,9 +309,11 @@ def observe(
     intrinsics: Intrinsics,
     sensor: Sensor,
     rng: np.random.Generator,
+    cos_incidence: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """A perfect view (depth (H, W) m, 0 = none; the object's mask (H, W)) as `sensor` sees
     it: (the noisy depth (H, W) float32, the segmenter's mask (H, W) bool). The object's cloud
-    is `gdn_core.camera.depth_to_points(np.where(mask, depth, 0), intrinsics)`."""
-    noisy = corrupt_depth(depth, intrinsics, sensor.camera, rng)
+    is `gdn_core.camera.depth_to_points(np.where(mask, depth, 0), intrinsics)`. cos_incidence
+    (H, W): the rendered surfaces' exact |cos| of incidence, where the renderer knows it."""
+    noisy = corrupt_depth(depth, intrinsics, sensor.camera, rng, cos_incidence)
     return noisy, segment(mask, sensor.segmenter, rng)

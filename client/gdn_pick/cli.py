@@ -54,7 +54,8 @@ def pick(
     sensor: str = typer.Option(
         "ideal",
         help="The camera and segmenter the scene is seen through (gdn_sim.sensor): ideal "
-        "(perfect depth and mask), d435 (a RealSense D435 and a good segmenter) or harsh.",
+        "(perfect depth and mask), d435 (a RealSense D435 and a good segmenter) or harsh; "
+        "comma-separated (ideal,d435): the same trials through each, side by side.",
     ),
     compare_floating: bool = typer.Option(
         False,
@@ -80,51 +81,81 @@ def pick(
     ),
 ) -> None:
     """Pick test objects off a table with a simulated Panda, grasps from the service."""
-    from gdn_pick.pick import CAT10, INPUTS, PickConfig, run_picks
-    from gdn_pick.report import print_report
+    from gdn_pick.pick import INPUTS
+    from gdn_pick.report import print_sensor_comparison
     from gdn_sim.sensor import SENSORS
 
     if input_form not in INPUTS:
         raise typer.BadParameter(f"--input must be one of {', '.join(INPUTS)}, got {input_form}")
-    if sensor not in SENSORS:
-        raise typer.BadParameter(f"--sensor must be one of {', '.join(SENSORS)}, got {sensor}")
-
+    sensors = [name.strip() for name in sensor.split(",") if name.strip()]
+    if not sensors or any(n not in SENSORS for n in sensors) or len(set(sensors)) < len(sensors):
+        raise typer.BadParameter(
+            f"--sensor must be distinct names of {', '.join(SENSORS)}, got {sensor}"
+        )
     chosen = [c.strip() for c in categories.split(",") if c.strip()]
-    chosen_categories = CAT10 if chosen == ["cat10"] else tuple(chosen)
     if clutter:
-        from gdn_pick.clutter import TABLES, ClutterConfig, run_clutter
-        from gdn_pick.report import print_clutter_report
+        from gdn_pick.clutter import TABLES
 
+        if table not in TABLES:
+            raise typer.BadParameter(f"--table must be one of {', '.join(TABLES)}, got {table}")
         if compare_floating:
             raise typer.BadParameter("--compare-floating is not available with --clutter")
         if input_form == "target":
             raise typer.BadParameter("--input target is not available with --clutter")
-        if table not in TABLES:
-            raise typer.BadParameter(f"--table must be one of {', '.join(TABLES)}, got {table}")
         if objects_min > objects_max:
             raise typer.BadParameter("--objects-min must not exceed --objects-max")
+    settings = dict(
+        categories=chosen, poses=poses, tries=tries, seed=seed, num_grasps=num_grasps,
+        sampler=sampler, guidance=guidance, table_guidance=table_guidance, gui=gui,
+        camera_roll_deg=camera_roll, input=input_form, compare_floating=compare_floating,
+        clutter=clutter, scenes=scenes, objects_min=objects_min, objects_max=objects_max,
+        table=table,
+    )  # fmt: skip
+    reports = {}
+    for name in sensors:
+        where = out if len(sensors) == 1 or out is None else out / name
+        reports[name] = _pick_through(name, where, url, model, settings)
+    if len(sensors) > 1:
+        print_sensor_comparison(reports, clutter)
+    if json_path is not None:
+        saved = reports[sensors[0]] if len(sensors) == 1 else {"sensors": reports}
+        json_path.write_text(json.dumps(saved, indent=1))
+
+
+def _pick_through(
+    sensor: str, out: Path | None, url: str | None, model: Path | None, s: dict
+) -> dict:
+    """One `gdn pick` run (single objects, or with s["clutter"] cluttered tables) through the
+    sensor preset `sensor`; prints its report and returns it."""
+    from gdn_pick.pick import CAT10, PickConfig, run_picks
+    from gdn_pick.report import print_report
+
+    chosen_categories = CAT10 if s["categories"] == ["cat10"] else tuple(s["categories"])
+    common = dict(
+        categories=chosen_categories, tries=s["tries"], seed=s["seed"],
+        num_grasps=s["num_grasps"], sampler=s["sampler"], guidance=s["guidance"],
+        table_guidance=s["table_guidance"], gui=s["gui"], camera_roll_deg=s["camera_roll_deg"],
+        input=s["input"], sensor=sensor,
+    )  # fmt: skip
+    if s["clutter"]:
+        from gdn_pick.clutter import ClutterConfig, run_clutter
+        from gdn_pick.report import print_clutter_report
+
         out = out if out is not None else Path("artifacts/pick_clutter")
         clutter_cfg = ClutterConfig(
-            categories=chosen_categories, scenes=scenes, objects_min=objects_min,
-            objects_max=objects_max, seed=seed, num_grasps=num_grasps, tries=tries,
-            sampler=sampler, guidance=guidance, table_guidance=table_guidance, table=table,
-            out=str(out), gui=gui, camera_roll_deg=camera_roll, input=input_form, sensor=sensor,
+            **common, scenes=s["scenes"], objects_min=s["objects_min"],
+            objects_max=s["objects_max"], table=s["table"], out=str(out),
         )  # fmt: skip
         report = _serve(url, model, lambda u: run_clutter(clutter_cfg, u))
         print_clutter_report(report, str(out))
-    else:
-        out = out if out is not None else Path("artifacts/pick")
-        cfg = PickConfig(
-            categories=chosen_categories,
-            poses=poses, tries=tries, seed=seed, num_grasps=num_grasps, sampler=sampler,
-            guidance=guidance, table_guidance=table_guidance,
-            out=str(out), gui=gui, compare_floating=compare_floating,
-            camera_roll_deg=camera_roll, input=input_form, sensor=sensor,
-        )  # fmt: skip
-        report = _serve(url, model, lambda u: run_picks(cfg, u))
-        print_report(report, str(out))
-    if json_path is not None:
-        json_path.write_text(json.dumps(report, indent=1))
+        return report
+    out = out if out is not None else Path("artifacts/pick")
+    cfg = PickConfig(
+        **common, poses=s["poses"], out=str(out), compare_floating=s["compare_floating"]
+    )
+    report = _serve(url, model, lambda u: run_picks(cfg, u))
+    print_report(report, str(out))
+    return report
 
 
 def _serve(url: str | None, model: Path | None, run: Callable[[str], dict]) -> dict:

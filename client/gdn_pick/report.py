@@ -218,3 +218,62 @@ def print_clutter_report(report: dict[str, Any], out: str) -> None:
     console.print(
         f"tries that disturbed a neighbour {report['tries_disturbing']}  scenes stopped: {stops}"
     )
+
+
+def sensor_rows(reports: dict[str, dict[str, Any]], clutter: bool = False) -> list[dict[str, Any]]:
+    """One row per sensor preset of `gdn pick --sensor a,b` (the same trials through each):
+    single objects' success within the tries, on the first, and the worst category's
+    successes / trials; or (clutter) clearance, success per execution and scenes cleared."""
+    rows = []
+    for name, r in reports.items():
+        if clutter:
+            rows.append(
+                {
+                    "sensor": name,
+                    "clearance": r["clearance_rate"],
+                    "per_execution": r["success_per_execution"],
+                    "scenes_cleared": f"{r['scenes_cleared']} / {r['n_scenes']}",
+                }
+            )
+            continue
+        per: dict[str, list[bool]] = {}
+        for t in r["trials"]:
+            per.setdefault(t["category"], []).append(bool(t["success"]))
+        worst = min(per.items(), key=lambda kv: sum(kv[1]) / len(kv[1]))
+        rows.append(
+            {
+                "sensor": name,
+                "within": r["success_rate"],
+                "first": r["first_try_success_rate"],
+                "worst": f"{worst[0]} {sum(worst[1])} / {len(worst[1])}",
+                "latency": r["mean_latency_ms"],
+            }
+        )
+    return rows
+
+
+def print_sensor_comparison(reports: dict[str, dict[str, Any]], clutter: bool = False) -> None:
+    """The presets' rows (`sensor_rows`) side by side."""
+    from rich.console import Console
+    from rich.table import Table
+
+    rows = sensor_rows(reports, clutter)
+    if clutter:
+        columns = ("sensor", "clearance", "success per execution", "scenes cleared")
+        cells = [
+            (r["sensor"], f"{r['clearance']:.1%}", f"{r['per_execution']:.1%}", r["scenes_cleared"])
+            for r in rows
+        ]
+    else:
+        columns = ("sensor", "within the tries", "first try", "worst category", "latency ms")
+        cells = [
+            (r["sensor"], f"{r['within']:.1%}", f"{r['first']:.1%}", r["worst"],
+             f"{r['latency']:.0f}")
+            for r in rows
+        ]  # fmt: skip
+    table = Table(title="gdn pick: the same trials through each sensor")
+    for col in columns:
+        table.add_column(col)
+    for c in cells:
+        table.add_row(*c)
+    Console().print(table)

@@ -167,7 +167,9 @@ def object_rows(entry: dict[str, Any], cfg: EvaluatorDataConfig) -> dict[str, np
             z["rest_T_world_obj"],
             z["rest_labels"],
         )
-    usable = rest_labels.any(axis=1)[view_rest]
+        # a sensor copy's views the service would refuse (`gdn_data.sensor_views`)
+        refused = z["view_refused"] if "view_refused" in z.files else np.zeros(len(view_rest), bool)
+    usable = rest_labels.any(axis=1)[view_rest] & ~refused
     model = _model(cfg.model)
     # the service's sampler as it ships; the same at temperature 1, unguided
     guided = service_sampler(model.kind, guidance=service_guidance())

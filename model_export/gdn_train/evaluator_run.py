@@ -56,16 +56,19 @@ def load_sets(evaluator_data: list[Path]) -> tuple[list[dict[str, Any]], dict, d
         data_cfg = json.loads((Path(folder) / "config.json").read_text())
         manifest = json.loads((Path(data_cfg["data"]) / "manifest.json").read_text())
         name = manifest["config"]["name"]
+        # a sensor copy's views (`gdn_data.sensor_views`) are other examples of the same
+        # objects, on the same side of the split: their ids carry the preset
+        suffix = f" ({manifest['sensor']['sensor']})" if "sensor" in manifest else ""
+        name += suffix
         for o in manifest["objects"]:
-            if o["object_id"] in dataset and dataset[o["object_id"]] != name:
-                raise ValueError(
-                    f"{o['object_id']} is in both {dataset[o['object_id']]} and {name}"
-                )
-            split[o["object_id"]], dataset[o["object_id"]] = o["split"], name
+            key = o["object_id"] + suffix
+            if key in dataset and dataset[key] != name:
+                raise ValueError(f"{key} is in both {dataset[key]} and {name}")
+            split[key], dataset[key] = o["split"], name
         found = load_evaluator_data(folder)
         if not found:
             raise ValueError(f"{folder} holds no evaluator shards: gdn data evaluator first")
-        shards += found
+        shards += [{**shard, "object_id": shard["object_id"] + suffix} for shard in found]
     return shards, split, dataset
 
 

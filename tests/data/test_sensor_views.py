@@ -204,3 +204,29 @@ def test_a_fine_tune_on_sensor_views_records_them_and_resumes_only_with_them(
         TrainConfig(sensor_share=0.5)
     with pytest.raises(ValueError, match="sensor_share"):
         TrainConfig(sensor_data=("x",), sensor_share=1.5)
+
+
+def test_the_evaluator_trains_on_a_sensor_copy_beside_the_rendered_views(
+    copies, evaluator_data, tmp_path
+):
+    """`gdn data evaluator --data DATA/sensors/d435`: the same objects' examples under ids that
+    carry the preset, on the same side of the split, held out as a set of their own."""
+    from pathlib import Path
+
+    from gdn_data.evaluator_data import EvaluatorDataConfig, generate_evaluator_data
+    from gdn_train.evaluator_run import load_sets
+
+    shipped = Path(__file__).parents[2] / "models" / "gdn-default"
+    cfg = EvaluatorDataConfig(
+        data=str(copies["d435"]), model=str(shipped), table_views=1, guided=8, diverse=4,
+        stored=8, perturbed=4,
+    )  # fmt: skip
+    out = generate_evaluator_data(cfg, tmp_path / "ev", "test", 1, max_objects=2, progress=False)
+    shards, split, dataset = load_sets([evaluator_data, out])
+    ids = [s["object_id"] for s in shards]
+    assert len(ids) == len(set(ids))
+    noisy = [i for i in ids if i.endswith(" (d435)")]
+    assert len(noisy) == 2
+    for i in noisy:
+        assert split[i] == split[i.removesuffix(" (d435)")] == "test"
+        assert dataset[i] == "table-small (d435)"

@@ -92,3 +92,34 @@ def test_gdn_pick_command_prints_the_table(exported_models, tmp_path):
         assert sum(check["floating"].values()) == trial["returned"]
         assert sum(check["executor"].values()) == check["floating_success"]
         assert saved["floating_check"]["floating_success"] == check["floating_success"]
+
+
+def test_gdn_pick_through_two_sensors_runs_the_same_trials_side_by_side(exported_models, tmp_path):
+    """`gdn pick --sensor ideal,d435 --poses 1`: the same trial through each preset (the CI's
+    short sensor run), one table of both, every report in the JSON."""
+    args = [
+        sys.executable, "-m", "gdn_cli.main", "pick", "--model", str(exported_models["gdn"]),
+        "--categories", "mug", "--poses", "1", "--tries", "1", "--sensor", "ideal,d435",
+        "--out", str(tmp_path), "--json", str(tmp_path / "pick.json"),
+    ]  # fmt: skip
+    result = subprocess.run(
+        args,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert result.returncode == 0, result.stderr[-2000:]
+    assert "the same trials through each sensor" in result.stdout
+    saved = json.loads((tmp_path / "pick.json").read_text())["sensors"]
+    assert list(saved) == ["ideal", "d435"]
+    (a,), (b,) = saved["ideal"]["trials"], saved["d435"]["trials"]
+    assert (a["object_id"], a["pose_seed"]) == (b["object_id"], b["pose_seed"])
+    assert (a["tries"][0]["sensor"], b["tries"][0]["sensor"]) == ("ideal", "d435")
+    assert (tmp_path / "ideal").is_dir() and (tmp_path / "d435").is_dir()
+    bad = subprocess.run(
+        [sys.executable, "-m", "gdn_cli.main", "pick", "--sensor", "ideal,ideal"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert bad.returncode == 2 and "distinct" in bad.stderr

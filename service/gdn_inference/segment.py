@@ -68,14 +68,14 @@ def segment_at_target(
             (a depth image's; None for a sent cloud, which takes point targets only).
         T_base_camera: (4, 4). table: the table plane in the base frame.
     """
-    points_base = frames.transform_points(T_base_camera, points_camera)
-    heights = table.heights(points_base)
+    # the heights from the plane in the camera frame: one pass, the view is not transformed
+    heights = table.expressed_in(T_base_camera).heights(points_camera)
     above = heights > table_band(heights)
     idx = np.flatnonzero(above)
     if len(idx) < MIN_OBJECT_POINTS:
         raise InputError(_field(target), "the view holds nothing above the table")
     parts = connected_parts(points_camera[idx], PART_SIZE)
-    chosen = _chosen_part(points_base, pixels, target, idx, parts, above)
+    chosen = _chosen_part(points_camera, T_base_camera, pixels, target, idx, parts, above)
     on_object = np.zeros(len(points_camera), dtype=bool)
     on_object[idx[parts == chosen]] = True
     if on_object.sum() < MIN_OBJECT_POINTS:
@@ -104,7 +104,8 @@ def _field(target: Target) -> str:
 
 
 def _chosen_part(
-    points_base: np.ndarray,
+    points_camera: np.ndarray,
+    T_base_camera: np.ndarray,
     pixels: np.ndarray | None,
     target: Target,
     idx: np.ndarray,
@@ -112,10 +113,11 @@ def _chosen_part(
     above: np.ndarray,
 ) -> int:
     """The label (of `parts`, over the view's points idx) of the part at the target; the
-    view's points in the base frame (n, 3), their pixels (n, 2) or None."""
+    view's points (n, 3) in the camera frame, its pose, their pixels (n, 2: whole numbers) or
+    None."""
     if target.pixel is not None:
         u, v = target.pixel
-        hit = np.flatnonzero(np.all(np.rint(pixels) == np.rint([u, v]), axis=1))
+        hit = np.flatnonzero((pixels[:, 0] == np.rint(u)) & (pixels[:, 1] == np.rint(v)))
         if not len(hit):
             raise InputError("target.pixel", f"({u:g}, {v:g}) has no depth")
         if not above[hit[0]]:
@@ -128,7 +130,11 @@ def _chosen_part(
         if not inside.any():
             raise InputError("target.box", "holds no point above the table")
         return int(np.bincount(parts[inside]).argmax())
-    d = np.linalg.norm(points_base - np.asarray(target.point, dtype=np.float64), axis=1)
+    # distances are the same in either frame: the target goes to the camera's
+    point = frames.transform_points(
+        frames.invert_rigid(T_base_camera), np.asarray(target.point, dtype=np.float64)[None]
+    )[0]
+    d = np.linalg.norm(points_camera - point, axis=1)
     nearest = int(np.argmin(d))
     if d[nearest] > target.reach:
         raise InputError(

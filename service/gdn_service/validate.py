@@ -102,6 +102,11 @@ def _decode_b64(text: str, field: str = "points_b64") -> np.ndarray:
 def _check_finite_and_near(points: np.ndarray, field: str, settings: ServiceSettings) -> None:
     """InputError naming `field` when a point (n, 3) is NaN or infinite, or lies beyond the
     settings' max_coordinate (a cloud in millimetres, most often)."""
+    # two reductions decide the usual case (NaN propagates through min and max); only a bad
+    # cloud pays for the per-point search that names its first bad point
+    lo, hi = float(points.min()), float(points.max())
+    if np.isfinite(lo) and np.isfinite(hi) and max(-lo, hi) <= settings.max_coordinate:
+        return
     bad = ~np.isfinite(points).all(axis=1)
     if bad.any():
         first = int(np.argmax(bad))
@@ -135,9 +140,10 @@ def check_points(
     if n > most:
         raise InputError(field, f"{n} points, more than the maximum {most}")
     _check_finite_and_near(points, field, settings)
-    centred = points - points.mean(axis=0)
-    # singular values of the centred cloud: a line has one non-zero, a point none
-    s = np.linalg.svd(centred[:: max(1, n // 4096)], compute_uv=False)
+    # singular values of the centred cloud (every k-th point of it): a line has one non-zero,
+    # a point none
+    sample = points[:: max(1, n // 4096)]
+    s = np.linalg.svd(sample - sample.mean(axis=0), compute_uv=False)
     if s[0] <= 1e-9:
         raise InputError(field, "all points are identical")
     if s[1] <= 1e-6 * s[0]:

@@ -248,6 +248,16 @@ components:
           description: Depth difference to each neighbour (m) past which a pixel is
             flying.
           default: 0.01
+        erode_mask:
+          type: integer
+          maximum: 10.0
+          minimum: 0.0
+          title: Erode Mask
+          description: 'A depth request with a mask: the mask shrunk by this many
+            pixels (each a step of its 4-neighbour erosion) before its pixels become
+            the cloud, for a segmenter whose masks run a few pixels onto the table
+            and the background (counts.removed_eroded_points). 0: off.'
+          default: 0
         outliers:
           anyOf:
           - type: boolean
@@ -304,6 +314,11 @@ components:
           title: Cloud Points
           description: 'Points of the object''s cloud as received (a depth image''s:
             after edges).'
+          default: 0
+        removed_eroded_points:
+          type: integer
+          title: Removed Eroded Points
+          description: A depth mask's valid pixels the erosion dropped (cleaning.erode_mask).
           default: 0
         removed_edge_points:
           type: integer

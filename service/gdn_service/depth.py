@@ -42,11 +42,12 @@ class DepthClouds(NamedTuple):
     """A depth request's clouds: the object's points (n, 3) float64 (the valid pixels inside
     the mask but its flying pixels), the scene's (m, 3) (with depth.scene the valid pixels
     outside it, else None; None too when there are none), and how many flying pixels of the
-    object were dropped."""
+    object were dropped, and how many valid pixels of the mask its erosion dropped."""
 
     points: np.ndarray
     scene: np.ndarray | None
     removed_edges: int = 0
+    removed_eroded: int = 0
 
 
 def flying_pixels(image: np.ndarray, valid: np.ndarray, jump: float) -> np.ndarray:
@@ -67,24 +68,47 @@ def flying_pixels(image: np.ndarray, valid: np.ndarray, jump: float) -> np.ndarr
     return flying & valid
 
 
+def erode(mask: np.ndarray, steps: int) -> np.ndarray:
+    """(H, W) bool: `mask` shrunk by `steps` 4-neighbour erosions (a pixel stays when it and
+    its four neighbours are in the mask; the image's border counts as outside)."""
+    out = np.asarray(mask, dtype=bool)
+    for _ in range(steps):
+        padded = np.pad(out, 1, constant_values=False)
+        out = out & padded[:-2, 1:-1] & padded[2:, 1:-1] & padded[1:-1, :-2] & padded[1:-1, 2:]
+    return out
+
+
 def depth_clouds(
-    depth: DepthInput, settings: ServiceSettings, edge_jump: float | None = None
+    depth: DepthInput,
+    settings: ServiceSettings,
+    edge_jump: float | None = None,
+    erode_mask: int = 0,
 ) -> DepthClouds:
     """The request's clouds (`DepthClouds`); edge_jump: the object's flying pixels, those more
     than edge_jump (m) from both neighbours along a row or column (`flying_pixels`), are dropped
-    (None: kept)."""
+    (None: kept); erode_mask: the mask is first shrunk by that many pixels (`erode`; the scene,
+    with depth.scene, stays the pixels outside the mask as sent)."""
     if depth.scene and depth.mask is None:
         raise InputError(
             "depth.scene", "needs depth.mask: the scene is the valid pixels outside it"
         )
     image, valid, intrinsics = _valid_image(depth, settings)
-    scene = None
+    scene, removed_eroded = None, 0
     if depth.mask is not None:
         mask = _mask(depth.mask, intrinsics)
         if depth.scene:
             scene = valid & ~mask
         if not mask.any():
             raise InputError("depth.mask", "no pixel of the object (the mask is all zero)")
+        if erode_mask:
+            inside = valid & mask
+            mask = erode(mask, erode_mask)
+            removed_eroded = int(inside.sum() - (valid & mask).sum())
+            if not (valid & mask).any():
+                raise InputError(
+                    "cleaning.erode_mask",
+                    f"{erode_mask} pixels of erosion leave no valid pixel of the mask",
+                )
         valid &= mask
         if not valid.any():
             raise InputError("depth.image", "no valid pixel in the mask (all zero or invalid)")
@@ -108,7 +132,7 @@ def depth_clouds(
         )
     points = depth_to_points(np.where(valid, image, 0.0), intrinsics).astype(np.float64)
     if scene is None or not scene.any():
-        return DepthClouds(points, None, removed_edges)
+        return DepthClouds(points, None, removed_edges, removed_eroded)
     m = int(scene.sum())
     if m > settings.max_scene_points:
         raise InputError(
@@ -117,7 +141,7 @@ def depth_clouds(
             f"{settings.max_scene_points} scene points: give a max_depth",
         )
     scene_points = depth_to_points(np.where(scene, image, 0.0), intrinsics).astype(np.float64)
-    return DepthClouds(points, scene_points, removed_edges)
+    return DepthClouds(points, scene_points, removed_edges, removed_eroded)
 
 
 def _valid_image(

@@ -209,6 +209,7 @@ class GraspPipeline:
                 sampled=sampled,
                 cloud_points=len(checked.points_camera),
                 removed_edge_points=checked.removed_edges,
+                removed_eroded_points=checked.removed_eroded,
                 target_points=checked.target_points,
                 **kept.counts,
                 rounds=kept.rounds,

@@ -325,6 +325,15 @@ class CleaningOptions(_Options):
         le=0.5,
         description="Depth difference to each neighbour (m) past which a pixel is flying.",
     )
+    erode_mask: int = Field(
+        0,
+        ge=0,
+        le=10,
+        description="A depth request with a mask: the mask shrunk by this many pixels (each a "
+        "step of its 4-neighbour erosion) before its pixels become the cloud, for a segmenter "
+        "whose masks run a few pixels onto the table and the background "
+        "(counts.removed_eroded_points). 0: off.",
+    )
     outliers: bool | None = Field(
         None,
         description="Statistical outlier removal (k = 16 neighbours, 2.5 σ; "
@@ -644,6 +653,9 @@ class Counts(BaseModel):
     rounds: int = Field(description="Sampling rounds run (more than 1 with min_grasps).")
     cloud_points: int = Field(
         0, description="Points of the object's cloud as received (a depth image's: after edges)."
+    )
+    removed_eroded_points: int = Field(
+        0, description="A depth mask's valid pixels the erosion dropped (cleaning.erode_mask)."
     )
     removed_edge_points: int = Field(
         0, description="A depth image's flying pixels dropped (cleaning.edges)."

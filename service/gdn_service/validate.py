@@ -77,6 +77,8 @@ class CheckedRequest:
     constraints: GraspConstraints = GraspConstraints()
     # the depth image's flying pixels dropped from the object's cloud (cleaning.edges)
     removed_edges: int = 0
+    # the depth mask's valid pixels its erosion dropped (cleaning.erode_mask)
+    removed_eroded: int = 0
     # a mask-free request's object: the view's points taken at the target (0: no target)
     target_points: int = 0
 
@@ -264,7 +266,9 @@ def check_request(
     T_base_camera = check_pose(request.camera_pose, settings)
     if request.target is not None:
         return _target_request(request, settings, T_base_camera, constraints)
-    points_camera, scene, scene_field, removed_edges = _request_clouds(request, settings)
+    points_camera, scene, scene_field, (removed_edges, removed_eroded) = _request_clouds(
+        request, settings
+    )
     scene_for_table = None if scene is None else (scene, scene_field)
     return CheckedRequest(
         points_camera=points_camera,
@@ -276,6 +280,7 @@ def check_request(
         scene_camera=scene,
         constraints=constraints,
         removed_edges=removed_edges,
+        removed_eroded=removed_eroded,
     )
 
 
@@ -378,22 +383,24 @@ def _request_clouds(
     request: GraspRequest, settings: ServiceSettings
 ) -> tuple[np.ndarray, np.ndarray | None, str | None, int]:
     """The object's camera-frame cloud (n, 3), the scene's (m, 3) or None, the field the scene
-    came from (None without one), and the flying pixels a depth image's cloud lost."""
+    came from (None without one), and the pixels a depth image's cloud lost (its flying pixels,
+    its mask's erosion)."""
     scene_given = request.scene_points is not None or request.scene_points_b64 is not None
     if request.scene_points is not None and request.scene_points_b64 is not None:
         raise InputError("scene_points", "send one of scene_points and scene_points_b64")
     if scene_given and request.depth is not None and request.depth.scene:
         raise InputError("scene_points", "send scene points or depth.scene: true, not both")
-    scene, scene_field, removed_edges = None, None, 0
+    scene, scene_field, removed = None, None, (0, 0)
     if request.points is not None:
         points = _points_array(request.points, "points")
         field = "points"
     elif request.depth is not None:
         # back-projected here: from now on, one code path with sent points
         c = request.cleaning
-        points, scene, removed_edges = depth_clouds(
-            request.depth, settings, c.edge_jump if c.edges else None
+        points, scene, *counts = depth_clouds(
+            request.depth, settings, c.edge_jump if c.edges else None, c.erode_mask
         )
+        removed = (counts[0], counts[1])
         field, scene_field = "depth.image", "depth.scene"
     else:
         points = _decode_b64(request.points_b64 or "")
@@ -409,7 +416,7 @@ def _request_clouds(
         scene = check_scene_points(
             _decode_b64(request.scene_points_b64, scene_field), scene_field, settings
         )
-    return points_camera, scene, scene_field, removed_edges
+    return points_camera, scene, scene_field, removed
 
 
 def check_refine(request: GraspRequest, settings: ServiceSettings, has_evaluator: bool) -> None:

@@ -300,3 +300,66 @@ def test_a_depth_request_can_drop_its_flying_pixels(pipeline, rendered):
     off = _served(pipeline, T, depth=_depth(image, "f32_m", sent_mask))
     assert off["counts"]["removed_edge_points"] == 0
     assert off["counts"]["cloud_points"] == int(grown.sum())
+
+
+def _naive_erosion(mask: np.ndarray, steps: int) -> np.ndarray:
+    """A pixel survives a step when it and its 4 neighbours (inside the image) are in the
+    mask: one pixel at a time."""
+    out = mask.copy()
+    h, w = mask.shape
+    for _ in range(steps):
+        prev = out.copy()
+        for r in range(h):
+            for c in range(w):
+                near = [(r - 1, c), (r + 1, c), (r, c - 1), (r, c + 1)]
+                out[r, c] = prev[r, c] and all(
+                    0 <= i < h and 0 <= j < w and prev[i, j] for i, j in near
+                )
+    return out
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.integers(1, 9), st.integers(1, 9), st.integers(0, 3), st.integers(0, 2**32 - 1))
+def test_erosion_matches_a_naive_one(h, w, steps, seed):
+    from gdn_service.depth import erode
+
+    mask = np.random.default_rng(seed).random((h, w)) < 0.7
+    np.testing.assert_array_equal(erode(mask, steps), _naive_erosion(mask, steps))
+
+
+def test_a_grown_mask_eroded_serves_the_object_alone(pipeline, rendered):
+    """A mask grown by two pixels onto the wall behind the mug (a segmenter's bleed), eroded by
+    two (cleaning.erode_mask): the wall's pixels are gone and counted; too much erosion is a
+    422 naming the option."""
+    from gdn_service.depth import erode
+
+    depth, mask, T = rendered
+    grown = mask.copy()
+    for _ in range(2):
+        ring = np.zeros_like(grown)
+        for axis, shift in ((0, 1), (0, -1), (1, 1), (1, -1)):
+            ring |= np.roll(grown, shift, axis=axis)
+        grown |= ring
+    image, sent = encode_f32_m(depth), encode_mask_png(grown)
+    bled = _served(pipeline, T, depth=_depth(image, "f32_m", sent), cleaning={"detached": False})
+    assert bled["counts"]["cloud_points"] == int(grown.sum())
+    eroded = _served(
+        pipeline, T, depth=_depth(image, "f32_m", sent),
+        cleaning={"detached": False, "erode_mask": 2},
+    )  # fmt: skip
+    kept = erode(grown, 2)
+    assert eroded["counts"]["cloud_points"] == int(kept.sum())
+    assert eroded["counts"]["removed_eroded_points"] == int(grown.sum() - kept.sum())
+    assert eroded["counts"]["cloud_points"] < bled["counts"]["cloud_points"]
+    request = GraspRequest(
+        camera_pose=T.tolist(), num_grasps=8, top_k=8, depth=_depth(image, "f32_m", sent),
+        cleaning={"erode_mask": 10},
+    )  # fmt: skip
+    tiny = np.zeros_like(mask)
+    tiny[200:205, 300:305] = True
+    request = request.model_copy(
+        update={"depth": request.depth.model_copy(update={"mask": encode_mask_png(tiny)})}
+    )
+    with pytest.raises(InputError) as refused:
+        pipeline.run(request)
+    assert refused.value.field == "cleaning.erode_mask"

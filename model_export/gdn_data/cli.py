@@ -194,6 +194,11 @@ def evaluator(
     diverse: int = typer.Option(16, help="Unguided temperature-1 grasps per view."),
     stored: int = typer.Option(32, help="Stored candidates per view (balanced)."),
     perturbed: int = typer.Option(16, help="Perturbed stored successes per view."),
+    sensor: str | None = typer.Option(
+        None,
+        help="A sensor preset: the data of the dataset's sensor copy (DATA/sensors/PRESET, gdn"
+        " data sensor-views) into OUT/sensors/PRESET, where gdn rank-check --sensor finds it.",
+    ),
 ) -> None:
     """The learned evaluator's data: the generator's own grasps labelled by physics (resumable)."""
     import json
@@ -209,6 +214,15 @@ def evaluator(
     if split not in ("train", "test", "all"):
         raise typer.BadParameter(f"train, test or all, got {split!r}", param_hint="--split")
     _check_backend(backend)
+    if sensor is not None:
+        from gdn_data.sensor_views import default_out
+
+        data, out = default_out(data, sensor), default_out(out, sensor)
+        if not (data / "manifest.json").exists():
+            raise typer.BadParameter(
+                f"{data} does not exist: gdn data sensor-views --sensor {sensor}",
+                param_hint="--sensor",
+            )
     cfg = EvaluatorDataConfig(
         data=str(data),
         model=str(model),

@@ -18,6 +18,11 @@ def rank_check(
     grasps: int = typer.Option(100, min=1, help="Grasps sampled per view."),
     seed: int = typer.Option(0),
     json_path: Path | None = typer.Option(None, "--json", help="Also write the rows here."),
+    sensor: str | None = typer.Option(
+        None,
+        help="With --evaluator-data: also each folder's sensor copy's data (FOLDER/sensors/"
+        "PRESET: gdn data evaluator --sensor PRESET), each a held-out set of its own.",
+    ),
     evaluator_data: list[Path] = typer.Option(
         [],
         help="Instead: the model's learned evaluator against the heuristic on these evaluator"
@@ -93,8 +98,21 @@ def rank_check(
         from gdn_eval.ranking_check import shipped_evaluator_check
         from gdn_train.evaluator_run import report_markdown
 
+        folders = list(evaluator_data)
+        if sensor is not None:
+            from gdn_data.sensor_views import default_out
+
+            copies = [default_out(f, sensor) for f in evaluator_data]
+            missing = [c for c in copies if not (c / "config.json").exists()]
+            if missing:
+                raise typer.BadParameter(
+                    f"{missing[0]} does not exist: gdn data evaluator --sensor {sensor} --out"
+                    f" {evaluator_data[copies.index(missing[0])]}",
+                    param_hint="--sensor",
+                )
+            folders += copies
         try:
-            report = shipped_evaluator_check(str(model), [str(f) for f in evaluator_data])
+            report = shipped_evaluator_check(str(model), [str(f) for f in folders])
         except ValueError as bad:
             raise typer.BadParameter(str(bad), param_hint="--evaluator-data") from None
         if json_path is not None:

@@ -206,27 +206,36 @@ def test_a_fine_tune_on_sensor_views_records_them_and_resumes_only_with_them(
         TrainConfig(sensor_data=("x",), sensor_share=1.5)
 
 
-def test_the_evaluator_trains_on_a_sensor_copy_beside_the_rendered_views(
-    copies, evaluator_data, tmp_path
+def test_the_evaluator_is_measured_on_a_sensor_copy_beside_the_rendered_views(
+    copies, table_small_dataset, evaluator_data, tmp_path
 ):
-    """`gdn data evaluator --data DATA/sensors/d435`: the same objects' examples under ids that
-    carry the preset, on the same side of the split, held out as a set of their own."""
-    from pathlib import Path
-
-    from gdn_data.evaluator_data import EvaluatorDataConfig, generate_evaluator_data
+    """`gdn data evaluator --sensor d435` builds the copy's data into OUT/sensors/d435; its
+    objects' ids carry the preset, on the same side of the split (`load_sets`); `gdn rank-check
+    --evaluator-data OUT --sensor d435` reports the evaluator on both, each held out."""
+    from gdn_cli.main import app
     from gdn_train.evaluator_run import load_sets
 
-    shipped = Path(__file__).parents[2] / "models" / "gdn-default"
-    cfg = EvaluatorDataConfig(
-        data=str(copies["d435"]), model=str(shipped), table_views=1, guided=8, diverse=4,
-        stored=8, perturbed=4,
-    )  # fmt: skip
-    out = generate_evaluator_data(cfg, tmp_path / "ev", "test", 1, max_objects=2, progress=False)
-    shards, split, dataset = load_sets([evaluator_data, out])
+    data, out = tmp_path / "table", tmp_path / "evaluator"
+    shutil.copytree(table_small_dataset, data)
+    shutil.copytree(copies["d435"], data / "sensors" / "d435")
+    shutil.copytree(evaluator_data, out)
+    runner = CliRunner()
+    args = [
+        "data", "evaluator", "--data", str(data), "--out", str(out), "--split", "test",
+        "--max-objects", "2", "--workers", "1", "--guided", "8", "--diverse", "4", "--stored",
+        "8", "--perturbed", "4",
+    ]  # fmt: skip
+    assert runner.invoke(app, [*args, "--sensor", "harsh"]).exit_code == 2  # no such copy
+    done = runner.invoke(app, [*args, "--sensor", "d435"])
+    assert done.exit_code == 0, done.output
+    shards, split, dataset = load_sets([out, out / "sensors" / "d435"])
     ids = [s["object_id"] for s in shards]
-    assert len(ids) == len(set(ids))
     noisy = [i for i in ids if i.endswith(" (d435)")]
-    assert len(noisy) == 2
+    assert len(ids) == len(set(ids)) and len(noisy) == 2
     for i in noisy:
         assert split[i] == split[i.removesuffix(" (d435)")] == "test"
         assert dataset[i] == "table-small (d435)"
+    check = runner.invoke(app, ["rank-check", "--evaluator-data", str(out), "--sensor", "d435"])
+    assert check.exit_code == 0, check.output
+    assert "ECE of the evaluator on table-small (d435)" in check.output
+    assert "ECE of the evaluator on table-small:" in check.output

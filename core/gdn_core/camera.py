@@ -107,12 +107,19 @@ def depth_to_points(depth: np.ndarray, intrinsics: Intrinsics) -> np.ndarray:
         raise ValueError(
             f"depth must have shape {(intrinsics.height, intrinsics.width)}, got {depth.shape}"
         )
-    # the rays of the valid pixels only (`pixel_rays(intrinsics)[valid]`, the same products):
-    # a 1920 × 1200 image's full ray grid alone is 55 MB
     rows, cols = np.nonzero(depth > 0)
+    return pixels_to_points(rows, cols, depth[rows, cols], intrinsics)
+
+
+def pixels_to_points(
+    rows: np.ndarray, cols: np.ndarray, z: np.ndarray, intrinsics: Intrinsics
+) -> np.ndarray:
+    """(n, 3) float32 camera-frame points of the pixels (rows (n,), cols (n,)) at depths z (n,)
+    along the optical axis: `depth_to_points` of the image holding z at those pixels."""
+    # the rays of these pixels only (`pixel_rays(intrinsics)[rows, cols]`, the same products):
+    # a 1920 × 1200 image's full ray grid alone is 55 MB
     u = (np.arange(intrinsics.width) - intrinsics.cx) / intrinsics.fx
     v = (np.arange(intrinsics.height) - intrinsics.cy) / intrinsics.fy
-    z = depth[rows, cols]
     points = np.empty((len(z), 3), dtype=np.float32)
     points[:, 0] = u[cols] * z
     points[:, 1] = v[rows] * z

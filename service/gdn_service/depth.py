@@ -18,7 +18,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from gdn_core.camera import Intrinsics, depth_to_points
+from gdn_core.camera import Intrinsics, depth_to_points, pixels_to_points
 from gdn_core.depth_codec import (  # noqa: F401  (the encoders' old home)
     PNG_SIGNATURE,
     encode_f32_m,
@@ -183,8 +183,10 @@ def depth_view(depth: DepthInput, settings: ServiceSettings) -> tuple[np.ndarray
             "view may hold: give a max_depth",
         )
     rows, cols = np.nonzero(valid)
-    points = depth_to_points(np.where(valid, image, 0.0), intrinsics).astype(np.float64)
-    return points, np.column_stack([cols, rows]).astype(np.float64)
+    points = pixels_to_points(rows, cols, image[rows, cols], intrinsics).astype(np.float64)
+    pixels = np.empty((len(rows), 2))
+    pixels[:, 0], pixels[:, 1] = cols, rows
+    return points, pixels
 
 
 def _depth_image(depth: DepthInput, intrinsics: Intrinsics) -> np.ndarray:

@@ -14,7 +14,7 @@ started with the shipped model (a uvicorn subprocess on loopback) unless a URL i
 from __future__ import annotations
 
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
@@ -147,16 +147,21 @@ def run_try(
     obs = scene.observe(sensing_for(cfg.sensor, seed))
     options = request_options(cfg, seed)
     t0 = time.perf_counter()
-    refused = None  # a target the service refused: its reason
-    if cfg.input == "depth":
+    if not len(obs.points_camera):  # nothing of the object in sight: nothing to ask about
+        result, refused = None, "the object is out of the camera's sight"
+    elif cfg.input == "depth":
         # the service back-projects the mask's pixels: the same cloud as obs.points_camera
-        result = client.grasps_from_depth(
-            obs.depth, obs.intrinsics, obs.mask, obs.T_base_camera, **options
+        result, refused = _refusable(
+            lambda: client.grasps_from_depth(
+                obs.depth, obs.intrinsics, obs.mask, obs.T_base_camera, **options
+            )
         )
     elif cfg.input == "target":
         result, refused = _target_try(client, obs, scene.object, options)
     else:
-        result = client.grasps(obs.points_camera, obs.T_base_camera, **options)
+        result, refused = _refusable(
+            lambda: client.grasps(obs.points_camera, obs.T_base_camera, **options)
+        )
     latency_ms = 1000.0 * (time.perf_counter() - t0)
     poses = np.empty((0, 4, 4)) if result is None else result.poses
     # no grasp returned: an empty report, whose pick_outcome (None) is NO_GRASP
@@ -189,21 +194,36 @@ def run_try(
     }
 
 
-def _target_try(
-    client: GraspClient, obs: Observation, body: int, options: dict[str, Any]
-) -> tuple[GraspResult | None, str | None]:
-    """A mask-free request at the middle pixel of the object's own pixels: (its result, None),
-    or (None, the service's reason) when it refuses the target (a 422: on the table, say)."""
+def _refusable(request: Callable[[], GraspResult]) -> tuple[GraspResult | None, str | None]:
+    """(request()'s result, None), or (None, the service's reason) when it refuses the view (a
+    422: a target on the table, or a view with too few of the object's points left, say after
+    a miss knocked it out of the camera's sight): the try returns no grasp."""
     try:
-        result = client.grasps_at(
-            obs.depth, obs.T_base_camera, obs.intrinsics, pixel=object_pixel(obs, body),
-            max_depth=TARGET_MAX_DEPTH, **options,
-        )  # fmt: skip
+        return request(), None
     except GraspServiceError as refused:
         if refused.status != 422:
             raise
         return None, str(refused)
-    return result, None
+
+
+def _target_try(
+    client: GraspClient, obs: Observation, body: int, options: dict[str, Any]
+) -> tuple[GraspResult | None, str | None]:
+    """A mask-free request at the middle pixel of the object's own pixels (`_refusable`)."""
+    try:
+        pixel = object_pixel(obs, body)
+    except ValueError as unseen:  # no pixel to point at: no request
+        return None, str(unseen)
+    return _refusable(
+        lambda: client.grasps_at(
+            obs.depth,
+            obs.T_base_camera,
+            obs.intrinsics,
+            pixel=pixel,
+            max_depth=TARGET_MAX_DEPTH,
+            **options,
+        )
+    )
 
 
 def run_trial(client: GraspClient, spec: Any, seed: int, cfg: PickConfig, out: Path) -> dict:

@@ -10,6 +10,7 @@ import sys
 import pytest
 
 from gdn_pick.pick import PickConfig, run_picks
+from gdn_pick.scene import PickScene
 
 pytestmark = pytest.mark.slow  # the tiny exported model and whole PyBullet pick episodes
 
@@ -123,3 +124,32 @@ def test_gdn_pick_through_two_sensors_runs_the_same_trials_side_by_side(exported
         timeout=120,
     )
     assert bad.returncode == 2 and "distinct" in bad.stderr
+
+
+def test_a_try_whose_view_lost_the_object_returns_no_grasp(exported_models, ready_server, tmp_path):
+    """An object a miss knocked out of the camera's sight: the try asks nothing and ends with
+    no grasp and the reason, instead of stopping `gdn pick`; a view the service refuses (a
+    422: too few points) ends the same way with the service's reason."""
+    import numpy as np
+
+    from gdn_client import GraspClient
+    from gdn_pick.pick import _refusable, run_try
+    from gdn_sim.objects import default_test_objects
+
+    spec = default_test_objects(("bottle",))["bottle"][0]
+    cfg = PickConfig(categories=("bottle",), poses=1, out=str(tmp_path))
+    with (
+        ready_server(exported_models["gdn"]) as srv,
+        GraspClient(srv.url) as client,
+        PickScene(spec, seed=0) as scene,
+    ):
+        T = scene.T_base_object()
+        T[:3, 3] += [0.0, 3.0, 0.0]  # far off the table, out of the camera's sight
+        scene.set_object_pose(T)
+        tried = run_try(client, scene, 0, cfg, tmp_path / "try.png")
+        few = np.random.default_rng(0).uniform(-0.02, 0.02, (10, 3)) + np.array([0.0, 0.0, 0.5])
+        result, reason = _refusable(lambda: client.grasps(few, np.eye(4), num_grasps=8, top_k=8))
+    assert tried["returned"] == 0 and tried["outcome"] == "no_grasp" and not tried["success"]
+    assert "out of the camera's sight" in tried["refused"] and tried["points"] == 0
+    assert tried["executed_rank"] is None
+    assert result is None and "422" in reason and "points" in reason

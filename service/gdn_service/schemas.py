@@ -325,7 +325,7 @@ class CleaningOptions(_Options):
         le=0.5,
         description="Depth difference to each neighbour (m) past which a pixel is flying.",
     )
-    erode_mask: int = Field(
+    erode_mask: Int = Field(
         0,
         ge=0,
         le=10,

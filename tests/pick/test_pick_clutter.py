@@ -122,7 +122,8 @@ def test_points_and_depth_requests_send_the_same_target_and_scene(clutter_scene)
     sent, intrinsics, mask, T = args
     assert np.all(sent[robot_pixels] == 0) and np.array_equal(mask, seg == scene.bodies[1])
     request = build_depth_request(sent, intrinsics, mask, T, **options)
-    served, served_scene, _ = depth_clouds(request.depth, ServiceSettings())
+    clouds = depth_clouds(request.depth, ServiceSettings())
+    served, served_scene = clouds.points, clouds.scene
     np.testing.assert_allclose(served, points, atol=1e-6)
     np.testing.assert_allclose(served_scene, scene_points, atol=1e-6)
 

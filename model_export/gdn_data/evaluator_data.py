@@ -29,7 +29,6 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import os
 from collections import Counter
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -41,6 +40,7 @@ from gdn_core import frames, so3
 from gdn_core.gripper import GRASP_CENTRE_Z
 from gdn_core.table import TABLE_MARGIN, TablePlane, clears_plane
 from gdn_data.jobs import check_backend, run_jobs
+from gdn_data.loader import save_shard, seen_views, shard_path
 
 SOURCES = ("guided", "diverse", "stored", "perturbed")
 
@@ -167,9 +167,8 @@ def object_rows(entry: dict[str, Any], cfg: EvaluatorDataConfig) -> dict[str, np
             z["rest_T_world_obj"],
             z["rest_labels"],
         )
-        # a sensor copy's views the service would refuse (`gdn_data.sensor_views`)
-        refused = z["view_refused"] if "view_refused" in z.files else np.zeros(len(view_rest), bool)
-    usable = rest_labels.any(axis=1)[view_rest] & ~refused
+        seen = seen_views(z)
+    usable = rest_labels.any(axis=1)[view_rest] & seen
     model = _model(cfg.model)
     # the service's sampler as it ships; the same at temperature 1, unguided
     guided = service_sampler(model.kind, guidance=service_guidance())
@@ -247,18 +246,11 @@ def object_rows(entry: dict[str, Any], cfg: EvaluatorDataConfig) -> dict[str, np
     }
 
 
-def _shard_path(out: Path, object_id: str) -> Path:
-    return out / "objects" / f"{object_id}.npz"
-
-
 def _worker(job: tuple[dict[str, Any], EvaluatorDataConfig, Path]) -> dict[str, Any]:
     entry, cfg, out = job
     rows = object_rows(entry, cfg)
-    path = _shard_path(out, entry["object_id"])
-    tmp = path.with_name(f".{path.stem}.tmp.npz")
     # an object without a usable view still gets a shard: the rerun must not retry it
-    np.savez_compressed(tmp, **(rows or {"empty": np.zeros(0)}))
-    os.replace(tmp, path)
+    save_shard(shard_path(out, entry["object_id"]), **(rows or {"empty": np.zeros(0)}))
     return {"object_id": entry["object_id"], "grasps": len(rows.get("success", []))}
 
 
@@ -292,7 +284,7 @@ def generate_evaluator_data(
     entries = [
         o for o in manifest["objects"] if split in (o["split"], "all") and o["object_id"] in done
     ][:max_objects]
-    todo = [e for e in entries if not _shard_path(out, e["object_id"]).exists()]
+    todo = [e for e in entries if not shard_path(out, e["object_id"]).exists()]
     # absolute paths: a Ray worker need not start in this folder (what they read is the same)
     where = dataclasses.replace(cfg, data=str(root.resolve()), model=str(Path(cfg.model).resolve()))
     jobs = [(e, where, out.resolve()) for e in todo]

@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import hashlib
 import json
-import os
 import time
 from collections import Counter
 from pathlib import Path
@@ -24,7 +23,7 @@ from gdn_core.pointcloud import preprocess_points
 from gdn_data.candidates import sample_antipodal_candidates
 from gdn_data.config import DatasetConfig
 from gdn_data.jobs import check_backend, run_jobs
-from gdn_data.loader import shard_paths
+from gdn_data.loader import save_shard, shard_paths
 from gdn_data.table_scenes import build_table_scenes
 from gdn_sim import objects, physics, views
 
@@ -121,11 +120,14 @@ def _process_table_object(spec: objects.ObjectSpec, config: DatasetConfig, out_d
 
 
 def _write_shard(out_dir: Path, spec: objects.ObjectSpec, row: dict, **arrays: np.ndarray) -> None:
-    """Write the shard atomically: a dot-file first, renamed once complete."""
-    tmp = out_dir / f".{spec.object_id}.tmp.npz"
+    """Write the shard atomically (`gdn_data.loader.save_shard`)."""
     # (key order as it always was: spec, the arrays, summary)
-    np.savez_compressed(tmp, spec=json.dumps(spec.to_dict()), **arrays, summary=json.dumps(row))
-    os.replace(tmp, out_dir / f"{spec.object_id}.npz")
+    save_shard(
+        out_dir / f"{spec.object_id}.npz",
+        spec=json.dumps(spec.to_dict()),
+        **arrays,
+        summary=json.dumps(row),
+    )
 
 
 def _worker(args: tuple) -> dict:

@@ -15,8 +15,10 @@ distances, so they are the unrolled view's.
 from __future__ import annotations
 
 import json
+import os
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -71,6 +73,27 @@ def shard_paths(root: Path) -> list[Path]:
     return sorted(p for p in (root / "objects").glob("*.npz") if not p.name.startswith("."))
 
 
+def shard_path(root: Path, object_id: str) -> Path:
+    """Where the shard of `object_id` lives in a dataset (or evaluator-data) folder `root`."""
+    return Path(root) / "objects" / f"{object_id}.npz"
+
+
+def save_shard(path: Path, **arrays: Any) -> None:
+    """Write a shard atomically: the dot-file `.<id>.tmp.npz` (which `shard_paths` skips)
+    first, renamed to `path` once complete; the arrays in the order given."""
+    tmp = path.with_name(f".{path.stem}.tmp.npz")
+    np.savez_compressed(tmp, **arrays)
+    os.replace(tmp, path)
+
+
+def seen_views(shard: Any) -> np.ndarray:
+    """(V,) bool: the views of a shard (an open npz) the service would serve — all of them but
+    a sensor copy's refused ones (`gdn_data.sensor_views`)."""
+    if "view_refused" in shard:
+        return ~np.asarray(shard["view_refused"], dtype=bool)
+    return np.ones(len(shard["view_points"]), dtype=bool)
+
+
 def load_records(root: Path, split: str | None = None) -> list[ObjectRecord]:
     """All finished objects of a dataset (optionally one split), sorted by object id. Of a
     sensor copy (`gdn_data.sensor_views`), the views the service would refuse are left out."""
@@ -85,7 +108,7 @@ def load_records(root: Path, split: str | None = None) -> list[ObjectRecord]:
         with np.load(path) as z:
             spec = json.loads(str(z["spec"]))
             rests = "view_rest" in z.files
-            seen = ~z["view_refused"] if "view_refused" in z.files else slice(None)
+            seen = seen_views(z)
             out.append(
                 ObjectRecord(
                     object_id=object_id,

@@ -28,7 +28,6 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import os
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
@@ -40,6 +39,7 @@ from gdn_core.camera import Intrinsics, depth_to_points
 from gdn_core.pointcloud import preprocess_points
 from gdn_core.table import TablePlane
 from gdn_data.jobs import check_backend, run_jobs
+from gdn_data.loader import save_shard, shard_path
 from gdn_data.table_scenes import table_mesh
 from gdn_inference.cleaning import CleanedCloud, CleaningSettings, clean_cloud
 from gdn_inference.errors import InputError
@@ -181,17 +181,10 @@ def sensor_shard(entry: dict[str, Any], cfg: SensorViewsConfig) -> dict[str, np.
     }
 
 
-def _shard_path(out: Path, object_id: str) -> Path:
-    return out / "objects" / f"{object_id}.npz"
-
-
 def _worker(job: tuple[dict[str, Any], SensorViewsConfig, Path]) -> dict[str, Any]:
     entry, cfg, out = job
     arrays = sensor_shard(entry, cfg)
-    path = _shard_path(out, entry["object_id"])
-    tmp = path.with_name(f".{path.stem}.tmp.npz")
-    np.savez_compressed(tmp, **arrays)
-    os.replace(tmp, path)
+    save_shard(shard_path(out, entry["object_id"]), **arrays)
     return {"object_id": entry["object_id"], "refused": int(arrays["view_refused"].sum())}
 
 
@@ -225,7 +218,7 @@ def generate_sensor_views(
     entries = [
         o for o in manifest["objects"] if o["object_id"] in done and split in (o["split"], "all")
     ]
-    todo = [e for e in entries if not _shard_path(out, e["object_id"]).exists()]
+    todo = [e for e in entries if not shard_path(out, e["object_id"]).exists()]
     where = dataclasses.replace(cfg, data=str(root.resolve()))
     jobs = [(e, where, out.resolve()) for e in todo]
     desc = f"{cfg.sensor} views ({len(entries) - len(todo)} of {len(entries)} objects done before)"

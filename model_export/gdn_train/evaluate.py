@@ -259,6 +259,7 @@ def evaluate_object(entry: dict[str, Any], cfg: EvalConfig) -> list[dict[str, An
     """
     from gdn_core.table import TABLE_MARGIN, TablePlane, clears_plane
     from gdn_data.generate import object_seed
+    from gdn_data.loader import seen_views
     from gdn_inference import filters
     from gdn_inference.sampling import ModelView, sample_grasps
     from gdn_inference.select import filter_and_rank
@@ -272,19 +273,16 @@ def evaluate_object(entry: dict[str, Any], cfg: EvalConfig) -> list[dict[str, An
     with np.load(root / "objects" / f"{spec.object_id}.npz") as z:
         grasps, labels = z["grasps"].astype(np.float64), z["labels"]
         view_points, view_T = z["view_points"], z["view_T_world_camera"]
+        seen = seen_views(z)
         if "view_rest" in z.files:
             view_rest, rest_T_world_obj = z["view_rest"], z["rest_T_world_obj"]
             rest_labels = z["rest_labels"]
-            # a sensor copy's views the service would refuse (`gdn_data.sensor_views`)
-            refused = z["view_refused"] if "view_refused" in z.files else None
         else:
-            refused = None
             view_rest, rest_T_world_obj = np.zeros(len(view_points), int), np.eye(4)[None]
             rest_labels = labels[None]
     eligible = np.flatnonzero(view_rest > 0 if cfg.scenes == "table" else view_rest == 0)
     eligible = eligible[rest_labels.any(axis=1)[view_rest[eligible]]]
-    if refused is not None:
-        eligible = eligible[~refused[eligible]]
+    eligible = eligible[seen[eligible]]  # not a sensor copy's refused views
     if len(eligible) == 0:
         return []
     mesh = objects.load_mesh(spec)

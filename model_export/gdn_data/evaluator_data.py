@@ -40,7 +40,7 @@ from gdn_core import frames, so3
 from gdn_core.gripper import GRASP_CENTRE_Z
 from gdn_core.table import TABLE_MARGIN, TablePlane, clears_plane
 from gdn_data.jobs import check_backend, run_jobs
-from gdn_data.loader import save_shard, seen_views, shard_path
+from gdn_data.loader import save_shard, seen_views, shard_path, shards_sha256
 
 SOURCES = ("guided", "diverse", "stored", "perturbed")
 
@@ -139,8 +139,10 @@ def _model(path: str) -> Any:
 
 def object_rows(entry: dict[str, Any], cfg: EvaluatorDataConfig) -> dict[str, np.ndarray]:
     """Every labelled grasp of one object's chosen views, as flat arrays (see the module doc):
-    per view `points` (V, P, 3) and `table` (V, 4) (the plane n, offset in the model frame;
-    zeros when floating), per grasp `view`, `T_model_hand`, `success`, `source`, `kept`."""
+    per view `points` (V, P, 3), `table` (V, 4) (the plane n, offset in the model frame;
+    zeros when floating), `view_rest` and `dataset_view` (V,) (its rest and its index among the
+    dataset's views: with the dataset, the way back to the object frame), per grasp `view`,
+    `T_model_hand`, `success`, `source`, `kept`."""
     from gdn_data.generate import object_seed
     from gdn_inference import filters
     from gdn_inference.sampling import (
@@ -175,8 +177,9 @@ def object_rows(entry: dict[str, Any], cfg: EvaluatorDataConfig) -> dict[str, np
     diverse = dataclasses.replace(guided, temperature=1.0, guidance=None)
     table_world = TablePlane.horizontal(0.0)  # physics_labels' table
     out: dict[str, list] = {
-        k: [] for k in ("points", "table", "rest", "view", "T", "success", "source", "kept")
+        k: [] for k in ("points", "table", "rest", "dataset_view", "view", "T", "success")
     }
+    out.update(source=[], kept=[])
     with physics.GraspPhysics(protocol) as sim:
         sim.load_object(objects.load_mesh(spec), parts=objects.load_convex_parts(spec))
         for v in _choose_views(view_rest, usable, cfg, rng):
@@ -224,6 +227,7 @@ def object_rows(entry: dict[str, Any], cfg: EvaluatorDataConfig) -> dict[str, np
                 kept &= filters.above_table(T_all, table_model, TABLE_MARGIN)
             out["points"].append(points_model.astype(np.float32))
             out["rest"].append(r)
+            out["dataset_view"].append(v)
             out["table"].append(
                 np.r_[table_model.normal, table_model.offset] if table_model else np.zeros(4)
             )
@@ -238,6 +242,7 @@ def object_rows(entry: dict[str, Any], cfg: EvaluatorDataConfig) -> dict[str, np
         "points": np.stack(out["points"]),
         "table": np.stack(out["table"]),
         "view_rest": np.asarray(out["rest"]),
+        "dataset_view": np.asarray(out["dataset_view"]),
         "view": np.concatenate(out["view"]),
         "T_model_hand": np.concatenate(out["T"]),
         "success": np.concatenate(out["success"]),
@@ -291,6 +296,19 @@ def generate_evaluator_data(
     desc = f"evaluator data ({len(entries) - len(todo)} of {len(entries)} objects done before)"
     run_jobs(_worker, jobs, workers, desc, backend, progress)
     return out
+
+
+def evaluator_data_record(out: Path) -> dict[str, Any]:
+    """What a model trained on evaluator data records about it: the path, its configuration
+    (the dataset and the generator whose grasps), and a sha256 over config.json and every shard
+    (sorted): a resumed run must find the same."""
+    config = json.loads((Path(out) / "config.json").read_text())
+    return {
+        "path": str(out),
+        "data": config["data"],
+        "model": config["model"],
+        "hash": shards_sha256(Path(out), "config.json"),
+    }
 
 
 def load_evaluator_data(out: Path, object_ids: set[str] | None = None) -> list[dict[str, Any]]:

@@ -23,7 +23,7 @@ from gdn_core.pointcloud import preprocess_points
 from gdn_data.candidates import sample_antipodal_candidates
 from gdn_data.config import DatasetConfig
 from gdn_data.jobs import check_backend, run_jobs
-from gdn_data.loader import save_shard, shard_paths
+from gdn_data.loader import save_shard, shards_sha256
 from gdn_data.table_scenes import build_table_scenes
 from gdn_sim import objects, physics, views
 
@@ -217,8 +217,4 @@ def generate_dataset(
 
 def dataset_hash(root: Path) -> str:
     """sha256 over the manifest and every shard (sorted): what a model records it was trained on."""
-    h = hashlib.sha256((root / "manifest.json").read_bytes())
-    for path in shard_paths(root):
-        h.update(path.name.encode())
-        h.update(hashlib.sha256(path.read_bytes()).digest())
-    return h.hexdigest()
+    return shards_sha256(root, "manifest.json")

@@ -14,6 +14,7 @@ distances, so they are the unrolled view's.
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 from dataclasses import dataclass
@@ -71,6 +72,16 @@ def shard_paths(root: Path) -> list[Path]:
     """The finished object shards of a dataset, sorted. A shard being written (or left behind
     by an interrupted run) is a dot-file `.<id>.tmp.npz` and is not one of them."""
     return sorted(p for p in (root / "objects").glob("*.npz") if not p.name.startswith("."))
+
+
+def shards_sha256(root: Path, header: str) -> str:
+    """sha256 over the file `root/header` (a manifest, a configuration) and every finished
+    shard of `root` (sorted, by name and bytes): what a model records about data it trained on."""
+    h = hashlib.sha256((Path(root) / header).read_bytes())
+    for path in shard_paths(Path(root)):
+        h.update(path.name.encode())
+        h.update(hashlib.sha256(path.read_bytes()).digest())
+    return h.hexdigest()
 
 
 def shard_path(root: Path, object_id: str) -> Path:

@@ -117,6 +117,61 @@ def _summary(ms: np.ndarray) -> dict[str, float]:
     return {**q, "mean": float(ms.mean()), "n": len(ms)}
 
 
+class _RecordingSession:
+    """An onnxruntime session that keeps each call's feeds, to replay them alone."""
+
+    def __init__(self, session: Any):
+        self.session = session
+        self.calls: list[tuple[Any, dict[str, np.ndarray]]] = []
+
+    def run(self, output_names: Any, feeds: dict[str, np.ndarray], *args: Any) -> Any:
+        self.calls.append((output_names, {k: np.array(v, copy=True) for k, v in feeds.items()}))
+        return self.session.run(output_names, feeds, *args)
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self.session, name)
+
+
+def model_floor(
+    model_dir: Path, body: dict[str, Any], repeats: int = 20, providers: str = "cpu"
+) -> dict[str, Any]:
+    """What the model alone costs one request: `body` served once in this process (the
+    service's `GraspPipeline`, one intra-op thread), every ONNX call it made (the encoder, each
+    denoiser call, the evaluator) recorded, then replayed alone `repeats` times. Per session:
+    its calls and the median of their summed time (ms); "total_ms": the median over the
+    repeats of all of them together — the floor a request's Python, NumPy and HTTP sit on."""
+    from gdn_service.pipeline import GraspPipeline
+    from gdn_service.schemas import GraspRequest
+    from gdn_service.settings import ServiceSettings
+
+    pipeline = GraspPipeline(ServiceSettings(model_dir=model_dir, threads=1, providers=providers))
+    model = pipeline.model
+    recorders = {"encoder": _RecordingSession(model.encoder)}
+    recorders["generator"] = _RecordingSession(model.generator)
+    model.encoder, model.generator = recorders["encoder"], recorders["generator"]
+    if model.evaluator is not None:
+        recorders["evaluator"] = _RecordingSession(model.evaluator.session)
+        model.evaluator.session = recorders["evaluator"]
+    pipeline.run(GraspRequest.model_validate({**body, "seed": 0}))
+    per_session: dict[str, list[float]] = {name: [] for name in recorders}
+    totals = []
+    for _ in range(repeats):
+        total = 0.0
+        for name, rec in recorders.items():
+            t0 = time.perf_counter()
+            for output_names, feeds in rec.calls:
+                rec.session.run(output_names, feeds)
+            spent = 1000.0 * (time.perf_counter() - t0)
+            per_session[name].append(spent)
+            total += spent
+        totals.append(total)
+    out: dict[str, Any] = {
+        name: {"calls": len(rec.calls), "ms": float(np.median(per_session[name]))}
+        for name, rec in recorders.items()
+    }
+    return {"sessions": out, "total_ms": float(np.median(totals)), "repeats": repeats}
+
+
 def closed_loop(
     connect: Callable[[], AbstractContextManager[Callable[[int], Any]]],
     clients: int,
@@ -244,6 +299,9 @@ def run_bench(
     out["speedup_vs_reference"] = (
         out["torch_reference_sampling"]["p50"] / out["ddim10_guided"]["p50"]
     )
+    # the model's own floor, in this process and this sitting: the request as a ratio to it
+    out["model_floor"] = model_floor(model_dir, body, 5 if quick else 30, providers)
+    out["model_floor_ddpm100"] = model_floor(model_dir, ddpm, 3 if quick else 10, providers)
     two = _start(model_dir, workers=2, providers=providers)
     try:
         out["throughput_2_workers"] = _throughput(two.url, body, 4, 3.0 if quick else 30.0)
@@ -255,6 +313,15 @@ def run_bench(
         out["rss_mb_2_workers"] = worker_rss_mb(two)
     finally:
         two.stop()
+    floor = out["model_floor"]["total_ms"]
+    out["floor_ratios"] = {
+        "p50": out["ddim10_guided"]["p50"] / floor,
+        "p99": out["ddim10_guided"]["p99"] / floor,
+        "ddpm100_p50": out["ddpm100_guided"]["p50"] / out["model_floor_ddpm100"]["total_ms"],
+        # req/s against what the floor allows the 2 workers (one request each at a time)
+        "throughput_share": out["throughput_2_workers"]["requests_per_s"]
+        / (2 * 1000.0 / floor),
+    }
     out["machine"] = machine()
     out["date"] = dt.date.today().isoformat()
     return out
@@ -284,6 +351,7 @@ def _headline(r: dict[str, Any]) -> list[tuple[str, float | str | None, str, str
     None (older results sent the cloud as `points` lists only)."""
     tp = r["throughput_2_workers"]
     lists = r.get("ddim10_guided_points_lists")
+    floor, ratios = r.get("model_floor"), r.get("floor_ratios")
     return [
         ("the cloud sent as", f"`{r.get('cloud_field', 'points')}`", "", ""),
         (
@@ -298,6 +366,13 @@ def _headline(r: dict[str, Any]) -> list[tuple[str, float | str | None, str, str
         ("torch-eager reference (sampling only): p50",
          r["torch_reference_sampling"]["p50"], "ms", ""),
         ("speed-up vs the reference", r["speedup_vs_reference"], "×", "≥ 10×"),
+        ("model-only floor (the request's ONNX calls alone, one thread)",
+         floor["total_ms"] if floor else None, "ms", ""),
+        ("p50 ÷ floor", ratios["p50"] if ratios else None, "×", "≤ 2.5×"),
+        ("p99 ÷ floor", ratios["p99"] if ratios else None, "×", "≤ 3.5×"),
+        ("DDPM(100) p50 ÷ its floor", ratios["ddpm100_p50"] if ratios else None, "×", "≤ 2.5×"),
+        ("throughput (4 clients) ÷ the floor's capacity on 2 cores",
+         ratios["throughput_share"] if ratios else None, "×", "≥ 0.40×"),
         ("throughput, 2 workers, 4 clients", tp["requests_per_s"], "req/s", "≥ 30 req/s"),
         ("… their 503s", 100.0 * _shed_share(tp), "%", "0 %"),
         ("… other errors", float(_other_errors(tp)), "", "0"),

@@ -13,6 +13,7 @@ from pathlib import Path
 from typing import Any
 
 from gdn_core.pointnet_groups import GroupingLevel
+from gdn_data.evaluator_data import SOURCES
 
 MODEL_KINDS = ("gdn", "euclidean", "cvae")
 
@@ -105,6 +106,12 @@ class TrainConfig:
     # batch is seen through one of them (chosen uniformly) instead of its rendered views.
     sensor_data: tuple[str, ...] = ()
     sensor_share: float = 0.0
+    # On-policy fine-tuning (issue 32, lever 2): the evaluator's data of train.data
+    # (`gdn data evaluator`: a generator's own grasps on its views, labelled by the physics
+    # test); the successes of `onpolicy_sources` join each training object's grasps, labelled
+    # for every rest as the dataset labels its own (`gdn_train.records.with_generator_successes`).
+    onpolicy_data: tuple[str, ...] = ()
+    onpolicy_sources: tuple[str, ...] = ("guided", "diverse")
 
     def __post_init__(self) -> None:
         if not 0.0 <= self.sensor_share <= 1.0:
@@ -113,6 +120,12 @@ class TrainConfig:
             raise ValueError(
                 "train.sensor_share > 0 needs train.sensor_data (gdn data sensor-views)"
             )
+        if unknown := sorted(set(self.onpolicy_sources) - set(SOURCES)):
+            raise ValueError(
+                f"train.onpolicy_sources: {unknown} not among the evaluator data's {SOURCES}"
+            )
+        if self.onpolicy_data and not self.onpolicy_sources:
+            raise ValueError("train.onpolicy_data needs at least one of train.onpolicy_sources")
         if self.extra_data_split not in (None, "train"):
             raise ValueError(
                 f'train.extra_data_split must be "train" or absent, got {self.extra_data_split!r}'

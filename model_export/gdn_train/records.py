@@ -1,17 +1,24 @@
 """What a trained model records about its data, and the checks on it: `dataset_record` (path,
 name, hashes, object counts), `same_catalogue` (the same objects on the same sides, whatever the
 shards' bytes), `extra_training_records` (`train.extra_data`, refused when it shares an
-object with the other datasets) and `sensor_training_records` (`train.sensor_data`, refused
-unless it is a sensor copy of `train.data`)."""
+object with the other datasets), `sensor_training_records` (`train.sensor_data`, refused
+unless it is a sensor copy of `train.data`) and `with_generator_successes` (`train.onpolicy_data`:
+a generator's own successes on `train.data`'s views, refused when of another dataset)."""
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import json
 from pathlib import Path
 from typing import Any
 
-from gdn_data.loader import ObjectRecord, load_records, shard_paths
+import numpy as np
+
+from gdn_core import frames
+from gdn_core.table import TablePlane, clears_plane
+from gdn_data.evaluator_data import SOURCES, load_evaluator_data
+from gdn_data.loader import ObjectRecord, load_records, shard_paths, view_in_model_frame
 
 
 def extra_hashes(record: dict[str, Any], kind: str = "extra") -> list[str]:
@@ -77,6 +84,86 @@ def sensor_training_records(data: Path, sensor_data: list[Path]) -> list[ObjectR
             )
         records += load_records(root, split="train")
     return records
+
+
+def generator_successes(record: ObjectRecord, shard: dict[str, Any], sources: tuple[str, ...]):
+    """(m, 4, 4) T_obj_hand of a generator's successful grasps of `sources` in one object's
+    evaluator data `shard` (`gdn data evaluator`, stored in each view's model frame), brought
+    back to the object frame through the record's own views (`record`: of the dataset the shard
+    was built from, not a sensor copy). Refuses a shard whose clouds are not the record's views."""
+    if record.sensor is not None or record.view_rest is None:
+        raise ValueError(f"{record.object_id}: on-policy grasps need the rendered table scenes")
+    if "dataset_view" not in shard:
+        raise ValueError(
+            f"{record.object_id}: evaluator data without dataset_view (built before it was "
+            "recorded): rebuild it with gdn data evaluator"
+        )
+    wanted = np.isin(shard["source"], [SOURCES.index(s) for s in sources]) & shard["success"]
+    out = []
+    for i, (v, r) in enumerate(zip(shard["dataset_view"], shard["view_rest"], strict=True)):
+        points = shard["points"][i]
+        p_model, T_model_world, _ = view_in_model_frame(record, int(v), len(points))
+        if not np.allclose(p_model, points, atol=1e-4):
+            raise ValueError(
+                f"{record.object_id}: the evaluator data's view {i} is not view {v} of the dataset"
+            )
+        T_obj_model = frames.invert_rigid(T_model_world @ record.rest_T_world_obj[r])
+        chosen = wanted & (shard["view"] == i)
+        out.append(T_obj_model @ shard["T_model_hand"][chosen].astype(np.float64))
+    return np.concatenate(out) if out else np.zeros((0, 4, 4))
+
+
+def with_extra_successes(record: ObjectRecord, T_obj_hand: np.ndarray) -> ObjectRecord:
+    """The record with grasps T_obj_hand (m, 4, 4) that hold the object floating appended,
+    labelled for each rest as the dataset labels its own (`gdn_data.table_scenes`: a success
+    whose open gripper clears that rest's table z = 0)."""
+    T_obj_hand = np.asarray(T_obj_hand, dtype=np.float64)
+    table = TablePlane.horizontal(0.0)
+    rest_rows = [np.ones(len(T_obj_hand), bool)] + [
+        clears_plane(T @ T_obj_hand, table, 0.0) for T in record.rest_T_world_obj[1:]
+    ]
+    return dataclasses.replace(
+        record,
+        grasps=np.concatenate([record.grasps, T_obj_hand]),
+        labels=np.r_[record.labels, np.ones(len(T_obj_hand), bool)],
+        rest_labels=np.concatenate([record.rest_labels, np.stack(rest_rows)], axis=1),
+    )
+
+
+def with_generator_successes(
+    data: Path,
+    records: list[ObjectRecord],
+    sensor_records: list[ObjectRecord],
+    onpolicy: list[Path],
+    sources: tuple[str, ...],
+) -> tuple[list[ObjectRecord], list[ObjectRecord], int]:
+    """On-policy training data (`train.onpolicy_data`): each of `records` of `data` (and its
+    sensor copies' records: the same object, the same rests) with the successes of `sources` in
+    the evaluator data folders `onpolicy` appended; each folder checked to be of `data`.
+    Returns (records, sensor_records, grasps added per copy)."""
+    by_id = {r.object_id: r for r in records}
+    added: dict[str, list[np.ndarray]] = {}
+    for root in onpolicy:
+        built_on = json.loads((root / "config.json").read_text())["data"]
+        if Path(built_on).resolve() != data.resolve():
+            raise ValueError(
+                f"train.onpolicy_data: {root} holds a generator's grasps on {built_on}, "
+                f"not on train.data {data}"
+            )
+        for shard in load_evaluator_data(root, set(by_id)):
+            T = generator_successes(by_id[shard["object_id"]], shard, sources)
+            added.setdefault(shard["object_id"], []).append(T)
+    extra = {k: np.concatenate(v) for k, v in added.items()}
+
+    def extend(r: ObjectRecord) -> ObjectRecord:
+        if r.object_id not in extra:
+            return r
+        if not np.array_equal(r.rest_T_world_obj, by_id[r.object_id].rest_T_world_obj):
+            raise ValueError(f"{r.object_id}: a sensor copy with other rests than train.data's")
+        return with_extra_successes(r, extra[r.object_id])
+
+    total = sum(len(T) for T in extra.values())
+    return [extend(r) for r in records], [extend(r) for r in sensor_records], total
 
 
 def same_catalogue(record: dict[str, Any], root: Path) -> bool:

@@ -43,6 +43,7 @@ from tqdm import tqdm
 from gdn_core.digest import file_sha256
 from gdn_core.pointnet_groups import pointnet_groups
 from gdn_core.schedule import cosine_schedule
+from gdn_data.evaluator_data import evaluator_data_record
 from gdn_data.loader import GraspBatch, GraspBatchSampler, ObjectRecord, load_records
 from gdn_train import diffusion as tdiff
 from gdn_train.config import Config, ModelConfig, TrainConfig
@@ -53,6 +54,7 @@ from gdn_train.records import (
     extra_training_records,
     same_catalogue,
     sensor_training_records,
+    with_generator_successes,
 )
 from gdn_train.so3 import rotmat_to_sixd
 
@@ -382,6 +384,16 @@ def _setup(cfg: Config, device_name: str) -> _Run:
     if tc.sensor_data:
         dataset["sensor"] = [dataset_record(Path(root)) for root in tc.sensor_data]
         sensor_records = sensor_training_records(Path(tc.data), [Path(r) for r in tc.sensor_data])
+    if tc.onpolicy_data:
+        dataset["onpolicy"] = [evaluator_data_record(Path(root)) for root in tc.onpolicy_data]
+        train_records, sensor_records, added = with_generator_successes(
+            Path(tc.data),
+            train_records,
+            sensor_records,
+            [Path(r) for r in tc.onpolicy_data],
+            tc.onpolicy_sources,
+        )
+        dataset["onpolicy_grasps_added"] = added
     sampler = GraspBatchSampler(
         train_records,
         tc.objects_per_batch,
@@ -443,6 +455,8 @@ def _resume(run: _Run) -> _Progress:
         raise ValueError(f"{tc.data} or extra_data changed since {ckpt_path} was written")
     if extra_hashes(ckpt["dataset"], "sensor") != extra_hashes(run.dataset, "sensor"):
         raise ValueError(f"train.sensor_data changed since {ckpt_path} was written")
+    if extra_hashes(ckpt["dataset"], "onpolicy") != extra_hashes(run.dataset, "onpolicy"):
+        raise ValueError(f"train.onpolicy_data changed since {ckpt_path} was written")
     run.model.load_state_dict(ckpt["model"])
     run.ema.module.load_state_dict(ckpt["ema"])
     run.optimiser.load_state_dict(ckpt["optimiser"])

@@ -87,26 +87,15 @@ def test_labels_agree_with_resimulation(evaluator_data, table_small_dataset):
             sim.load_object(objects.load_mesh(spec), parts=objects.load_convex_parts(spec))
             for v in np.unique(s["view"][rows]):
                 r = int(s["view_rest"][v])
-                # the stored view this row came from: same rest, same model-frame cloud
+                # the stored view this row came from (dataset_view): same rest, same cloud
                 sel = rows[s["view"][rows] == v]
-                candidates = np.flatnonzero(view_rest_all == r)
+                c = int(s["dataset_view"][v])
+                assert view_rest_all[c] == r
                 k = len(view_points[0]) - len(s["points"][v])
-                match = [
-                    c
-                    for c in candidates
-                    if np.allclose(
-                        frames.points_camera_to_model(view_points[c][:-k].astype(float), view_T[c])[
-                            0
-                        ],
-                        s["points"][v],
-                        atol=1e-5,
-                    )
-                ]
-                assert len(match) == 1
-                c = match[0]
-                _, T_camera_model = frames.points_camera_to_model(
+                points_model, T_camera_model = frames.points_camera_to_model(
                     view_points[c][:-k].astype(float), view_T[c]
                 )
+                np.testing.assert_allclose(points_model, s["points"][v], atol=1e-5)
                 T_world_model = view_T[c] @ T_camera_model
                 T_obj_model = frames.invert_rigid(rest_T[r]) @ T_world_model
                 T = s["T_model_hand"][sel].astype(float)
@@ -132,3 +121,63 @@ def test_a_rerun_resumes_and_a_new_config_is_refused(evaluator_data):
         generate_evaluator_data(
             EvaluatorDataConfig(**{**cfg.to_dict(), "guided": 9}), evaluator_data, progress=False
         )
+
+
+@pytest.mark.slow
+def test_stored_rows_come_back_to_the_datasets_own_grasps_and_labels(
+    evaluator_data, table_small_dataset
+):
+    """On-policy data (`gdn_train.records`): grasps brought back from a view's model frame to
+    the object frame, and labelled for every rest. The stored candidates' rows must land on the
+    dataset's own successes, with the dataset's own rest labels."""
+    from gdn_data.loader import load_records
+    from gdn_train.records import generator_successes, with_extra_successes
+
+    records = {r.object_id: r for r in load_records(table_small_dataset)}
+    checked = 0
+    for s in load_evaluator_data(evaluator_data):
+        rec = records[s["object_id"]]
+        T = generator_successes(rec, s, ("stored",))
+        assert len(T) == int((s["success"] & (s["source"] == SOURCES.index("stored"))).sum())
+        # each is one of the dataset's grasps (float32 storage: to 1e-4)
+        gap = np.abs(T[:, None, :3, :] - rec.grasps[None, :, :3, :]).max(axis=(2, 3))
+        match = gap.argmin(axis=1)
+        assert np.all(gap.min(axis=1) < 1e-4)
+        assert rec.labels[match].all()
+        extended = with_extra_successes(rec, T)
+        n = len(rec.grasps)
+        np.testing.assert_array_equal(extended.rest_labels[:, n:], rec.rest_labels[:, match])
+        assert extended.labels[n:].all() and len(extended.grasps) == n + len(T)
+        checked += len(T)
+    assert checked > 20
+
+
+@pytest.mark.slow
+def test_onpolicy_data_joins_the_training_objects_only_of_its_own_dataset(
+    evaluator_data, table_small_dataset, tmp_path
+):
+    import shutil
+
+    from gdn_data.loader import load_records
+    from gdn_train.records import with_generator_successes
+
+    train = load_records(table_small_dataset, split="train")
+    out, sensors, added = with_generator_successes(
+        table_small_dataset, train, [], [evaluator_data], ("guided",)
+    )
+    ids = {r.object_id for r in train}
+    expected = sum(
+        int((s["success"] & (s["source"] == 0)).sum())
+        for s in load_evaluator_data(evaluator_data, ids)
+    )
+    assert added == expected > 0 and sensors == []
+    assert sum(len(r.grasps) for r in out) == sum(len(r.grasps) for r in train) + added
+    # a test object's grasps never join: only the training records are extended
+    assert [r.object_id for r in out] == [r.object_id for r in train]
+    # the evaluator data of another dataset is refused
+    other = tmp_path / "other"
+    shutil.copytree(evaluator_data, other)
+    config = json.loads((other / "config.json").read_text())
+    (other / "config.json").write_text(json.dumps({**config, "data": str(tmp_path)}))
+    with pytest.raises(ValueError, match=r"not on train\.data"):
+        with_generator_successes(table_small_dataset, train, [], [other], ("guided",))

@@ -39,8 +39,20 @@ def test_quick_bench_measures_every_figure(exported_models, tmp_path, monkeypatc
         for row in result[table].values():
             assert row["p50"] > 0 and set(row["stages_ms"]) >= {"denoise", "guidance", "total"}
     assert all(t["ok"] > 0 for t in result["throughput_by_clients"].values())
+    # the model-only floor: the request's own ONNX calls, replayed alone (a part of the request)
+    from gdn_core import defaults
+
+    steps = json.loads((exported_models["gdn"] / "metadata.json").read_text())["diffusion"]
+    for key, calls in (("model_floor", 10), ("model_floor_ddpm100", steps["num_steps"])):
+        sessions = result[key]["sessions"]
+        assert sessions["encoder"]["calls"] == 1
+        assert sessions["generator"]["calls"] == calls + defaults.GUIDANCE_EXTRA_STEPS
+        assert result[key]["total_ms"] > 0
+    assert 0 < result["model_floor"]["total_ms"] < p50
+    assert result["floor_ratios"]["p50"] == pytest.approx(p50 / result["model_floor"]["total_ms"])
     text = benchmarks_markdown(result)
     assert "| speed-up vs the reference |" in text and result["date"] in text
+    assert "| p50 ÷ floor |" in text
 
     # --baseline: an earlier run's figures beside this one's; BENCHMARKS.md keeps the sections
     # around its generated part

@@ -34,6 +34,11 @@ def pick(
     table_guidance: bool = typer.Option(
         True, help="The table's cost in the guidance (off: the table is only filtered)."
     ),
+    cleaning: bool = typer.Option(
+        True,
+        help="The service's default cleaning of each cloud (off: the request turns its table "
+        "band and detached-part stages off, the cloud as the camera and segmenter gave it).",
+    ),
     gui: bool = typer.Option(False, help="Open PyBullet's window."),
     out: Path | None = typer.Option(
         None,
@@ -106,8 +111,8 @@ def pick(
             raise typer.BadParameter("--objects-min must not exceed --objects-max")
     settings = dict(
         categories=chosen, poses=poses, tries=tries, seed=seed, num_grasps=num_grasps,
-        sampler=sampler, guidance=guidance, table_guidance=table_guidance, gui=gui,
-        camera_roll_deg=camera_roll, input=input_form, compare_floating=compare_floating,
+        sampler=sampler, guidance=guidance, table_guidance=table_guidance, cleaning=cleaning,
+        gui=gui, camera_roll_deg=camera_roll, input=input_form, compare_floating=compare_floating,
         clutter=clutter, scenes=scenes, objects_min=objects_min, objects_max=objects_max,
         table=table,
     )  # fmt: skip
@@ -134,8 +139,8 @@ def _pick_through(
     common = dict(
         categories=chosen_categories, tries=s["tries"], seed=s["seed"],
         num_grasps=s["num_grasps"], sampler=s["sampler"], guidance=s["guidance"],
-        table_guidance=s["table_guidance"], gui=s["gui"], camera_roll_deg=s["camera_roll_deg"],
-        input=s["input"], sensor=sensor,
+        table_guidance=s["table_guidance"], cleaning=s["cleaning"], gui=s["gui"],
+        camera_roll_deg=s["camera_roll_deg"], input=s["input"], sensor=sensor,
     )  # fmt: skip
     if s["clutter"]:
         from gdn_pick.clutter import ClutterConfig, run_clutter

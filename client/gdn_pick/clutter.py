@@ -88,6 +88,7 @@ class ClutterConfig:
     sampler: str = "ddim"
     guidance: bool = True
     table_guidance: bool = True
+    cleaning: bool = True  # as PickConfig.cleaning
     table: str = "known"  # the table at its known height, or "estimate": fitted to the scene
     out: str = "artifacts/pick_clutter"
     gui: bool = False

@@ -70,6 +70,7 @@ class PickConfig:
     sampler: str = "ddim"
     guidance: bool = True
     table_guidance: bool = True  # the table's half-space cost in the guidance (request table.guide)
+    cleaning: bool = True  # the service's default cleaning; off: its table and part stages off
     out: str = "artifacts/pick"
     gui: bool = False
     gif: bool = True  # a GIF of the first successful pick
@@ -129,8 +130,9 @@ def local_service(model_dir: Path | None = None, timeout: float = 60.0) -> Itera
 
 def request_options(cfg: Any, seed: int) -> dict[str, Any]:
     """The request's options of a try (a `PickConfig`'s, or a `ClutterConfig`'s: the same
-    fields): grasps, ranked list, seed, sampler, guidance, and the table at its known height."""
-    return dict(
+    fields): grasps, ranked list, seed, sampler, guidance, the table at its known height, and
+    with cfg.cleaning off the cleaning's default stages turned off."""
+    options = dict(
         num_grasps=cfg.num_grasps,
         top_k=cfg.top_k,
         seed=seed,
@@ -138,6 +140,9 @@ def request_options(cfg: Any, seed: int) -> dict[str, Any]:
         guidance={"enabled": cfg.guidance},
         table={"height": TABLE_TOP_Z, "guide": cfg.table_guidance},
     )
+    if not cfg.cleaning:
+        options["cleaning"] = {"table": False, "detached": False}
+    return options
 
 
 def run_try(

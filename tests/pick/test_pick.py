@@ -153,3 +153,17 @@ def test_a_try_whose_view_lost_the_object_returns_no_grasp(exported_models, read
     assert "out of the camera's sight" in tried["refused"] and tried["points"] == 0
     assert tried["executed_rank"] is None
     assert result is None and "422" in reason and "points" in reason
+
+
+def test_cleaning_off_turns_the_services_default_stages_off():
+    from gdn_pick.pick import request_options
+    from gdn_service.schemas import GraspRequest
+
+    body = {"points": [[0.0, 0.0, 0.5]] * 20}
+    on = GraspRequest.model_validate({**body, **request_options(PickConfig(num_grasps=100), 0)})
+    off = GraspRequest.model_validate(
+        {**body, **request_options(PickConfig(num_grasps=100, cleaning=False), 0)}
+    )
+    assert on.cleaning.table and on.cleaning.detached
+    assert not off.cleaning.table and not off.cleaning.detached
+    assert off.model_dump(exclude={"cleaning"}) == on.model_dump(exclude={"cleaning"})

@@ -120,10 +120,13 @@ def test_ties_keep_the_sampling_order(stages):
     assert tied.sum() >= survivors  # at least the pairs
     assert np.all(order[:-1][tied] < order[1:][tied]), "equal scores out of sampling order"
     # the pairs' order is the single copies' order
-    single, _, _ = filter_and_rank(stages.T_model_hand, stages.points_model)
+    single, single_scores, _ = filter_and_rank(stages.T_model_hand, stages.points_model)
     first = [i for i in order if i < n]
     assert first == single.tolist()
-    assert all(order[k] in (i, i + n) for k, i in enumerate(np.repeat(single, 2)))
+    # a run of equal scores in the single ranking (a pair, or distinct grasps that tie too):
+    # its first copies in sampling order, then its second copies
+    runs = np.split(single, np.flatnonzero(np.diff(single_scores) != 0) + 1)
+    assert order.tolist() == [i for run in runs for i in (*run, *(run + n))]
 
 
 def test_keep_excludes_grasps_and_counts_only_its_own_collisions(stages):
@@ -221,11 +224,12 @@ def test_the_default_table_is_under_the_lowest_point_of_the_cloud(model, stages)
     points_base = frames.transform_points(stages.T_base_camera, stages.points_camera)
     plane = points_base[:, 2].min() + TableFilter().margin
     # a seed whose grasps reach within 3 mm of that plane: a table estimated even a few
-    # millimetres off would change the verdicts
+    # millimetres off would change the verdicts (the model keeps clear of the table it is
+    # shown: one such grasp a seed at most)
     for seed in range(40):
         selection = _select(model, stages, TableFilter(), seed=seed)
         lowest = _lowest_z(selection.T_base_hand)
-        if (np.abs(lowest - plane) < 0.003).sum() >= 2 and (lowest < plane).any():
+        if (np.abs(lowest - plane) < 0.003).any() and (lowest < plane).any():
             break
     else:
         pytest.fail("no seed puts grasps within 3 mm of the table")

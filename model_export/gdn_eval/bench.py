@@ -387,6 +387,8 @@ def _figure(value: float | str | None, unit: str) -> str:
     if isinstance(value, str):
         return value
     digits = 1 if unit in ("×", "req/s", "%", "s") else 0
+    if unit == "×" and abs(value) < 1:
+        digits = 2  # a share of the floor's capacity
     return f"{value:.{digits}f}{'' if unit in ('×', '%', '') else ' '}{unit}"
 
 

@@ -319,8 +319,7 @@ def run_bench(
         "p99": out["ddim10_guided"]["p99"] / floor,
         "ddpm100_p50": out["ddpm100_guided"]["p50"] / out["model_floor_ddpm100"]["total_ms"],
         # req/s against what the floor allows the 2 workers (one request each at a time)
-        "throughput_share": out["throughput_2_workers"]["requests_per_s"]
-        / (2 * 1000.0 / floor),
+        "throughput_share": out["throughput_2_workers"]["requests_per_s"] / (2 * 1000.0 / floor),
     }
     out["machine"] = machine()
     out["date"] = dt.date.today().isoformat()

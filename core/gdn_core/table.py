@@ -105,6 +105,23 @@ def clears_plane(
     return lowest >= plane.offset + margin
 
 
+def labels_on_tables(
+    T_obj_hand: np.ndarray, labels: np.ndarray, T_table_obj: np.ndarray
+) -> np.ndarray:
+    """A table-scene dataset's labels of grasps with each rest's table present: a grasp holds
+    (its floating label) and its open gripper clears the table z = 0.
+
+    Args:
+        T_obj_hand: (M, 4, 4) grasps in the object frame. labels: (M,) bool, floating.
+        T_table_obj: (R, 4, 4) the object's rests in the table's frame.
+    Returns:
+        (R + 1, M) bool: row 0 the floating labels, row r those with rest r's table.
+    """
+    table = TablePlane.horizontal(0.0)
+    rows = [labels] + [labels & clears_plane(T @ T_obj_hand, table, 0.0) for T in T_table_obj]
+    return np.stack(rows)
+
+
 def table_cost_and_gradient(
     T_frame_hand: np.ndarray,
     plane: TablePlane,

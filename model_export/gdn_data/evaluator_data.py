@@ -176,10 +176,8 @@ def object_rows(entry: dict[str, Any], cfg: EvaluatorDataConfig) -> dict[str, np
     guided = service_sampler(model.kind, guidance=service_guidance())
     diverse = dataclasses.replace(guided, temperature=1.0, guidance=None)
     table_world = TablePlane.horizontal(0.0)  # physics_labels' table
-    out: dict[str, list] = {
-        k: [] for k in ("points", "table", "rest", "dataset_view", "view", "T", "success")
-    }
-    out.update(source=[], kept=[])
+    fields = ("points", "table", "rest", "dataset_view", "view", "T", "success", "source", "kept")
+    out: dict[str, list] = {k: [] for k in fields}
     with physics.GraspPhysics(protocol) as sim:
         sim.load_object(objects.load_mesh(spec), parts=objects.load_convex_parts(spec))
         for v in _choose_views(view_rest, usable, cfg, rng):

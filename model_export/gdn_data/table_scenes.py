@@ -14,8 +14,8 @@ Per object (its own seed, as `generate.process_object`):
    gripper clears the object (the same penetration test).
 3. labels: the floating-hand physics test of every candidate (`gdn_sim.physics`, once: it does
    not depend on the rest), and per rest that label AND the open gripper's collision hulls clear
-   the table (exact, `gdn_core.table.clears_plane` at margin 0): a grasp whose open gripper
-   touches the table is a failure.
+   the table (exact: `gdn_core.table.labels_on_tables`, `clears_plane` at margin 0): a grasp
+   whose open gripper touches the table is a failure.
 4. views: per rest, cameras 0.4–1.0 m from the object, 20–75° above the table, any azimuth and any
    roll about the optical axis; one depth image of object and table (Embree), split by which
    surface each ray hit (the segmentation mask): the object's points are preprocessed as today's,
@@ -33,7 +33,7 @@ import trimesh
 from gdn_core import frames, gripper
 from gdn_core.camera import Intrinsics, look_at
 from gdn_core.pointcloud import preprocess_points
-from gdn_core.table import TablePlane, clears_plane
+from gdn_core.table import labels_on_tables
 from gdn_data.candidates import (
     CandidateParams,
     GripperPenetrationTest,
@@ -187,8 +187,7 @@ def build_table_scenes(
     with physics.GraspPhysics(config.protocol) as sim:
         sim.load_object(mesh, parts=parts)
         labels = sim.evaluate(grasps, seed=int(rng.integers(2**31)))
-    table = TablePlane.horizontal(0.0)
-    rest_labels = [labels] + [labels & clears_plane(T @ grasps, table, 0.0) for T in T_world_obj]
+    rest_labels = labels_on_tables(grasps, labels, T_world_obj)
     # 4. views: floating (rest 0), then each rest's on the table
     points, table_points, T_wc, intrinsics, raw, view_rest = [], [], [], [], [], []
     empty_table = np.zeros((params.table_points, 3), dtype=np.float32)
@@ -223,7 +222,7 @@ def build_table_scenes(
         grasps=grasps,
         labels=labels,
         rest_T_world_obj=np.concatenate([np.eye(4)[None], T_world_obj]),
-        rest_labels=np.stack(rest_labels),
+        rest_labels=rest_labels,
         rest_probability=np.r_[np.nan, probability],
         view_rest=np.asarray(view_rest),
         view_points=np.stack(points).astype(np.float32),

@@ -16,14 +16,15 @@ from typing import Any
 import numpy as np
 
 from gdn_core import frames
-from gdn_core.table import TablePlane, clears_plane
+from gdn_core.table import labels_on_tables
 from gdn_data.evaluator_data import SOURCES, load_evaluator_data
 from gdn_data.loader import ObjectRecord, load_records, shard_paths, view_in_model_frame
 
 
 def extra_hashes(record: dict[str, Any], kind: str = "extra") -> list[str]:
-    """The dataset hashes of a `dataset_record`'s extra datasets (`train.extra_data`), or with
-    kind "sensor" of its sensor copies (`train.sensor_data`)."""
+    """The dataset hashes of a `dataset_record`'s extra datasets (`train.extra_data`), with
+    kind "sensor" of its sensor copies (`train.sensor_data`), with kind "onpolicy" of its
+    evaluator data (`train.onpolicy_data`)."""
     return [extra["hash"] for extra in record.get(kind, [])]
 
 
@@ -115,18 +116,15 @@ def generator_successes(record: ObjectRecord, shard: dict[str, Any], sources: tu
 
 def with_extra_successes(record: ObjectRecord, T_obj_hand: np.ndarray) -> ObjectRecord:
     """The record with grasps T_obj_hand (m, 4, 4) that hold the object floating appended,
-    labelled for each rest as the dataset labels its own (`gdn_data.table_scenes`: a success
-    whose open gripper clears that rest's table z = 0)."""
+    labelled for each rest as the dataset labels its own (`gdn_core.table.labels_on_tables`)."""
     T_obj_hand = np.asarray(T_obj_hand, dtype=np.float64)
-    table = TablePlane.horizontal(0.0)
-    rest_rows = [np.ones(len(T_obj_hand), bool)] + [
-        clears_plane(T @ T_obj_hand, table, 0.0) for T in record.rest_T_world_obj[1:]
-    ]
+    held = np.ones(len(T_obj_hand), bool)
+    rest_labels = labels_on_tables(T_obj_hand, held, record.rest_T_world_obj[1:])
     return dataclasses.replace(
         record,
         grasps=np.concatenate([record.grasps, T_obj_hand]),
-        labels=np.r_[record.labels, np.ones(len(T_obj_hand), bool)],
-        rest_labels=np.concatenate([record.rest_labels, np.stack(rest_rows)], axis=1),
+        labels=np.r_[record.labels, held],
+        rest_labels=np.concatenate([record.rest_labels, rest_labels], axis=1),
     )
 
 

@@ -205,3 +205,29 @@ def test_no_hull_vertex_reaches_farther_than_hull_reach():
         assert reach.max() <= gripper.HULL_REACH
     extremes = [gripper.hand_to_hull_vertices(w) for w in (0.0, gripper.OPEN_WIDTH)]
     assert max(np.linalg.norm(v, axis=1).max() for v in extremes) == gripper.HULL_REACH
+
+
+def test_labels_on_tables_are_held_and_clear_of_each_rests_table():
+    """Row 0 the floating labels; row r a grasp that holds and whose open gripper, with the
+    object at rest r, stays above z = 0 — checked one grasp and one rest at a time."""
+    from gdn_core import so3
+    from gdn_core.table import labels_on_tables
+
+    rng = np.random.default_rng(3)
+    T = np.tile(np.eye(4), (60, 1, 1))
+    T[:, :3, :3] = so3.random_rotmat(60, rng)
+    T[:, :3, 3] = rng.normal(scale=0.08, size=(60, 3))
+    labels = rng.random(60) < 0.7
+    rests = np.tile(np.eye(4), (2, 1, 1))
+    rests[:, :3, :3] = so3.random_rotmat(2, rng)
+    rests[:, 2, 3] = (0.05, 0.12)
+    got = labels_on_tables(T, labels, rests)
+    assert got.shape == (3, 60)
+    np.testing.assert_array_equal(got[0], labels)
+    table = TablePlane.horizontal(0.0)
+    for r, T_table_obj in enumerate(rests, 1):
+        for m in range(60):
+            clear = bool(clears_plane((T_table_obj @ T[m])[None], table, 0.0)[0])
+            assert got[r, m] == (labels[m] and clear)
+    assert got[1:].sum() < labels.sum() * 2  # some grasps reach a table
+    assert got[1:].any()

@@ -1,7 +1,8 @@
 /* gdn_core's compiled loops, called through ctypes (gdn_core.loops): the gripper's
  * spheres against a cloud's cell list (gdn_core.guidance), farthest-point sampling
  * (gdn_core.pointcloud), SO(3) Exp, Log and quaternions (gdn_core.so3), the table's cost
- * (gdn_core.table) and IGSO(3) quantiles (gdn_core.igso3). Plain C99 on float64 and int64
+ * (gdn_core.table), IGSO(3) quantiles (gdn_core.igso3) and the evaluator's hand-frame crops
+ * (gdn_core.hand_crop). Plain C99 on float64 and int64
  * arrays, no Python API. Built with the package where a C compiler is found (setup.py, an
  * optional extension; without it gdn_core.loops_numpy runs) at -O3 with -ffp-contract=off:
  * every product is rounded before it is added, as in NumPy, so the numbers do not depend on
@@ -314,5 +315,48 @@ void igso3_quantiles(const double *eps, const double *u, int64_t n, const double
         double up = r1[j] + wu * (r1[j + 1] - r1[j]);
         double below = (eps[k] < eps_grid[0] ? eps[k] : eps_grid[0]) / eps_grid[0];
         out[k] = pow(lo, 1.0 - t) * pow(up, t) * below;
+    }
+}
+
+/* The learned evaluator's hand-frame crops (gdn_core.hand_crop): for each grasp g, the cloud
+ * x (P, 3) in its hand frame (T_hand_frame[g], (4, 4)), relative to the grasp centre (z minus
+ * centre_z); of the points inside the box [lo, hi] (that frame), the k nearest the centre,
+ * nearest first, ties to the lower index → crop (n, k, 3) and count (n,) ≤ k (the slots past a
+ * grasp's count are left as they are). d2 (k,): scratch. The box test runs axis by axis and
+ * skips a point at its first axis outside, so most of a large cloud costs one row of T. */
+void hand_crop_points(const double *x, int64_t P, const double *T, int64_t n, int64_t k,
+                      const double *lo, const double *hi, double centre_z, double *crop,
+                      int64_t *count, double *d2) {
+    for (int64_t g = 0; g < n; g++) {
+        const double *M = T + 16 * g;
+        double *c = crop + 3 * k * g;
+        int64_t m = 0;
+        for (int64_t j = 0; j < P; j++) {
+            const double *p = x + 3 * j;
+            double px = M[0] * p[0] + M[1] * p[1] + M[2] * p[2] + M[3];
+            if (px < lo[0] || px > hi[0]) continue;
+            double py = M[4] * p[0] + M[5] * p[1] + M[6] * p[2] + M[7];
+            if (py < lo[1] || py > hi[1]) continue;
+            double pz = M[8] * p[0] + M[9] * p[1] + M[10] * p[2] + M[11] - centre_z;
+            if (pz < lo[2] || pz > hi[2]) continue;
+            double d = px * px + py * py + pz * pz;
+            if (m == k && !(d < d2[k - 1])) continue;
+            /* insertion into the sorted slots: strictly nearer moves up, so ties keep the
+             * lower index first */
+            int64_t s = m < k ? m : k - 1;
+            while (s > 0 && d < d2[s - 1]) {
+                d2[s] = d2[s - 1];
+                c[3 * s] = c[3 * s - 3];
+                c[3 * s + 1] = c[3 * s - 2];
+                c[3 * s + 2] = c[3 * s - 1];
+                s--;
+            }
+            d2[s] = d;
+            c[3 * s] = px;
+            c[3 * s + 1] = py;
+            c[3 * s + 2] = pz;
+            if (m < k) m++;
+        }
+        count[g] = m;
     }
 }

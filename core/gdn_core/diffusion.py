@@ -312,6 +312,11 @@ class DDPMScheduler:
         """The steps the sampler visits, N … 1 (each the step the batch is at)."""
         return np.arange(self.schedule.num_steps, 0, -1)
 
+    @property
+    def jumps(self) -> int:
+        """How many steps `sample` takes (each calls the guide once): N."""
+        return self.schedule.num_steps
+
     def step(
         self,
         t_i: np.ndarray,
@@ -400,6 +405,12 @@ class DDIMScheduler:
     def timesteps(self) -> np.ndarray:
         """The subsequence i_K > … > i_0 = 0 (`ddim_timesteps`)."""
         return ddim_timesteps(self.schedule.num_steps, self.num_inference_steps, self.kind)
+
+    @property
+    def jumps(self) -> int:
+        """How many steps `sample` takes (each calls the guide once): one per pair of
+        timesteps."""
+        return len(self.timesteps) - 1
 
     def step(
         self,

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from gdn_core import frames
+from gdn_core import frames, loops
 from gdn_core.gripper import GRASP_CENTRE_Z
 
 CROP_POINTS = 32
@@ -47,32 +47,13 @@ def hand_crop(
         raise ValueError(f"points_frame must have shape (P, 3), got {points.shape}")
     if T.ndim != 3 or T.shape[1:] != (4, 4):
         raise ValueError(f"T_frame_hand must have shape (n, 4, 4), got {T.shape}")
-    n, k = len(T), num_points
-    T_hand_frame = frames.invert_rigid(T)
-    # (n, P, 3): the cloud in each hand frame
-    p = points @ np.swapaxes(T_hand_frame[:, :3, :3], 1, 2) + T_hand_frame[:, None, :3, 3]
-    p[..., 2] -= GRASP_CENTRE_Z
+    k = num_points
     lo = np.array(box_min) - [0.0, 0.0, GRASP_CENTRE_Z]
     hi = np.array(box_max) - [0.0, 0.0, GRASP_CENTRE_Z]
-    # axis by axis on (n, P) slices: np.all over a last axis of 3 is ~6× slower
-    inside = (p[..., 0] >= lo[0]) & (p[..., 0] <= hi[0])
-    inside &= (p[..., 1] >= lo[1]) & (p[..., 1] <= hi[1])
-    inside &= (p[..., 2] >= lo[2]) & (p[..., 2] <= hi[2])
-    d2 = np.where(inside, np.einsum("npc,npc->np", p, p), np.inf)
-    if d2.shape[1] > k:
-        nearest = np.argpartition(d2, k - 1, axis=1)[:, :k]
-    else:
-        nearest = np.broadcast_to(np.arange(d2.shape[1]), (n, d2.shape[1]))
-    # nearest first: a stable order of the slots
-    order = np.take_along_axis(nearest, np.argsort(np.take_along_axis(d2, nearest, 1), 1), 1)
-    chosen = np.take_along_axis(p, order[..., None], 1)
-    valid = np.isfinite(np.take_along_axis(d2, order, 1))
-    out = np.zeros((n, k, 3), dtype=np.float32)
-    mask = np.zeros((n, k), dtype=np.float32)
-    m = order.shape[1]
-    out[:, :m] = np.where(valid[..., None], chosen / CROP_SCALE, 0.0)
-    mask[:, :m] = valid
-    return out, mask
+    # each grasp's crop in its hand frame about the centre, nearest first (`gdn_core.loops`)
+    crop, count = loops.hand_crop_points(points, frames.invert_rigid(T), k, lo, hi, GRASP_CENTRE_Z)
+    mask = (np.arange(k) < count[:, None]).astype(np.float32)
+    return (crop / CROP_SCALE).astype(np.float32), mask
 
 
 GRASP_FEATURES = 16

@@ -4,14 +4,15 @@ Parts of the service's stages were bound by the count of NumPy passes, not by th
 the guidance's sphere × point sums (26 passes a request, ~10⁴ pairs each, ~23 ms of small array
 operations), farthest-point sampling (one pass per pick, ~1000 picks), SO(3) Exp and Log on
 batches of 100 (~80 calls a request, ~40 array operations each) and the table's cost (26 calls).
-Their eight loops are plain C on float64 / int64 arrays: `pip install` compiles `_loops.c` with
+Their nine loops are plain C on float64 / int64 arrays: `pip install` compiles `_loops.c` with
 the package where it finds a C compiler (setup.py: an optional extension; without one the
 install warns and goes on). This module loads the library once and checks every array's dtype,
 shape, layout and finiteness before a call (a cell list's once, when it is built), so a wrong
 argument is a ValueError here rather than a read out of bounds there. Where the library is not
 built, or GDN_NATIVE_LOOPS=0, each loop runs its NumPy twin (`gdn_core.loops_numpy`, slower)
 after the same checks, with a warning at import. The callers: `gdn_core.guidance`,
-`gdn_core.pointcloud`, `gdn_core.so3`, `gdn_core.igso3` and `gdn_core.table`.
+`gdn_core.pointcloud`, `gdn_core.so3`, `gdn_core.igso3`, `gdn_core.table` and
+`gdn_core.hand_crop` (the evaluator's crops: 13 per grasp when the evaluator guides the sampler).
 
 The sphere sums (the guidance cost, its gradient, the spheres' clearance) visit, for each
 sphere, only the points of the cells within its threshold: a `CellList` sorts the cloud by
@@ -64,6 +65,7 @@ def _load_library() -> ctypes.CDLL | None:
         "rotvec_to_rotmat": [P, N, P],
         "rotmat_to_quat": [P, N, P],
         "rotmat_to_rotvec": [P, N, P],
+        "hand_crop_points": [P, N, P, N, N, P, P, D, P, P, P],
     }
     for name, argtypes in signatures.items():
         getattr(lib, name).argtypes = argtypes
@@ -319,3 +321,48 @@ def rotmat_to_quat(R: np.ndarray) -> np.ndarray:
 def rotmat_to_rotvec(R: np.ndarray) -> np.ndarray:
     """`_loops.c`'s SO(3) Log: (..., 3, 3) float64 → (..., 3)."""
     return _so3("rotmat_to_rotvec", R, (3, 3), (3,))
+
+
+def hand_crop_points(
+    points: np.ndarray,
+    T_hand_frame: np.ndarray,
+    k: int,
+    lo: np.ndarray,
+    hi: np.ndarray,
+    centre_z: float,
+) -> tuple[np.ndarray, np.ndarray]:
+    """`_loops.c`'s hand_crop_points: the cloud points (P, 3) in each hand frame T_hand_frame
+    (n, 4, 4), z less centre_z; of those inside [lo, hi] (3,) the k ≥ 1 nearest the origin,
+    nearest first → crop (n, k, 3) float64 (zeros past each count), count (n,) int64."""
+    points = np.ascontiguousarray(points, dtype=np.float64)
+    if points.ndim != 2 or points.shape[1] != 3:
+        raise ValueError(f"points must have shape (P, 3), got {points.shape}")
+    _finite(points, "points")
+    T = np.ascontiguousarray(T_hand_frame, dtype=np.float64)
+    if T.ndim != 3 or T.shape[1:] != (4, 4):
+        raise ValueError(f"T_hand_frame must have shape (n, 4, 4), got {T.shape}")
+    _finite(T, "T_hand_frame")
+    lo, hi = _array(lo, (3,), np.float64, "lo"), _array(hi, (3,), np.float64, "hi")
+    centre_z = _finite_scalar(centre_z, "centre_z")
+    if k < 1:
+        raise ValueError(f"k must be ≥ 1, got {k}")
+    if _lib is None:
+        return loops_numpy.hand_crop_points(points, T, k, lo, hi, centre_z)
+    n = len(T)
+    crop = np.zeros((n, k, 3))
+    count = np.zeros(n, dtype=np.int64)
+    scratch = np.empty(k)
+    _lib.hand_crop_points(
+        points.ctypes.data,
+        len(points),
+        T.ctypes.data,
+        n,
+        k,
+        lo.ctypes.data,
+        hi.ctypes.data,
+        centre_z,
+        crop.ctypes.data,
+        count.ctypes.data,
+        scratch.ctypes.data,
+    )
+    return crop, count

@@ -251,3 +251,37 @@ def rotmat_to_rotvec(R: np.ndarray) -> np.ndarray:
     theta = 2.0 * np.arctan2(s, q[:, 3])
     scale = np.where(s < 1e-12, 2.0 + theta * theta / 12.0, theta / np.where(s < 1e-12, 1.0, s))
     return q[:, :3] * scale[:, None]
+
+
+def hand_crop_points(
+    points: np.ndarray,
+    T: np.ndarray,
+    k: int,
+    lo: np.ndarray,
+    hi: np.ndarray,
+    centre_z: float,
+) -> tuple[np.ndarray, np.ndarray]:
+    """`loops.hand_crop_points`, dense: every point in every hand frame (n, P, 3), then the k
+    nearest inside the box, nearest first, ties to the lower index."""
+    n = len(T)
+    # (n, P, 3): the cloud in each hand frame, row by row as the C loop sums it
+    R, t = T[:, :3, :3], T[:, :3, 3]
+    p = np.einsum("nij,pj->npi", R, points) + t[:, None, :]
+    p[..., 2] -= centre_z
+    # axis by axis on (n, P) slices: np.all over a last axis of 3 is ~6× slower
+    inside = (p[..., 0] >= lo[0]) & (p[..., 0] <= hi[0])
+    inside &= (p[..., 1] >= lo[1]) & (p[..., 1] <= hi[1])
+    inside &= (p[..., 2] >= lo[2]) & (p[..., 2] <= hi[2])
+    d2 = np.where(inside, np.einsum("npc,npc->np", p, p), np.inf)
+    if d2.shape[1] > k:
+        nearest = np.argpartition(d2, k - 1, axis=1)[:, :k]
+    else:
+        nearest = np.broadcast_to(np.arange(d2.shape[1]), (n, d2.shape[1]))
+    # nearest first, ties to the lower index (the C loop's insertion order)
+    keys = np.take_along_axis(d2, nearest, 1)
+    order = np.take_along_axis(nearest, np.lexsort((nearest, keys), axis=1), 1)
+    m = order.shape[1]
+    valid = np.isfinite(np.take_along_axis(d2, order, 1))
+    crop = np.zeros((n, k, 3))
+    crop[:, :m] = np.where(valid[..., None], np.take_along_axis(p, order[..., None], 1), 0.0)
+    return crop, valid.sum(axis=1).astype(np.int64)

@@ -153,6 +153,22 @@ def finite_difference_gradient(
     return values[:n], grad
 
 
+def forward_difference_gradient(
+    objective: Objective, T_frame_hand: np.ndarray, fd_translation: float, fd_rotation: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """(f (n,), ∂f/∂ξ (n, 6)) at grasps (n, 4, 4) by forward differences, (f(+h e_k) − f) / h:
+    one call on the grasps and their 6 · n copies moved along +h e_k (7 · n poses, about half
+    of the central differences' cost, first-order accurate in h instead of second)."""
+    T = _check_poses(T_frame_hand)
+    n = len(T)
+    offsets = stencil(fd_translation, fd_rotation)[:TANGENT_DIM]
+    moved = perturb(np.repeat(T, TANGENT_DIM, axis=0), np.tile(offsets, (n, 1)))
+    values = _evaluate(objective, np.concatenate([T, moved]))
+    h = np.diag(offsets)
+    grad = (values[n:].reshape(n, TANGENT_DIM) - values[:n, None]) / h
+    return values[:n], grad
+
+
 def ascent_step(grad: np.ndarray, radius: np.ndarray, settings: RefineSettings) -> np.ndarray:
     """(n, 6) the trust region's steepest-ascent steps r S² g / |S g| for gradients (n, 6) and
     radii (n,); zero where the gradient is."""

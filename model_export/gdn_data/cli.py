@@ -43,7 +43,8 @@ def generate(
         help="default (600 objects) | small (as --small) | val (36 objects outside the default"
         " dataset, for tuning sampler settings) | extra (800 more training objects, outside both:"
         " train.extra_data) | table (the default objects resting on a table, robot cameras;"
-        " with --small: table-small) | novel-table (72 objects of six new shape families on a"
+        " with --small: table-small) | table-val (the val objects on a table: tuning on table"
+        " scenes) | novel-table (72 objects of six new shape families on a"
         " table, its test split the held-out validation set; with --small: novel-table-small) |"
         " novel-table-extra (72 more of them, none shared).",
     ),

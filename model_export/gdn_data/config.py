@@ -109,6 +109,19 @@ PRESETS: dict[str, DatasetConfig] = {
         candidates=CandidateParams(num_candidates=300),
         table=TableSceneParams(),
     ),
+    # Tuning sampler settings on table scenes (`gdn eval --data artifacts/data/table-val --split
+    # all --scenes table`): the val preset's objects (none in the default or table datasets)
+    # resting on a table, labelled like the table preset with fewer candidates (the set
+    # measures the generator's own grasps, labelled afresh by the physics test).
+    "table-val": DatasetConfig(
+        name="table-val",
+        per_category=3,
+        n_random=6,
+        first_index=40,
+        first_random=200,
+        candidates=CandidateParams(num_candidates=120),
+        table=TableSceneParams(near_table_candidates=60),
+    ),
     # CI's table scenes: the small preset's objects, one rest, few candidates and views.
     "table-small": DatasetConfig(
         name="table-small",

@@ -71,7 +71,8 @@ def evaluate(
         " the service's sampler; ddim-noise: DDIM(10) +"
         " guidance over DDIM's η and "
         "low temperature α; ddim-guidance: DDIM(10) at η = 1 over α and guidance K, M (both "
-        "for tuning, on a validation dataset).",
+        "for tuning, on a validation dataset); evaluator-guidance: the service's sampler with"
+        " the learned evaluator's guidance over the late steps (issue 32, lever 3; tuning).",
     ),
     guidance_grid: bool = typer.Option(
         True, help="All K ∈ {0,1,3} × M ∈ {1,2,3} guidance rows (else only K=3, M=2)."
@@ -102,6 +103,7 @@ def evaluate(
         SPLITS,
         EvalConfig,
         ddim_grid_methods,
+        evaluator_guidance_methods,
         headline_methods,
         paper_methods,
         run_evaluation,
@@ -123,9 +125,12 @@ def evaluate(
         if euclidean is not None or cvae is not None:
             raise typer.BadParameter(f"the {rows} rows are GDN's only", param_hint="--rows")
         methods = ddim_grid_methods(model, rows)
+    elif rows == "evaluator-guidance":
+        methods = evaluator_guidance_methods(model)
     else:
         raise typer.BadParameter(
-            f"paper, headline, service, ddim-noise or ddim-guidance, got {rows!r}",
+            "paper, headline, service, ddim-noise, ddim-guidance or evaluator-guidance,"
+            f" got {rows!r}",
             param_hint="--rows",
         )
     cfg = EvalConfig(

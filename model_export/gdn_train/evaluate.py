@@ -192,6 +192,34 @@ def _guided_ddim_name(settings: Any) -> str:
     return f"GDN DDIM(10) {_noise(settings)} + {_guidance(settings.guidance)}"
 
 
+# Issue 32's lever 3 (`gdn eval --rows evaluator-guidance`, on a validation dataset): the
+# service's sampler and guidance, with the learned evaluator's guidance at the loop's last guide
+# calls (`gdn_inference.sampling.EvaluatorGuidance`), rows (calls, max_translation m,
+# max_rotation °, differences).
+EVALUATOR_GUIDANCE_GRID = (
+    (3, 0.005, 5.0, "central"),
+    (1, 0.005, 5.0, "central"),
+    (3, 0.005, 5.0, "forward"),
+    (1, 0.005, 5.0, "forward"),
+    (2, 0.005, 5.0, "forward"),
+)
+
+
+def evaluator_guidance_methods(gdn: Path) -> tuple[Method, ...]:
+    """Ground truth, the service's sampler, and it with each `EVALUATOR_GUIDANCE_GRID` row."""
+    from gdn_inference.sampling import EvaluatorGuidance, describe_evaluator_guidance
+
+    rows = list(service_methods(gdn))
+    service, name = rows[-1].settings, rows[-1].name
+    for calls, max_translation, max_rotation_deg, differences in EVALUATOR_GUIDANCE_GRID:
+        e = EvaluatorGuidance(calls, max_translation, math.radians(max_rotation_deg), differences)
+        settings = dataclasses.replace(
+            service, guidance=dataclasses.replace(service.guidance, evaluator=e)
+        )
+        rows.append(Method(f"{name} + {describe_evaluator_guidance(e)}", str(gdn), settings))
+    return tuple(rows)
+
+
 def ddim_grid_methods(gdn: Path, grid: str) -> tuple[Method, ...]:
     """Ground truth and guided DDIM(10) over one of `DDIM_GRIDS`."""
     from gdn_inference.sampling import GuidanceSettings, SamplerSettings

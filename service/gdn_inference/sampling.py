@@ -7,21 +7,25 @@ For one model-frame cloud (`gdn_core.frames.model_frame_from_points`):
    baselines, Euclidean diffusion on [t, 6D] or the CVAE's decoder;
 3. guide (GDN only, optional): at each step the posterior mean takes M clipped gradient steps on
    the gripper-vs-cloud sphere cost (`gdn_core.guidance`), and K extra steps at i = 0 (the
-   denoiser at i = 1 predicting the start, then M guidance steps) follow;
+   denoiser at i = 1 predicting the start, then M guidance steps) follow; with
+   `EvaluatorGuidance`, the late steps' means first take one step up the learned evaluator's
+   log P(success) (finite differences, one evaluator call a step);
 4. return T_model_hand in metres, with the time each part took (`Samples`).
 """
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, replace
 
 import numpy as np
 
-from gdn_core import defaults, diffusion, diffusion_euclidean, guidance
+from gdn_core import defaults, diffusion, diffusion_euclidean, guidance, pose_refine
 from gdn_core.frames import rt_to_matrix
 from gdn_core.grasp_codec import pose_to_rotmat_input, sixd_vector_to_pose
+from gdn_core.logistic import sigmoid
 from gdn_core.schedule import DiffusionSchedule
 from gdn_core.table import TABLE_MARGIN, TablePlane
 from gdn_inference.model import GraspModel
@@ -37,6 +41,62 @@ BARE_POINTS_STEP = guidance.GuidanceStep(
 )
 
 
+DIFFERENCES = ("central", "forward")
+
+
+@dataclass(frozen=True)
+class EvaluatorGuidance:
+    """Guidance by the learned evaluator (issue 32, lever 3): at each of the sampling loop's
+    last `calls` guidance calls (the K extra steps at i = 0 come last: calls ≤ K guides only
+    those), before the collision cost's M steps, the pose takes one step up the evaluator's
+    log P(success).
+
+    The gradient over the hand-frame tangent (δc, ω) comes from finite differences of
+    `fd_translation` (m) and `fd_rotation` (rad) in one evaluator call (`gdn_core.pose_refine`):
+    "central", the grasps and their 12 perturbed copies (13 n rows), or "forward", 6 copies
+    (7 n rows, about half the cost). The step is the trust region's steepest-ascent direction,
+    at most `max_translation` of the grasp centre and `max_rotation` about it, scaled by 1 − P:
+    ∂ log σ(z) / ∂z = 1 − σ(z), so a grasp the evaluator already trusts barely moves and one it
+    does not moves the whole step. The late poses are close to clean grasps (ᾱ ≥ 0.95 at
+    i ≤ 13), what the evaluator was trained on."""
+
+    calls: int = 3
+    max_translation: float = 0.005
+    max_rotation: float = math.radians(5.0)
+    differences: str = "central"
+    fd_translation: float = 0.002
+    fd_rotation: float = math.radians(2.0)
+
+    def __post_init__(self) -> None:
+        if self.calls < 1:
+            raise ValueError(f"calls must be ≥ 1, got {self.calls}")
+        if self.differences not in DIFFERENCES:
+            raise ValueError(f"differences must be one of {DIFFERENCES}, got {self.differences!r}")
+        # the trust region and the stencil: positive and finite (RefineSettings checks)
+        self.trust_region()
+
+    def trust_region(self) -> pose_refine.RefineSettings:
+        """The step's bounds and stencil as `gdn_core.pose_refine` takes them."""
+        return pose_refine.RefineSettings(
+            steps=1,
+            max_translation=self.max_translation,
+            max_rotation=self.max_rotation,
+            fd_translation=self.fd_translation,
+            fd_rotation=self.fd_rotation,
+        )
+
+    def gradient(
+        self, objective: pose_refine.Objective, T_frame_hand: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """(f (n,), ∂f/∂ξ (n, 6)) at grasps (n, 4, 4) by this guidance's differences."""
+        fd = (
+            pose_refine.finite_difference_gradient
+            if self.differences == "central"
+            else pose_refine.forward_difference_gradient
+        )
+        return fd(objective, T_frame_hand, self.fd_translation, self.fd_rotation)
+
+
 @dataclass(frozen=True)
 class GuidanceSettings:
     """The paper's collision-cost guidance: M inner steps per denoising step, K extra at i = 0,
@@ -48,6 +108,7 @@ class GuidanceSettings:
     extra_steps: int = 0  # K
     step: guidance.GuidanceStep = BARE_POINTS_STEP
     table: bool = True
+    evaluator: EvaluatorGuidance | None = None
 
     def __post_init__(self) -> None:
         if self.inner_steps < 0 or self.extra_steps < 0:
@@ -122,15 +183,26 @@ def service_guidance(table_margin: float = TABLE_MARGIN, table: bool = True) -> 
 
 
 def sampler_mismatch(
-    model_kind: str, guided: bool, method: str, eta: float | None
+    model_kind: str,
+    guided: bool,
+    method: str,
+    eta: float | None,
+    evaluator_guided: bool = False,
+    has_evaluator: bool = True,
 ) -> tuple[str, str] | None:
     """(field, reason) when a model of `model_kind` cannot run the sampler, else None: collision
-    guidance needs GDN's SO(3) × R³ poses, and GDN-Euclidean's DDIM is deterministic. The service
-    answers it as a 422 naming the field, `sample_grasps` as a ValueError."""
+    guidance needs GDN's SO(3) × R³ poses, the evaluator's guidance an evaluator beside the
+    model, and GDN-Euclidean's DDIM is deterministic. The service answers it as a 422 naming
+    the field, `sample_grasps` as a ValueError."""
     if guided and model_kind != "gdn":
         return (
             "guidance.enabled",
             f"collision guidance needs a GDN model; this service runs a {model_kind} model",
+        )
+    if evaluator_guided and not has_evaluator:
+        return (
+            "guidance.evaluator",
+            "the evaluator's guidance needs the learned evaluator; this model folder has none",
         )
     if model_kind == "euclidean" and method == "ddim" and eta:
         return "sampler.eta", "GDN-Euclidean samples DDIM deterministically: use 0"
@@ -198,8 +270,14 @@ def sample_grasps(
     a client that left)."""
     if num_grasps < 1:
         raise ValueError(f"num_grasps must be ≥ 1, got {num_grasps}")
+    g = settings.guidance
     mismatch = sampler_mismatch(
-        model.kind, settings.guidance is not None, settings.method, settings.eta
+        model.kind,
+        g is not None,
+        settings.method,
+        settings.eta,
+        evaluator_guided=g is not None and g.evaluator is not None,
+        has_evaluator=model.evaluator is not None,
     )
     if mismatch is not None:
         raise ValueError(f"{mismatch[0]}: {mismatch[1]}")
@@ -221,36 +299,58 @@ def sample_grasps(
 
 
 class _TimedGuide:
-    """The diffusion loop's guide hook: M clipped steps on the metric pose (the view's cloud,
-    its table where settings.table, its scene), back to normalised; `seconds` accumulates."""
+    """The diffusion loop's guide hook: where asked, one step up the evaluator's log P(success)
+    (`EvaluatorGuidance`), then M clipped steps on the collision cost (the view's cloud, its
+    table where settings.table, its scene), on the metric pose, back to normalised; `seconds`
+    accumulates."""
 
     def __init__(self, model: GraspModel, view: ModelView, g: GuidanceSettings | None):
         self.settings = g
         self.scale = model.translation_scale
         self.view = view
         self.table = view.table if g is not None and g.table else None
+        self.evaluator = model.evaluator if g is not None and g.evaluator is not None else None
         self.seconds = 0.0
+        # the loop's guidance calls still to come (`expect`); the evaluator guides the last ones
+        self.calls_left = 0
 
     @property
     def active(self) -> bool:
-        return self.settings is not None and self.settings.inner_steps > 0
+        g = self.settings
+        return g is not None and (g.inner_steps > 0 or g.evaluator is not None)
+
+    def expect(self, calls: int) -> None:
+        """The loop will call this hook `calls` more times."""
+        self.calls_left = calls
 
     def __call__(
         self, t_mean: np.ndarray, R_mean: np.ndarray, i: int, variance: float
     ) -> tuple[np.ndarray, np.ndarray]:
         start = time.perf_counter()
         g = self.settings
+        T = rt_to_matrix(t_mean * self.scale, R_mean)
+        if g.evaluator is not None and self.calls_left <= g.evaluator.calls:
+            T = self._up_the_evaluator(T, g.evaluator)
+        self.calls_left -= 1
         # The paper scales λ by 1/Σ_i and the shift by Σ_i: they cancel (gdn_core.guidance).
-        T = guidance.guide_poses(
-            rt_to_matrix(t_mean * self.scale, R_mean),
-            self.view.cloud,
-            g.inner_steps,
-            g.step,
-            table=self.table,
-            scene=self.view.scene,
-        )
+        if g.inner_steps > 0:
+            T = guidance.guide_poses(
+                T, self.view.cloud, g.inner_steps, g.step, table=self.table, scene=self.view.scene
+            )
         self.seconds += time.perf_counter() - start
         return T[:, :3, 3] / self.scale, T[:, :3, :3]
+
+    def _up_the_evaluator(self, T_model_hand: np.ndarray, e: EvaluatorGuidance) -> np.ndarray:
+        """(n, 4, 4) the poses moved one step up log P(success), (1 − P) of the trust region."""
+        evaluator, view = self.evaluator, self.view
+        region = e.trust_region()
+
+        def logits(T: np.ndarray) -> np.ndarray:
+            return evaluator.logits(T, view.points, view.z_p, view.table)
+
+        logit, grad = e.gradient(logits, T_model_hand)
+        doubt = 1.0 - sigmoid(evaluator.a * logit + evaluator.b)
+        return pose_refine.perturb(T_model_hand, pose_refine.ascent_step(grad, doubt, region))
 
 
 def _sample_gdn(
@@ -271,10 +371,13 @@ def _sample_gdn(
         return model.predict_noise(pose_to_rotmat_input(t, R), i, z_p)
 
     hook = guide if guide.active else None
+    scheduler = settings.scheduler(schedule)
+    extra_steps = settings.guidance.extra_steps if settings.guidance is not None else 0
+    guide.expect(scheduler.jumps + extra_steps)
     t, R = diffusion.sample_prior(num_grasps, rng)
-    t, R = settings.scheduler(schedule).sample(eps_fn, t, R, rng, hook)
+    t, R = scheduler.sample(eps_fn, t, R, rng, hook)
     # K extra steps at i = 0: the start predicted at i = 1, guided again (if M > 0)
-    for _ in range(settings.guidance.extra_steps if settings.guidance is not None else 0):
+    for _ in range(extra_steps):
         eps = diffusion.clip_start_translation(t, eps_fn(t, R, 1), 1, schedule, settings.clip_t0)
         t, R = diffusion.predict_start(t, R, eps, 1, schedule)
         if hook is not None:
@@ -322,4 +425,14 @@ def describe(settings: SamplerSettings) -> str:
     g = settings.guidance
     if g is not None and g.inner_steps > 0:
         name += f" + guidance K={g.extra_steps} M={g.inner_steps}"
+    if g is not None and g.evaluator is not None:
+        name += f" + {describe_evaluator_guidance(g.evaluator)}"
     return name
+
+
+def describe_evaluator_guidance(e: EvaluatorGuidance) -> str:
+    """e.g. 'evaluator ×3 5mm 5° central'."""
+    return (
+        f"evaluator ×{e.calls} {e.max_translation * 1000:g}mm"
+        f" {math.degrees(e.max_rotation):g}° {e.differences}"
+    )

@@ -194,6 +194,10 @@ def test_every_loop_refuses_nan_and_inf(bad, where):
         loops.table_terms(
             np.tile(np.eye(4), (2, 1, 1)), np.array([0, 0, 1.0]), 0.0, 0.01, np.zeros((4, 3)), bad
         )
+    with pytest.raises(ValueError, match="T_hand_frame must be finite"):
+        loops.hand_crop_points(points, T, 4, np.full(3, -0.1), np.full(3, 0.1), 0.1)
+    with pytest.raises(ValueError, match="points must be finite"):
+        loops.hand_crop_points(cloud, np.tile(np.eye(4), (2, 1, 1)), 4, -np.ones(3), np.ones(3), 0)
     eps = np.full(4, 0.5)
     eps[where % 4] = bad
     grid = np.linspace(0.1, 1.0, 5)
@@ -255,6 +259,16 @@ def test_every_numpy_twin_gives_its_loops_numbers(seed, n, b):
     eps, u = 10 ** rng.uniform(-5, 1, 50), rng.uniform(0, 1, 50)
     args = (eps, u, eps_grid, np.log(eps_grid), u_grid, table)
     np.testing.assert_array_equal(loops_numpy.igso3_quantiles(*args), loops.igso3_quantiles(*args))
+    # the evaluator's crops: the same points in the same slots (matrix products summed in
+    # another order: to 1e-15), full and partial crops, k above and below the points inside
+    T_hand = np.tile(np.eye(4), (b, 1, 1))
+    T_hand[:, :3, :3], T_hand[:, :3, 3] = R[-b:], rng.normal(scale=0.03, size=(b, 3))
+    lo, hi = np.array([-0.03, -0.07, -0.065]), np.array([0.03, 0.07, 0.025])
+    for k in (1, 7, n + 3):
+        crop, count = loops.hand_crop_points(points, T_hand, k, lo, hi, 0.01)
+        twin_crop, twin_count = loops_numpy.hand_crop_points(points, T_hand, k, lo, hi, 0.01)
+        np.testing.assert_array_equal(twin_count, count)
+        np.testing.assert_allclose(twin_crop, crop, rtol=0, atol=1e-15)
 
 
 _WITHOUT_LIBRARY = """

@@ -14,6 +14,7 @@ from gdn_core.gripper import GRASP_CENTRE_Z
 from gdn_core.pose_refine import (
     RefineSettings,
     finite_difference_gradient,
+    forward_difference_gradient,
     perturb,
     refine_poses,
     stencil_poses,
@@ -93,6 +94,26 @@ def test_finite_differences_match_the_analytic_gradient():
     # rotation: O(h²) of the curvature
     np.testing.assert_allclose(grad[:, 3:], expected[:, 3:], rtol=2e-3, atol=1e-6)
     assert stencil_poses(T, 1e-3, 0.01).shape == (20, 12, 4, 4)
+
+
+def test_forward_differences_match_the_analytic_gradient_to_first_order():
+    T = _grasps(20, seed=1)
+    calls = []
+
+    def counted(poses):
+        calls.append(len(poses))
+        return score(poses)
+
+    h_t, h_r = 1e-4, math.radians(0.05)
+    value, grad = forward_difference_gradient(counted, T, h_t, h_r)
+    assert calls == [7 * 20]  # one call: the grasps and their 6 copies moved along +h e_k
+    np.testing.assert_allclose(value, score(T))
+    expected = score_gradient(T)
+    # first order: an error of O(h) times the curvature (central differences: O(h²))
+    scale = np.abs(expected).max()
+    np.testing.assert_allclose(grad, expected, rtol=0, atol=0.01 * scale)
+    _, central = finite_difference_gradient(score, T, h_t, h_r)
+    assert np.abs(central - expected).max() < np.abs(grad - expected).max()
 
 
 def test_refinement_raises_a_known_score_within_the_trust_region():

@@ -247,7 +247,9 @@ def test_relabel_agreement_samples_at_least_the_asked_grasps(small_dataset):
     assert result["agreement"] >= 0.9
 
 
-@pytest.mark.parametrize("a, b", [("default", "val"), ("default", "extra"), ("val", "extra")])
+@pytest.mark.parametrize(
+    "a, b", [("default", "val"), ("default", "extra"), ("val", "extra"), ("table", "table-val")]
+)
 def test_the_presets_share_no_object(a, b):
     """The validation and extra presets' objects follow the default's: no shared id, seed or
     mesh, the same generator and labels (only the catalogue's size and start differ, and how
@@ -266,6 +268,7 @@ def test_the_presets_share_no_object(a, b):
         "first_index",
         "first_random",
         "candidates",
+        "table",
     }
     # the same antipodal sampler and physics test: only the number of candidates may differ
     ca, cb = first.candidates.to_dict(), second.candidates.to_dict()

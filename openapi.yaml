@@ -938,6 +938,18 @@ components:
           description: Safety margin of the sphere cost (m); the gripper spheres are
             already conservative (up to 4.6 mm into the closing region).
           default: 0.0
+        evaluator_steps:
+          anyOf:
+          - type: integer
+            ge: 0
+            le: 20
+          - type: 'null'
+          title: Evaluator Steps
+          description: Steps up the learned evaluator's log P(success) at the sampling
+            loop's last guidance calls (forward differences, at most 5 mm and 5° each;
+            each one evaluator call of 7 × num_grasps poses). Default 1 where the
+            model has an evaluator, else 0; more than 0 on a model without one is
+            a 422 naming this field. Needs guidance.enabled.
       additionalProperties: false
       type: object
       title: GuidanceOptions

@@ -318,44 +318,90 @@ void igso3_quantiles(const double *eps, const double *u, int64_t n, const double
     }
 }
 
+/* (d2, index) pairs: a comes before b when nearer, ties to the lower index. */
+static inline int nearer(double da, int64_t ia, double db, int64_t ib) {
+    return da < db || (da == db && ia < ib);
+}
+
+static inline void swap_pair(double *d, int64_t *idx, int64_t a, int64_t b) {
+    double td = d[a];
+    int64_t ti = idx[a];
+    d[a] = d[b];
+    idx[a] = idx[b];
+    d[b] = td;
+    idx[b] = ti;
+}
+
+/* Reorders the m pairs so that the first k < m are the k nearest (in any order): Hoare's
+ * selection, O(m) expected. */
+static void select_nearest(double *d, int64_t *idx, int64_t m, int64_t k) {
+    int64_t lo = 0, hi = m - 1;
+    while (lo < hi) {
+        int64_t mid = lo + (hi - lo) / 2;
+        double pd = d[mid];
+        int64_t pi = idx[mid];
+        int64_t i = lo, j = hi;
+        while (i <= j) {
+            while (nearer(d[i], idx[i], pd, pi)) i++;
+            while (nearer(pd, pi, d[j], idx[j])) j--;
+            if (i <= j) swap_pair(d, idx, i++, j--);
+        }
+        if (k - 1 <= j)
+            hi = j;
+        else if (k - 1 >= i)
+            lo = i;
+        else
+            break;
+    }
+}
+
 /* The learned evaluator's hand-frame crops (gdn_core.hand_crop): for each grasp g, the cloud
  * x (P, 3) in its hand frame (T_hand_frame[g], (4, 4)), relative to the grasp centre (z minus
  * centre_z); of the points inside the box [lo, hi] (that frame), the k nearest the centre,
  * nearest first, ties to the lower index → crop (n, k, 3) and count (n,) ≤ k (the slots past a
- * grasp's count are left as they are). d2 (k,): scratch. The box test runs axis by axis and
- * skips a point at its first axis outside, so most of a large cloud costs one row of T. */
+ * grasp's count are left as they are). d2 (P,), idx (P,): scratch. The points inside
+ * are selected (O(P)) and only the k chosen sorted. */
 void hand_crop_points(const double *x, int64_t P, const double *T, int64_t n, int64_t k,
                       const double *lo, const double *hi, double centre_z, double *crop,
-                      int64_t *count, double *d2) {
+                      int64_t *count, double *d2, int64_t *idx) {
     for (int64_t g = 0; g < n; g++) {
         const double *M = T + 16 * g;
-        double *c = crop + 3 * k * g;
         int64_t m = 0;
         for (int64_t j = 0; j < P; j++) {
+            /* branch-free: whether a point is inside is a coin toss for the branch predictor,
+             * so every point is written and the count advances only for those inside */
             const double *p = x + 3 * j;
             double px = M[0] * p[0] + M[1] * p[1] + M[2] * p[2] + M[3];
-            if (px < lo[0] || px > hi[0]) continue;
             double py = M[4] * p[0] + M[5] * p[1] + M[6] * p[2] + M[7];
-            if (py < lo[1] || py > hi[1]) continue;
             double pz = M[8] * p[0] + M[9] * p[1] + M[10] * p[2] + M[11] - centre_z;
-            if (pz < lo[2] || pz > hi[2]) continue;
-            double d = px * px + py * py + pz * pz;
-            if (m == k && !(d < d2[k - 1])) continue;
-            /* insertion into the sorted slots: strictly nearer moves up, so ties keep the
-             * lower index first */
-            int64_t s = m < k ? m : k - 1;
-            while (s > 0 && d < d2[s - 1]) {
-                d2[s] = d2[s - 1];
-                c[3 * s] = c[3 * s - 3];
-                c[3 * s + 1] = c[3 * s - 2];
-                c[3 * s + 2] = c[3 * s - 1];
-                s--;
+            int inside = (px >= lo[0]) & (px <= hi[0]) & (py >= lo[1]) & (py <= hi[1]) &
+                         (pz >= lo[2]) & (pz <= hi[2]);
+            d2[m] = px * px + py * py + pz * pz;
+            idx[m] = j;
+            m += inside;
+        }
+        if (m > k) {
+            select_nearest(d2, idx, m, k);
+            m = k;
+        }
+        /* the chosen few, nearest first (insertion sort: m ≤ k) */
+        for (int64_t a = 1; a < m; a++) {
+            double da = d2[a];
+            int64_t ia = idx[a], b = a;
+            while (b > 0 && nearer(da, ia, d2[b - 1], idx[b - 1])) {
+                d2[b] = d2[b - 1];
+                idx[b] = idx[b - 1];
+                b--;
             }
-            d2[s] = d;
-            c[3 * s] = px;
-            c[3 * s + 1] = py;
-            c[3 * s + 2] = pz;
-            if (m < k) m++;
+            d2[b] = da;
+            idx[b] = ia;
+        }
+        double *c = crop + 3 * k * g;
+        for (int64_t a = 0; a < m; a++) {
+            const double *p = x + 3 * idx[a];
+            c[3 * a] = M[0] * p[0] + M[1] * p[1] + M[2] * p[2] + M[3];
+            c[3 * a + 1] = M[4] * p[0] + M[5] * p[1] + M[6] * p[2] + M[7];
+            c[3 * a + 2] = M[8] * p[0] + M[9] * p[1] + M[10] * p[2] + M[11] - centre_z;
         }
         count[g] = m;
     }

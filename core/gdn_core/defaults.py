@@ -40,3 +40,13 @@ CLEANING_MIN_PART_FRACTION = 0.05
 # A depth image's flying pixels: more than 1 cm from both neighbours along a row or a column
 # (several times a D435's axial noise at 1 m, far less than an object's rim to the table).
 CLEANING_EDGE_JUMP = 0.01
+
+# The learned evaluator's guidance (`gdn_inference.sampling.EvaluatorGuidance`, issue 32's lever
+# 3), where the model folder has an evaluator: one step up its log P(success) at the loop's last
+# guide call (the last of the K steps at i = 0), by forward differences, at most 5 mm and 5°.
+# Tuned on the table-val objects (MODEL.md, "Evaluator guidance"): of 1 to 3 steps, central or
+# forward differences, the cheapest costs ~7 ms a request and keeps most of the gain.
+EVALUATOR_GUIDANCE_STEPS = 1
+EVALUATOR_GUIDANCE_MAX_TRANSLATION = 0.005  # m
+EVALUATOR_GUIDANCE_MAX_ROTATION = math.radians(5.0)  # rad
+EVALUATOR_GUIDANCE_DIFFERENCES = "forward"

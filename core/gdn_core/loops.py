@@ -65,7 +65,7 @@ def _load_library() -> ctypes.CDLL | None:
         "rotvec_to_rotmat": [P, N, P],
         "rotmat_to_quat": [P, N, P],
         "rotmat_to_rotvec": [P, N, P],
-        "hand_crop_points": [P, N, P, N, N, P, P, D, P, P, P],
+        "hand_crop_points": [P, N, P, N, N, P, P, D, P, P, P, P],
     }
     for name, argtypes in signatures.items():
         getattr(lib, name).argtypes = argtypes
@@ -351,7 +351,7 @@ def hand_crop_points(
     n = len(T)
     crop = np.zeros((n, k, 3))
     count = np.zeros(n, dtype=np.int64)
-    scratch = np.empty(k)
+    scratch_d2, scratch_index = np.empty(len(points)), np.empty(len(points), dtype=np.int64)
     _lib.hand_crop_points(
         points.ctypes.data,
         len(points),
@@ -363,6 +363,7 @@ def hand_crop_points(
         centre_z,
         crop.ctypes.data,
         count.ctypes.data,
-        scratch.ctypes.data,
+        scratch_d2.ctypes.data,
+        scratch_index.ctypes.data,
     )
     return crop, count

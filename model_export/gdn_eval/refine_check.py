@@ -62,12 +62,12 @@ class RefineCheckConfig:
             raise ValueError(f"steps must be ≥ 0, got {self.steps}")
 
 
-def _service_sampler(model_kind: str):
+def _service_sampler(model_kind: str, has_evaluator: bool):
     """The sampler and guidance of a request that leaves them at their defaults."""
     from gdn_service.pipeline import sampler_settings
     from gdn_service.schemas import GraspRequest
 
-    return sampler_settings(GraspRequest(points=[[0.0, 0.0, 0.0]]), model_kind)
+    return sampler_settings(GraspRequest(points=[[0.0, 0.0, 0.0]]), model_kind, has_evaluator)
 
 
 def _objects(root: Path, split: str, count: int, rng: np.random.Generator) -> list[dict]:
@@ -255,7 +255,7 @@ def run_refine_check(cfg: RefineCheckConfig, progress: bool = True) -> dict[str,
     model = GraspModel(cfg.model, threads=1, precision=SERVICE_PRECISION)
     if model.evaluator is None:
         raise ValueError(f"{cfg.model} holds no evaluator.onnx: nothing to refine with")
-    sampler = _service_sampler(model.kind)
+    sampler = _service_sampler(model.kind, model.evaluator is not None)
     views: list[dict[str, Any]] = []
     for d, data in enumerate(cfg.data):
         root = Path(data)

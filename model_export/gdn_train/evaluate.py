@@ -170,13 +170,26 @@ def headline_methods(
     return tuple(m for m in paper_methods(gdn, euclidean, cvae) if m.name in HEADLINE)
 
 
-# What ships: the service's sampler, guided (the service's default request), beside ground truth.
-SERVICE_ROWS = (GROUND_TRUTH, "GDN DDIM(10) η=1 α=0.5 + guidance K=3 M=2")
+# The service's sampler, guided, without the evaluator's guidance (a paper row).
+SERVICE_ROW = "GDN DDIM(10) η=1 α=0.5 + guidance K=3 M=2"
 
 
 def service_methods(gdn: Path) -> tuple[Method, ...]:
-    """Ground truth and the service's default sampler: a quick measure of a model as it ships."""
-    return tuple(m for m in paper_methods(gdn, full=False) if m.name in SERVICE_ROWS)
+    """Ground truth and the service's default sampler, as a request that leaves it out gets it
+    (with the evaluator's guidance where the folder has an evaluator): a quick measure of a
+    model as it ships."""
+    from gdn_core.model_metadata import EVALUATOR_FILE
+    from gdn_inference.sampling import describe_evaluator_guidance, service_guidance
+
+    row = next(m for m in paper_methods(gdn, full=False) if m.name == SERVICE_ROW)
+    g = service_guidance(evaluator=(Path(gdn) / EVALUATOR_FILE).is_file())
+    if g.evaluator is not None:
+        row = Method(
+            f"{row.name} + {describe_evaluator_guidance(g.evaluator)}",
+            row.model_dir,
+            dataclasses.replace(row.settings, guidance=g),
+        )
+    return (Method(GROUND_TRUTH), row)
 
 
 def _noise(settings: Any) -> str:
@@ -209,7 +222,8 @@ def evaluator_guidance_methods(gdn: Path) -> tuple[Method, ...]:
     """Ground truth, the service's sampler, and it with each `EVALUATOR_GUIDANCE_GRID` row."""
     from gdn_inference.sampling import EvaluatorGuidance, describe_evaluator_guidance
 
-    rows = list(service_methods(gdn))
+    rows = [Method(GROUND_TRUTH)]
+    rows += [m for m in paper_methods(gdn, full=False) if m.name == SERVICE_ROW]
     service, name = rows[-1].settings, rows[-1].name
     for calls, max_translation, max_rotation_deg, differences in EVALUATOR_GUIDANCE_GRID:
         e = EvaluatorGuidance(calls, max_translation, math.radians(max_rotation_deg), differences)

@@ -60,10 +60,10 @@ class EvaluatorGuidance:
     does not moves the whole step. The late poses are close to clean grasps (ᾱ ≥ 0.95 at
     i ≤ 13), what the evaluator was trained on."""
 
-    calls: int = 3
-    max_translation: float = 0.005
-    max_rotation: float = math.radians(5.0)
-    differences: str = "central"
+    calls: int = defaults.EVALUATOR_GUIDANCE_STEPS
+    max_translation: float = defaults.EVALUATOR_GUIDANCE_MAX_TRANSLATION
+    max_rotation: float = defaults.EVALUATOR_GUIDANCE_MAX_ROTATION
+    differences: str = defaults.EVALUATOR_GUIDANCE_DIFFERENCES
     fd_translation: float = 0.002
     fd_rotation: float = math.radians(2.0)
 
@@ -170,15 +170,20 @@ def service_sampler(
     )
 
 
-def service_guidance(table_margin: float = TABLE_MARGIN, table: bool = True) -> GuidanceSettings:
+def service_guidance(
+    table_margin: float = TABLE_MARGIN, table: bool = True, evaluator: bool = False
+) -> GuidanceSettings:
     """The service's guidance for a request that leaves its options out: K = 3, M = 2, the step
-    bounds of `gdn_core.guidance`, no margin, and (where a table is given and `table`) the
-    table's term at `table_margin`, the request's `table.margin` (default `TABLE_MARGIN`)."""
+    bounds of `gdn_core.guidance`, no margin, (where a table is given and `table`) the table's
+    term at `table_margin`, the request's `table.margin` (default `TABLE_MARGIN`), and with
+    `evaluator` (a model folder with an evaluator: the service's default) the evaluator's
+    guidance at its defaults (`EvaluatorGuidance`)."""
     return GuidanceSettings(
         inner_steps=defaults.GUIDANCE_INNER_STEPS,
         extra_steps=defaults.GUIDANCE_EXTRA_STEPS,
         step=replace(BARE_POINTS_STEP, table_margin=table_margin),
         table=table,
+        evaluator=EvaluatorGuidance() if evaluator else None,
     )
 
 
@@ -201,7 +206,7 @@ def sampler_mismatch(
         )
     if evaluator_guided and not has_evaluator:
         return (
-            "guidance.evaluator",
+            "guidance.evaluator_steps",
             "the evaluator's guidance needs the learned evaluator; this model folder has none",
         )
     if model_kind == "euclidean" and method == "ddim" and eta:

@@ -23,6 +23,7 @@ from gdn_inference.cleaning import CleaningSettings
 from gdn_inference.model import GraspModel
 from gdn_inference.sampling import (
     BARE_POINTS_STEP,
+    EvaluatorGuidance,
     GuidanceSettings,
     SamplerSettings,
     never_stop,
@@ -46,7 +47,12 @@ from gdn_service.schemas import (
     Timings,
 )
 from gdn_service.settings import ServiceSettings
-from gdn_service.validate import CheckedRequest, GraspConstraints, check_request
+from gdn_service.validate import (
+    CheckedRequest,
+    GraspConstraints,
+    check_request,
+    evaluator_steps,
+)
 
 
 def _model_sha256(model: GraspModel) -> str:
@@ -57,10 +63,14 @@ def _model_sha256(model: GraspModel) -> str:
     return h.hexdigest()
 
 
-def sampler_settings(request: GraspRequest, model_kind: str) -> SamplerSettings:
+def sampler_settings(
+    request: GraspRequest, model_kind: str, has_evaluator: bool
+) -> SamplerSettings:
     """The request's sampler and guidance options as `gdn_inference.sampling` settings, with the
-    service's defaults for what it leaves out (`sampling.service_sampler`)."""
+    service's defaults for what it leaves out (`sampling.service_sampler`; the evaluator's
+    guidance where the model has an evaluator)."""
     s, g = request.sampler, request.guidance
+    steps_up = evaluator_steps(request, has_evaluator)
     guidance = (
         GuidanceSettings(
             inner_steps=g.inner_steps,
@@ -74,6 +84,7 @@ def sampler_settings(request: GraspRequest, model_kind: str) -> SamplerSettings:
                 table_margin=request.table.margin,
             ),
             table=request.table.guide,
+            evaluator=EvaluatorGuidance(calls=steps_up) if steps_up else None,
         )
         if g.enabled
         else None
@@ -101,7 +112,7 @@ def cleaning_settings(request: GraspRequest, remove_outliers: bool) -> CleaningS
 
 
 def selection_settings(
-    checked: CheckedRequest, model_kind: str, remove_outliers: bool
+    checked: CheckedRequest, model_kind: str, has_evaluator: bool, remove_outliers: bool
 ) -> SelectionSettings:
     """The checked request as `select_grasps`' settings: its sampler, table filter, cleaning,
     ranking and refinement; a refinement step keeps the grasp in the request's approach cone
@@ -111,7 +122,7 @@ def selection_settings(
     refine = RefineSettings(steps=request.refine_steps) if request.refine_steps else None
     return SelectionSettings(
         num_grasps=request.num_grasps,
-        sampler=sampler_settings(request, model_kind),
+        sampler=sampler_settings(request, model_kind, has_evaluator),
         table=TableFilter(checked.table_plane, options.margin) if options.filter else None,
         cleaning=cleaning_settings(request, remove_outliers),
         ranking=request.ranking,
@@ -229,7 +240,12 @@ class GraspPipeline:
         """`select_grasps` once, or (with min_grasps) again with the same generator while fewer
         than min_grasps grasps pass the request's constraints, at most max_sample_rounds."""
         request = checked.request
-        settings = selection_settings(checked, self.model.kind, self.settings.remove_outliers)
+        settings = selection_settings(
+            checked,
+            self.model.kind,
+            self.model.evaluator is not None,
+            self.settings.remove_outliers,
+        )
         observation = Observation(
             checked.points_camera, checked.T_base_camera, checked.scene_camera
         )

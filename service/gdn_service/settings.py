@@ -130,8 +130,9 @@ class ServiceSettings(BaseSettings):
         3_000_000,
         ge=1,
         description="Largest cost of one grasp request: num_grasps × sampling rounds × "
-        "denoising steps (the sampler's + guidance's K) × (1 + guidance's M) × (1 + "
-        "refine_steps). The default request costs 3 900; a costlier one is a 422 naming the "
+        "(denoising steps (the sampler's + guidance's K) × (1 + guidance's M) + 7 × the "
+        "evaluator's guidance steps) × (1 + refine_steps). The default request costs 4 600 "
+        "on a model with an evaluator (3 900 without); a costlier one is a 422 naming the "
         "fields that make it.",
     )
     admission_wait_ms: int = Field(

@@ -207,11 +207,26 @@ def check_pose(pose: list[list[float]] | None, settings: ServiceSettings) -> np.
     return T
 
 
+def evaluator_steps(request: GraspRequest, has_evaluator: bool) -> int:
+    """The request's guidance.evaluator_steps, else the service's default where the model has
+    an evaluator (0 without guidance)."""
+    g = request.guidance
+    if not g.enabled:
+        return 0
+    if g.evaluator_steps is not None:
+        return g.evaluator_steps
+    return defaults.EVALUATOR_GUIDANCE_STEPS if has_evaluator else 0
+
+
 def request_cost(
-    request: GraspRequest, num_diffusion_steps: int | None, max_sample_rounds: int
+    request: GraspRequest,
+    num_diffusion_steps: int | None,
+    max_sample_rounds: int,
+    has_evaluator: bool = False,
 ) -> tuple[int, str]:
     """The request's cost (what GDN_MAX_REQUEST_COST bounds) and how it is made up: num_grasps
-    × sampling rounds × denoising steps × guidance passes per step × (1 + refine_steps)."""
+    × sampling rounds × (denoising steps × guidance passes per step + 7 poses × the
+    evaluator's guidance steps, `evaluator_steps`) × (1 + refine_steps)."""
     s, g = request.sampler, request.guidance
     if num_diffusion_steps is None:  # a CVAE: one decoder pass
         steps, steps_from = 1, "1 decoder pass"
@@ -225,21 +240,29 @@ def request_cost(
         steps_from += " + guidance.steps_at_zero"
         passes += g.inner_steps
     rounds = max_sample_rounds if request.min_grasps > 0 else 1
-    cost = request.num_grasps * rounds * steps * passes * (1 + request.refine_steps)
+    steps_up = evaluator_steps(request, has_evaluator)
+    per_grasp = steps * passes + 7 * steps_up
+    cost = request.num_grasps * rounds * per_grasp * (1 + request.refine_steps)
     terms = (
         f"num_grasps {request.num_grasps} × rounds {rounds}"
         + (" (min_grasps)" if rounds > 1 else "")
-        + f" × steps {steps} ({steps_from}) × (1 + guidance.inner_steps) {passes}"
-        + f" × (1 + refine_steps) {1 + request.refine_steps}"
+        + f" × (steps {steps} ({steps_from}) × (1 + guidance.inner_steps) {passes}"
+        + (f" + 7 × guidance.evaluator_steps {steps_up}" if steps_up else "")
+        + f") × (1 + refine_steps) {1 + request.refine_steps}"
     )
     return cost, terms
 
 
 def check_cost(
-    request: GraspRequest, settings: ServiceSettings, num_diffusion_steps: int | None
+    request: GraspRequest,
+    settings: ServiceSettings,
+    num_diffusion_steps: int | None,
+    has_evaluator: bool = False,
 ) -> None:
     """InputError naming num_grasps when the request costs more than settings.max_request_cost."""
-    cost, terms = request_cost(request, num_diffusion_steps, settings.max_sample_rounds)
+    cost, terms = request_cost(
+        request, num_diffusion_steps, settings.max_sample_rounds, has_evaluator
+    )
     if cost > settings.max_request_cost:
         raise InputError(
             "num_grasps",
@@ -344,8 +367,14 @@ def check_options(
 ) -> None:
     """The sampler, the counts, the ranking, the refinement and the cost against the served
     model and the settings' limits (InputError names the field)."""
+    g = request.guidance
     mismatch = sampler_mismatch(
-        model_kind, request.guidance.enabled, request.sampler.method, request.sampler.eta
+        model_kind,
+        g.enabled,
+        request.sampler.method,
+        request.sampler.eta,
+        evaluator_guided=bool(g.evaluator_steps),
+        has_evaluator=has_evaluator,
     )
     if mismatch is not None:
         raise InputError(*mismatch)
@@ -372,7 +401,7 @@ def check_options(
     if request.ranking == "evaluator" and not has_evaluator:
         raise InputError("ranking", "the served model has no learned evaluator: use 'heuristic'")
     check_refine(request, settings, has_evaluator)
-    check_cost(request, settings, num_diffusion_steps)
+    check_cost(request, settings, num_diffusion_steps, has_evaluator)
     if request.min_grasps > request.top_k:
         raise InputError(
             "min_grasps", f"{request.min_grasps} exceeds top_k ({request.top_k}), the most returned"

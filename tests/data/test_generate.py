@@ -251,9 +251,10 @@ def test_relabel_agreement_samples_at_least_the_asked_grasps(small_dataset):
     "a, b", [("default", "val"), ("default", "extra"), ("val", "extra"), ("table", "table-val")]
 )
 def test_the_presets_share_no_object(a, b):
-    """The validation and extra presets' objects follow the default's: no shared id, seed or
-    mesh, the same generator and labels (only the catalogue's size and start differ, and how
-    many candidates an object gets)."""
+    """The validation and extra presets' objects follow the default's (table-val's the table
+    preset's): no shared id, seed or mesh, the same generator and labels (only the catalogue's
+    size and start differ, how many candidates an object gets and, on a table, how many near
+    it)."""
     first, second = PRESETS[a], PRESETS[b]
     d, v = first.catalogue(), second.catalogue()
     assert len(v) == second.per_category * len(objects.CATEGORIES) + second.n_random

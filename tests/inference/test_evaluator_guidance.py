@@ -79,16 +79,10 @@ def test_doubtful_grasps_move_further_than_trusted_ones(model, view, grasps):
     )
     p = np.exp(_log_p(model, view, grasps))
     # the step's size in the trust region's metric is (1 − P) for every grasp with a gradient
-    xi = pose_refine.ascent_step(
-        pose_refine.finite_difference_gradient(
-            lambda T: model.evaluator.logits(T, view.points, view.z_p, view.table),
-            grasps,
-            e.fd_translation,
-            e.fd_rotation,
-        )[1],
-        np.ones(len(grasps)),
-        e.trust_region(),
+    _, grad = e.gradient(
+        lambda T: model.evaluator.logits(T, view.points, view.z_p, view.table), grasps
     )
+    xi = pose_refine.ascent_step(grad, np.ones(len(grasps)), e.trust_region())
     np.testing.assert_allclose(
         moved, pose_refine.perturb(grasps, xi * (1.0 - p)[:, None]), atol=1e-9
     )
@@ -108,7 +102,7 @@ def test_it_guides_the_loops_last_calls(model, view, monkeypatch, calls, k, expe
     guidance = GuidanceSettings(2, k, evaluator=EvaluatorGuidance(calls=calls))
     settings = dataclasses.replace(SERVICE, guidance=guidance)
     guided = sample_grasps(model, view, 16, settings, np.random.default_rng(1))
-    assert seen == [13 * 16] * expected
+    assert seen == [7 * 16] * expected  # forward differences: 6 copies of each grasp
     monkeypatch.undo()
     plain = sample_grasps(
         model,
@@ -154,7 +148,7 @@ def test_a_model_without_an_evaluator_refuses_it(tmp_path):
     settings = dataclasses.replace(
         SERVICE, guidance=dataclasses.replace(SERVICE.guidance, evaluator=EvaluatorGuidance())
     )
-    with pytest.raises(ValueError, match=r"guidance\.evaluator"):
+    with pytest.raises(ValueError, match=r"guidance\.evaluator_steps"):
         sample_grasps(bare, view, 4, settings, np.random.default_rng(0))
 
 

@@ -136,6 +136,29 @@ def test_same_seed_same_grasps_and_b64_equals_json(server, view):
     assert a["grasps"] == b["grasps"]
 
 
+def test_the_json_is_what_fastapi_would_write_for_the_pipelines_answer(server, view, shipped_model):
+    """The route writes the response with pydantic's serialiser, not FastAPI's encoder: the same
+    JSON as FastAPI's own path (validate against response_model, jsonable_encoder) gives for the
+    same request run in process (but for its timings), as application/json."""
+    from fastapi.encoders import jsonable_encoder
+
+    from gdn_service.pipeline import GraspPipeline
+    from gdn_service.schemas import GraspRequest, GraspResponse
+    from gdn_service.settings import ServiceSettings
+
+    points, T = view
+    body = {"points": points.tolist(), "camera_pose": T.tolist(), "num_grasps": 30, "seed": 4}
+    body["top_k"] = 30
+    answer = _post(server, body)
+    assert answer.status_code == 200
+    assert answer.headers["content-type"] == "application/json"
+    local = GraspPipeline(ServiceSettings(model_dir=shipped_model)).run(GraspRequest(**body))
+    expected = json.loads(json.dumps(jsonable_encoder(GraspResponse.model_validate(local))))
+    got = answer.json()
+    assert got.pop("timings_ms").keys() == expected.pop("timings_ms").keys()
+    assert got == expected and len(got["grasps"]) > 10
+
+
 BAD = [
     ({"points": [[0.0, 0.0, float("nan")]] * 100}, "points", "NaN"),
     ({"points": [[0.1, 0.2, 0.3]] * 100}, "points", "identical"),

@@ -37,6 +37,24 @@ def test_a_model_without_an_evaluator_ranks_by_the_heuristic(model_without_evalu
     with pytest.raises(InputError) as bad:
         pipeline.run(GraspRequest(**_request(view, ranking="evaluator")))
     assert bad.value.field == "ranking" and "no learned evaluator" in bad.value.reason
+    # nor can it guide the sampler; asking for no steps is fine
+    with pytest.raises(InputError) as bad:
+        pipeline.run(GraspRequest(**_request(view, guidance={"evaluator_steps": 2})))
+    assert bad.value.field == "guidance.evaluator_steps" and "no" in bad.value.reason
+    none = pipeline.run(GraspRequest(**_request(view, guidance={"evaluator_steps": 0})))
+    assert [g.pose for g in none.grasps] == [g.pose for g in answer.grasps]
+
+
+def test_the_evaluator_guides_a_default_request_and_steps_0_turn_it_off(view):
+    """The shipped model's default request takes the evaluator's guidance step (its grasps
+    differ from those with evaluator_steps 0, the same seed), timed in guidance."""
+    pipeline = GraspPipeline(ServiceSettings())
+    guided = pipeline.run(GraspRequest(**_request(view)))
+    plain = pipeline.run(GraspRequest(**_request(view, guidance={"evaluator_steps": 0})))
+    assert [g.pose for g in guided.grasps] != [g.pose for g in plain.grasps]
+    assert guided.timings_ms.guidance > plain.timings_ms.guidance
+    explicit = pipeline.run(GraspRequest(**_request(view, guidance={"evaluator_steps": 1})))
+    assert [g.pose for g in explicit.grasps] == [g.pose for g in guided.grasps]
 
 
 @pytest.mark.parametrize("min_score", [-0.1, 1.5])

@@ -98,7 +98,9 @@ def test_a_plane_is_served_as_given(pipeline, view):
 def test_guidance_pushes_grasps_off_the_table_instead_of_leaving_them_to_the_filter(pipeline, view):
     """With a table through the mug (5 cm above the cloud's lowest point) many unguided grasps
     reach into it and are filtered; with the table's cost in the guidance (the default) fewer.
-    (At the mug's foot the shipped model, which sees the table, puts none into it either way.)"""
+    (At the mug's foot the shipped model, which sees the table, puts none into it either way.)
+    The evaluator's guidance, which also sees the table, is off in both arms: the table's
+    term is what is measured."""
     points, T = view
     height = transform_points(T, points)[:, 2].min() + 0.05
     rejected = {}
@@ -111,6 +113,7 @@ def test_guidance_pushes_grasps_off_the_table_instead_of_leaving_them_to_the_fil
                 num_grasps=100,
                 seed=seed,
                 table={"height": height, "guide": guide},
+                guidance={"evaluator_steps": 0},
             )
             rejected[guide] += pipeline.run(request).counts.rejected_table
     assert rejected[False] > 0 and rejected[True] < rejected[False]
@@ -129,7 +132,7 @@ def test_the_guidance_keeps_the_filters_clearance(pipeline, view):
         assert response.counts.rejected_table == 0
         poses = np.array([g.pose for g in response.grasps])
         assert clears_plane(poses, TablePlane.horizontal(height), 0.02).all()
-    guided = sampler_settings(_request(view, margin=0.02), "gdn").guidance
+    guided = sampler_settings(_request(view, margin=0.02), "gdn", False).guidance
     assert guided is not None and guided.step.table_margin == 0.02
 
 
@@ -140,11 +143,19 @@ def test_a_request_left_to_its_defaults_samples_with_the_services_defaults():
     from gdn_inference.sampling import service_guidance, service_sampler
 
     points = [[0.0, 0.0, 0.5]] * 64
-    default = sampler_settings(GraspRequest(points=points), "gdn")
+    default = sampler_settings(GraspRequest(points=points), "gdn", False)
     assert default == service_sampler("gdn", guidance=service_guidance())
     assert (default.eta, default.temperature, default.num_inference_steps) == (1.0, 0.5, 10)
     assert (default.guidance.extra_steps, default.guidance.inner_steps) == (3, 2)
-    margin = sampler_settings(GraspRequest(points=points, table={"margin": 0.02}), "gdn")
+    margin = sampler_settings(GraspRequest(points=points, table={"margin": 0.02}), "gdn", False)
     assert margin.guidance == service_guidance(table_margin=0.02)
-    unguided = sampler_settings(GraspRequest(points=points, table={"guide": False}), "gdn")
+    unguided = sampler_settings(GraspRequest(points=points, table={"guide": False}), "gdn", False)
     assert unguided.guidance == service_guidance(table=False)
+    # a model with an evaluator: its guidance too, at the defaults; evaluator_steps 0 turns it off
+    with_evaluator = sampler_settings(GraspRequest(points=points), "gdn", True)
+    assert with_evaluator == service_sampler("gdn", guidance=service_guidance(evaluator=True))
+    assert with_evaluator.guidance.evaluator.calls == 1
+    off = GraspRequest(points=points, guidance={"evaluator_steps": 0})
+    assert sampler_settings(off, "gdn", True) == default
+    three = GraspRequest(points=points, guidance={"evaluator_steps": 3})
+    assert sampler_settings(three, "gdn", True).guidance.evaluator.calls == 3

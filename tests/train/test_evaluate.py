@@ -273,7 +273,7 @@ def test_gdn_eval_command(small_dataset, exported_models, tmp_path):
     assert json.loads((tmp_path / "r.json").read_text())["methods"][0]["method"] == GROUND_TRUTH
 
 
-def test_the_evaluated_service_row_is_the_services_sampler(exported_models):
+def test_the_evaluated_service_row_is_the_services_sampler(exported_models, shipped_model):
     """The rows named after the service's sampler sample as the service does by default, and
     the headline rows are the paper rows of those names (one definition of each)."""
     from gdn_service.pipeline import sampler_settings
@@ -282,12 +282,20 @@ def test_the_evaluated_service_row_is_the_services_sampler(exported_models):
 
     gdn = exported_models["gdn"]
     rows = {m.name: m for m in paper_methods(gdn)}
-    default = sampler_settings(GraspRequest(points=[[0.0, 0.0, 0.5]] * 64), "gdn")
+    default = sampler_settings(GraspRequest(points=[[0.0, 0.0, 0.5]] * 64), "gdn", False)
     assert rows["GDN DDIM(10) η=1 α=0.5 + guidance K=3 M=2"].settings == default
     assert default.eta == 1.0 and default.temperature == 0.5
     headline = headline_methods(gdn)
     assert [m.name for m in headline] == [n for n in rows if n in {m.name for m in headline}]
     assert all(rows[m.name] == m for m in headline)
+    # a folder with an evaluator: the service's row takes the evaluator's guidance, as a
+    # request does that leaves it out
+    from gdn_train.evaluate import service_methods
+
+    shipped = service_methods(shipped_model)[-1]
+    with_evaluator = sampler_settings(GraspRequest(points=[[0.0, 0.0, 0.5]] * 64), "gdn", True)
+    assert shipped.settings == with_evaluator and "evaluator" in shipped.name
+    assert service_methods(gdn)[-1].settings == default  # no evaluator there
 
 
 def test_a_validation_dataset_evaluates_every_object(small_dataset):

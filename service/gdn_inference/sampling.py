@@ -8,8 +8,8 @@ For one model-frame cloud (`gdn_core.frames.model_frame_from_points`):
 3. guide (GDN only, optional): at each step the posterior mean takes M clipped gradient steps on
    the gripper-vs-cloud sphere cost (`gdn_core.guidance`), and K extra steps at i = 0 (the
    denoiser at i = 1 predicting the start, then M guidance steps) follow; with
-   `EvaluatorGuidance`, the late steps' means first take one step up the learned evaluator's
-   log P(success) (finite differences, one evaluator call a step);
+   `EvaluatorGuidance`, the poses of the loop's last guidance calls first take one step up the
+   learned evaluator's log P(success) (finite differences, one evaluator call a step);
 4. return T_model_hand in metres, with the time each part took (`Samples`).
 """
 

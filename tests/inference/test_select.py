@@ -221,24 +221,32 @@ def test_order_holds_only_grasps_that_pass_both_filters(model, stages):
 
 
 def test_the_default_table_is_under_the_lowest_point_of_the_cloud(model, stages):
+    """The default table is the plane through the cloud's lowest base-frame point: the same
+    grasps, bit for bit, as that plane given (a table a millimetre off would be another table
+    shown to the model, to the guidance and to the filter), and the filter's verdicts are those
+    of the hulls against it. (The shipped model keeps clear of the table it is shown: over 40
+    seeds one grasp at most reaches below it, so the verdicts are checked on every seed with
+    a rejection.)"""
     points_base = frames.transform_points(stages.T_base_camera, stages.points_camera)
-    plane = points_base[:, 2].min() + TableFilter().margin
-    # a seed whose grasps reach within 3 mm of that plane: a table estimated even a few
-    # millimetres off would change the verdicts (the model keeps clear of the table it is
-    # shown: one such grasp a seed at most)
-    for seed in range(40):
-        selection = _select(model, stages, TableFilter(), seed=seed)
-        lowest = _lowest_z(selection.T_base_hand)
-        if (np.abs(lowest - plane) < 0.003).any() and (lowest < plane).any():
-            break
-    else:
-        pytest.fail("no seed puts grasps within 3 mm of the table")
-    above = lowest >= plane
+    height = float(points_base[:, 2].min())
+    plane = height + TableFilter().margin
     T_base_model = stages.T_base_camera @ stages.T_camera_model  # the same cloud: same frame
-    T_model_hand = frames.invert_rigid(T_base_model) @ selection.T_base_hand
-    clear = filters.clear_of_cloud(T_model_hand, stages.points_model)
-    assert selection.rejected_table == int((~above).sum()) > 0
-    assert sorted(selection.order.tolist()) == np.flatnonzero(above & clear).tolist()
+    checked = 0
+    for seed in range(40):
+        default = _select(model, stages, TableFilter(), seed=seed)
+        given = _select(model, stages, TableFilter(TablePlane.horizontal(height)), seed=seed)
+        np.testing.assert_array_equal(default.T_base_hand, given.T_base_hand)
+        np.testing.assert_array_equal(default.order, given.order)
+        lowest = _lowest_z(default.T_base_hand)
+        above = lowest >= plane
+        if above.all():
+            continue
+        checked += 1
+        T_model_hand = frames.invert_rigid(T_base_model) @ default.T_base_hand
+        clear = filters.clear_of_cloud(T_model_hand, stages.points_model)
+        assert default.rejected_table == int((~above).sum()) > 0
+        assert sorted(default.order.tolist()) == np.flatnonzero(above & clear).tolist()
+    assert checked >= 1
 
 
 def test_a_shared_prepared_cloud_changes_nothing(stages):

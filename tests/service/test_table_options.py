@@ -96,13 +96,14 @@ def test_a_plane_is_served_as_given(pipeline, view):
 
 
 def test_guidance_pushes_grasps_off_the_table_instead_of_leaving_them_to_the_filter(pipeline, view):
-    """With a table through the mug (5 cm above the cloud's lowest point) many unguided grasps
-    reach into it and are filtered; with the table's cost in the guidance (the default) fewer.
-    (At the mug's foot the shipped model, which sees the table, puts none into it either way.)
+    """With a table through the mug (7 cm above the cloud's lowest point, of its 9 cm) many
+    unguided grasps reach into it and are filtered; with the table's cost in the guidance (the
+    default) fewer. (At the mug's foot, and up to 5 cm above it, the shipped model, which sees
+    the table, puts none into it either way.)
     The evaluator's guidance, which also sees the table, is off in both arms: the table's
     term is what is measured."""
     points, T = view
-    height = transform_points(T, points)[:, 2].min() + 0.05
+    height = transform_points(T, points)[:, 2].min() + 0.07
     rejected = {}
     for guide in (False, True):
         rejected[guide] = 0

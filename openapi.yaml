@@ -941,8 +941,8 @@ components:
         evaluator_steps:
           anyOf:
           - type: integer
-            ge: 0
-            le: 20
+            maximum: 20.0
+            minimum: 0.0
           - type: 'null'
           title: Evaluator Steps
           description: Steps up the learned evaluator's log P(success) at the sampling

@@ -204,15 +204,15 @@ class GuidanceOptions(_Options):
         description="Safety margin of the sphere cost (m); the gripper spheres are already "
         "conservative (up to 4.6 mm into the closing region).",
     )
-    evaluator_steps: Int | None = Field(
-        None,
-        ge=0,
-        le=20,
-        description="Steps up the learned evaluator's log P(success) at the sampling loop's "
-        "last guidance calls (forward differences, at most 5 mm and 5° each; each one "
-        "evaluator call of 7 × num_grasps poses). Default "
-        f"{defaults.EVALUATOR_GUIDANCE_STEPS} where the model has an evaluator, else 0; more "
-        "than 0 on a model without one is a 422 naming this field. Needs guidance.enabled.",
+    evaluator_steps: Annotated[int, Field(ge=0, le=20), BeforeValidator(_whole_number)] | None = (
+        Field(
+            None,
+            description="Steps up the learned evaluator's log P(success) at the sampling loop's "
+            "last guidance calls (forward differences, at most 5 mm and 5° each; each one "
+            "evaluator call of 7 × num_grasps poses). Default "
+            f"{defaults.EVALUATOR_GUIDANCE_STEPS} where the model has an evaluator, else 0; more "
+            "than 0 on a model without one is a 422 naming this field. Needs guidance.enabled.",
+        )
     )
 
 

@@ -155,6 +155,9 @@ def _meet_the_rules_no_schema_states(body: dict, cloud: list, model: dict) -> No
     # refinement climbs the evaluator's score: it needs the evaluator and its ranking
     if model["metadata"].get("evaluator") is None or body.get("ranking") == "heuristic":
         body.pop("refine_steps", None)
+    # so does the evaluator's guidance (any ranking)
+    if model["metadata"].get("evaluator") is None and body.get("guidance"):
+        body["guidance"].pop("evaluator_steps", None)
     # the table: a plane's normal must be a unit vector within 30° of +z; an estimate needs
     # points on a plane (geometry)
     table = body.get("table") or {}

@@ -179,17 +179,28 @@ def service_methods(gdn: Path) -> tuple[Method, ...]:
     (with the evaluator's guidance where the folder has an evaluator): a quick measure of a
     model as it ships."""
     from gdn_core.model_metadata import EVALUATOR_FILE
-    from gdn_inference.sampling import describe_evaluator_guidance, service_guidance
+    from gdn_inference.sampling import service_guidance
 
-    row = next(m for m in paper_methods(gdn, full=False) if m.name == SERVICE_ROW)
-    g = service_guidance(evaluator=(Path(gdn) / EVALUATOR_FILE).is_file())
-    if g.evaluator is not None:
-        row = Method(
-            f"{row.name} + {describe_evaluator_guidance(g.evaluator)}",
-            row.model_dir,
-            dataclasses.replace(row.settings, guidance=g),
-        )
-    return (Method(GROUND_TRUTH), row)
+    row = _paper_service_row(gdn)
+    e = service_guidance(evaluator=(Path(gdn) / EVALUATOR_FILE).is_file()).evaluator
+    return (Method(GROUND_TRUTH), row if e is None else _with_evaluator_guidance(row, e))
+
+
+def _paper_service_row(gdn: Path) -> Method:
+    """The paper rows' service sampler, guided, without the evaluator's guidance."""
+    return next(m for m in paper_methods(gdn, full=False) if m.name == SERVICE_ROW)
+
+
+def _with_evaluator_guidance(row: Method, e: Any) -> Method:
+    """A guided row with the evaluator's guidance `e` (`EvaluatorGuidance`) added, named so."""
+    from gdn_inference.sampling import describe_evaluator_guidance
+
+    guidance = dataclasses.replace(row.settings.guidance, evaluator=e)
+    return Method(
+        f"{row.name} + {describe_evaluator_guidance(e)}",
+        row.model_dir,
+        dataclasses.replace(row.settings, guidance=guidance),
+    )
 
 
 def _noise(settings: Any) -> str:
@@ -220,17 +231,13 @@ EVALUATOR_GUIDANCE_GRID = (
 
 def evaluator_guidance_methods(gdn: Path) -> tuple[Method, ...]:
     """Ground truth, the service's sampler, and it with each `EVALUATOR_GUIDANCE_GRID` row."""
-    from gdn_inference.sampling import EvaluatorGuidance, describe_evaluator_guidance
+    from gdn_inference.sampling import EvaluatorGuidance
 
-    rows = [Method(GROUND_TRUTH)]
-    rows += [m for m in paper_methods(gdn, full=False) if m.name == SERVICE_ROW]
-    service, name = rows[-1].settings, rows[-1].name
+    service = _paper_service_row(gdn)
+    rows = [Method(GROUND_TRUTH), service]
     for calls, max_translation, max_rotation_deg, differences in EVALUATOR_GUIDANCE_GRID:
         e = EvaluatorGuidance(calls, max_translation, math.radians(max_rotation_deg), differences)
-        settings = dataclasses.replace(
-            service, guidance=dataclasses.replace(service.guidance, evaluator=e)
-        )
-        rows.append(Method(f"{name} + {describe_evaluator_guidance(e)}", str(gdn), settings))
+        rows.append(_with_evaluator_guidance(service, e))
     return tuple(rows)
 
 
